@@ -1,0 +1,165 @@
+"""``BallSort-v0``: one robot sorts the table alone, sampled from the tabular model.
+
+Observation (``observation="fields"``, the default) is ``MultiDiscrete`` over the state
+fields ``[location, arm, held, left_<color>...]`` (see :class:`sortenv.task.Task` for the
+value names); ``observation="index"`` gives the flat state index as ``Discrete(S)``.
+Actions are ``Discrete(A)`` (eight for two colors).  The reward is ``phi(s, a) @ weights``
+from the configuration.  The episode terminates when the table and the hand are empty and
+truncates after ``config.max_steps`` steps.  ``info`` has ``action_mask`` (int8, 1 where the
+action's precondition holds), ``sorted_correctly``, ``sorted_wrongly``, ``elapsed_time``
+(seconds of task time) and ``state`` (the flat state index).
+
+``reset(options={"state": s})`` starts from state index ``s`` instead of the start state.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sortenv.render import draw_scene, text_scene
+from sortenv.tabular import SoloModel
+from sortenv.task import TaskConfig
+
+__all__ = ["BallSortEnv", "SamplingTable"]
+
+
+class SamplingTable:
+    """Row sampler over a CSR transition matrix: Python lists for a fast scalar path.
+
+    ``sample(k, u)`` returns the column drawn from row ``k`` by the uniform number ``u``:
+    the first entry whose within-row cumulative probability exceeds ``u``.
+    """
+
+    def __init__(self, P):
+        P = P.tocsr()
+        indptr = P.indptr
+        cum = np.cumsum(P.data)
+        start = np.concatenate([[0.0], cum])[indptr[:-1]]
+        lengths = np.diff(indptr)
+        within = cum - np.repeat(start, lengths)
+        self.indptr = indptr.tolist()
+        self.indices = P.indices.tolist()
+        self.cum = within.tolist()
+
+    def sample(self, k: int, u: float) -> int:
+        lo = self.indptr[k]
+        hi = self.indptr[k + 1] - 1
+        return self.indices[bisect_right(self.cum, u, lo, hi)]
+
+
+class BallSortEnv(gym.Env):
+    """One robot sorting balls into bins (see module docstring)."""
+
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+
+    def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
+                 render_mode: str | None = None, model: SoloModel | None = None):
+        if config is not None and not isinstance(config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        if model is not None and (not model.absorbing or (config is not None and model.config != config)):
+            raise ValueError("model must be the absorbing SoloModel of the same configuration")
+        if observation not in ("fields", "index"):
+            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
+        self.model = model if model is not None else SoloModel(config)
+        self.task = self.model.task
+        self.config = self.model.config
+        self.render_mode = render_mode
+        self.observation_mode = observation
+        m = self.model
+        S, A = m.n_states, m.n_actions
+        self.action_space = spaces.Discrete(A)
+        if observation == "fields":
+            self.observation_space = spaces.MultiDiscrete(m.codec.radices)
+            self._obs = m.codec.table.astype(np.int64)
+        else:
+            self.observation_space = spaces.Discrete(S)
+            self._obs = None
+        self._table = SamplingTable(m.P)
+        self._R = m.reward().tolist()
+        self._mask = m.valid.astype(np.int8)
+        self._loc = m.loc.tolist()
+        self._held = m.held.tolist()
+        self._terminal = m.terminal.tolist()
+        self._dur = self.task.durations.tolist()
+        self._S, self._A = S, A
+        self._s = m.start
+        self._steps = 0
+        self._time = 0.0
+        self._bins = np.zeros((self.task.n_colors, self.task.n_colors), dtype=np.int64)
+        self._correct = self._wrong = 0
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        s = self.model.start
+        if options:
+            unknown = set(options) - {"state"}
+            if unknown:
+                raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: ['state']")
+            s = int(options["state"])
+            if not 0 <= s < self._S:
+                raise ValueError(f"options['state']={s} is out of range 0..{self._S - 1}")
+        self._s = s
+        self._steps = 0
+        self._time = 0.0
+        self._bins[:] = 0
+        self._correct = self._wrong = 0
+        return self._observe(s), self._info(s)
+
+    def step(self, action):
+        if type(action) is not int or not 0 <= action < self._A:
+            action = self.task.check_action(action)
+        s = self._s
+        s2 = self._table.sample(action * self._S + s, self.np_random.random())
+        held = self._held[s]
+        if held and not self._held[s2]:
+            loc = self._loc[s]
+            if loc >= 2:
+                self._bins[held - 1, loc - 2] += 1
+                if held - 1 == loc - 2:
+                    self._correct += 1
+                else:
+                    self._wrong += 1
+        self._s = s2
+        self._steps += 1
+        self._time += self._dur[action]
+        terminated = self._terminal[s2]
+        truncated = (not terminated) and self._steps >= self.config.max_steps
+        return self._observe(s2), self._R[s][action], terminated, truncated, self._info(s2)
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
+            return None
+        f = self.model.codec.decode(self._s)
+        robot = [(f["location"], f["arm"], f["held"])]
+        left = self.model.left[self._s]
+        floor = np.zeros(self.task.n_colors, dtype=int)
+        if self.render_mode == "ansi":
+            return text_scene(self.task, robot, left, self._bins, floor)
+        return draw_scene(self.task, robot, left, self._bins, floor)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def state_index(self) -> int:
+        """Flat index of the current state (for tabular solvers)."""
+        return self._s
+
+    def _observe(self, s: int):
+        return self._obs[s].copy() if self._obs is not None else np.int64(s)
+
+    def _info(self, s: int) -> dict[str, Any]:
+        return {
+            "action_mask": self._mask[s].copy(),
+            "sorted_correctly": self._correct,
+            "sorted_wrongly": self._wrong,
+            "elapsed_time": self._time,
+            "state": s,
+        }

@@ -1,0 +1,372 @@
+"""The ball-sorting task, defined once for the discrete and the physics layers.
+
+Everything that says what the task *is* lives here: the ball colors and their bins, the
+robot's locations and arm positions, what the hand can hold, the high-level actions with
+their preconditions and effects, the reward features, and the validated configuration
+(:class:`TaskConfig`).  The tabular model (:mod:`sortenv.tabular`), the discrete envs and
+the MuJoCo envs all read these definitions; none of them restates a rule.
+
+Semantics of one robot (Wu, Suresh, Doshi et al., "IRL for collaborative planning", Sec. III-A,
+made Markov): a local state is ``(location, arm, held, balls left on the table per color)``.
+
+====================  =================================================================
+action                precondition -> effect (when executed)
+====================  =================================================================
+``goto_table``        arm retracted, not at the table -> location = table
+``goto_bin_<color>``  arm retracted, not at that bin -> location = that bin
+``extend``            arm retracted -> arm extended (over the balls at the table)
+``close``             at the table, arm extended, hand empty, a ball left ->
+                      the gripper closes on a ball whose color is drawn in proportion to
+                      the balls left of each color; that ball leaves the table
+``pickup``            arm extended -> arm retracted (lifting whatever is held)
+``drop``              holding a ball -> hand empty; at a bin the ball lands in it (this
+                      fires the ``<Color>In<Bin>`` feature), at the table it goes back on it
+``noop``              always -> nothing changes
+====================  =================================================================
+
+An action whose precondition fails changes nothing (it still takes its time and counts as
+an action).  An action other than ``noop`` is executed as intended with probability
+``success_prob``; otherwise one of the other actions is executed instead, uniformly (the
+paper's slip model).  ``noop`` never slips: a robot that does nothing stays put.
+The task is done when the table and the hand are both empty.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ARM_POSITIONS",
+    "ActionDurations",
+    "Task",
+    "TaskConfig",
+]
+
+#: Arm positions, by index.
+ARM_POSITIONS: tuple[str, ...] = ("retracted", "extended")
+RETRACTED, EXTENDED = 0, 1
+
+#: Action kinds (the durations are given per kind; ``goto_bin`` covers every bin).
+ACTION_KINDS: tuple[str, ...] = ("goto_table", "goto_bin", "extend", "close", "pickup", "drop", "noop")
+
+
+def _fail(field: str, value: Any, allowed: str) -> ValueError:
+    return ValueError(f"TaskConfig.{field}={value!r} is invalid: {allowed}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ActionDurations:
+    """How long each high-level action takes, in seconds of task time.
+
+    The same figures give "time to sort" in the discrete envs and in the MuJoCo world; the
+    physics layer measures its skills' durations and writes them in this form.
+    """
+
+    goto_table: float = 8.0
+    """Drive from anywhere to the pick-up table."""
+    goto_bin: float = 8.0
+    """Drive from anywhere to one of the bins."""
+    extend: float = 2.0
+    """Extend the arm over the table (or a bin)."""
+    close: float = 1.5
+    """Close the gripper on a ball."""
+    pickup: float = 2.0
+    """Lift the arm back to its carrying pose."""
+    drop: float = 1.5
+    """Open the gripper."""
+    noop: float = 1.0
+    """Wait."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(
+                    f"ActionDurations.{f.name}={v!r} is invalid: a duration is a finite number of seconds > 0"
+                )
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+
+def _default_collision_prob() -> tuple[tuple[float, ...], ...]:
+    # Rows: the expert's reaching action, columns: the learner's; order REACH_KINDS.
+    #            extend close pickup
+    return ((0.10, 0.50, 0.50),  # extend
+            (0.50, 0.95, 0.30),  # close: both reaching for a ball at once collide 95 % of the time
+            (0.50, 0.30, 0.05))  # pickup
+
+
+#: The arm actions that can collide when both robots perform them at the table at once.
+REACH_KINDS: tuple[str, ...] = ("extend", "close", "pickup")
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskConfig:
+    """A validated configuration of the sorting task (immutable; use :meth:`replace`).
+
+    Every invalid value raises ``ValueError`` naming the field, the value and what is allowed.
+    """
+
+    n_balls: int = 12
+    """Balls on the table at the start."""
+    colors: tuple[str, ...] = ("red", "green")
+    """Ball colors; there is one bin per color, in the same order."""
+    mix: tuple[float, ...] | None = None
+    """Share of each color (same order as ``colors``); ``None`` means equal shares.
+    Counts are split by largest remainder, so 12 balls at equal shares are 6 red, 6 green."""
+    success_prob: float = 0.9
+    """Probability that an action other than noop is executed as intended."""
+    weights: tuple[float, ...] | Mapping[str, float] | None = None
+    """The expert's true reward weights, one per feature (see :attr:`Task.features`), or a
+    mapping from feature name to weight; ``None`` gives +10 for each correct sort, -10 for
+    each wrong one and -1 for each action."""
+    discount: float = 0.99
+    """The expert's planning discount, in (0, 1)."""
+    durations: ActionDurations = ActionDurations()
+    """Seconds per action kind."""
+    max_steps: int = 500
+    """Step limit of an episode (the env truncates there)."""
+    collision_prob: tuple[tuple[float, ...], ...] = dataclasses.field(default_factory=_default_collision_prob)
+    """Team env only, hidden truth: probability that the robots' arms collide when both are at
+    the table and perform reaching actions at once; ``collision_prob[e][l]`` for the expert's
+    action ``REACH_KINDS[e]`` against the learner's ``REACH_KINDS[l]``."""
+    major_fraction: float = 0.2
+    """Team env only, hidden truth: share of collisions that are major (arms locked, held
+    balls lost to the floor); the rest are minor (both robots lose the step)."""
+    lock_steps: int = 5
+    """Team env: steps for which the arms stay locked after a major collision."""
+    interaction_penalty: float = -1.0
+    """Team reward in interaction states (both robots at the table), for any joint action."""
+
+    def __post_init__(self) -> None:
+        colors = tuple(self.colors) if isinstance(self.colors, Sequence) and not isinstance(self.colors, str) else None
+        if colors is None or len(colors) < 2 or not all(isinstance(c, str) and c.isidentifier() for c in colors):
+            raise _fail("colors", self.colors, "a sequence of at least two distinct identifier-like names")
+        if len(set(colors)) != len(colors):
+            raise _fail("colors", self.colors, "color names must be distinct")
+        object.__setattr__(self, "colors", colors)
+        if isinstance(self.n_balls, bool) or not isinstance(self.n_balls, (int, np.integer)) or not 1 <= self.n_balls <= 1000:
+            raise _fail("n_balls", self.n_balls, "an integer from 1 to 1000")
+        object.__setattr__(self, "n_balls", int(self.n_balls))
+        if self.mix is not None:
+            mix = tuple(float(m) for m in self.mix) if isinstance(self.mix, Sequence) else None
+            if mix is None or len(mix) != len(colors) or not all(math.isfinite(m) and m >= 0 for m in mix) or sum(mix) <= 0:
+                raise _fail("mix", self.mix, f"{len(colors)} non-negative shares (one per color) with a positive sum")
+            object.__setattr__(self, "mix", mix)
+        if not isinstance(self.success_prob, (int, float)) or not 0.0 < self.success_prob <= 1.0:
+            raise _fail("success_prob", self.success_prob, "a probability in (0, 1]")
+        if not isinstance(self.discount, (int, float)) or not 0.0 < self.discount < 1.0:
+            raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
+        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
+            raise _fail("max_steps", self.max_steps, "a positive integer")
+        if not isinstance(self.durations, ActionDurations):
+            raise _fail("durations", self.durations, "an ActionDurations instance")
+        names = feature_names(colors)
+        object.__setattr__(self, "weights", _resolve_weights(self.weights, names, len(colors)))
+        n = len(REACH_KINDS)
+        try:
+            cp = np.asarray(self.collision_prob, dtype=float)
+        except (TypeError, ValueError):
+            cp = None
+        if cp is None or cp.shape != (n, n) or not np.all((cp >= 0) & (cp <= 1)):
+            raise _fail("collision_prob", self.collision_prob, f"a {n}x{n} table of probabilities in [0, 1] over {REACH_KINDS}")
+        object.__setattr__(self, "collision_prob", tuple(tuple(float(x) for x in row) for row in cp))
+        if not isinstance(self.major_fraction, (int, float)) or not 0.0 <= self.major_fraction <= 1.0:
+            raise _fail("major_fraction", self.major_fraction, "a probability in [0, 1]")
+        if isinstance(self.lock_steps, bool) or not isinstance(self.lock_steps, (int, np.integer)) or not 1 <= self.lock_steps <= 100:
+            raise _fail("lock_steps", self.lock_steps, "an integer from 1 to 100")
+        if not isinstance(self.interaction_penalty, (int, float)) or not math.isfinite(self.interaction_penalty):
+            raise _fail("interaction_penalty", self.interaction_penalty, "a finite number")
+        if len(self.counts) != len(colors):  # pragma: no cover - guarded above
+            raise AssertionError
+
+    @property
+    def counts(self) -> tuple[int, ...]:
+        """Balls of each color at the start (largest-remainder split of ``n_balls`` by ``mix``)."""
+        mix = np.ones(len(self.colors)) if self.mix is None else np.asarray(self.mix, dtype=float)
+        exact = self.n_balls * mix / mix.sum()
+        base = np.floor(exact).astype(int)
+        rest = self.n_balls - base.sum()
+        order = np.argsort(-(exact - base), kind="stable")
+        base[order[:rest]] += 1
+        return tuple(int(b) for b in base)
+
+    def replace(self, **changes: Any) -> TaskConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict; :meth:`from_dict` reads it back with validation."""
+        d = dataclasses.asdict(self)
+        d["durations"] = self.durations.as_dict()
+        d["weights"] = dict(zip(feature_names(self.colors), self.weights))
+        d["collision_prob"] = [list(r) for r in self.collision_prob]
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TaskConfig:
+        if not isinstance(data, Mapping):
+            raise ValueError(f"a TaskConfig is read from a mapping, got {type(data).__name__}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown TaskConfig fields {sorted(unknown)}; allowed: {sorted(known)}")
+        kw = dict(data)
+        if "durations" in kw and isinstance(kw["durations"], Mapping):
+            dk = {f.name for f in dataclasses.fields(ActionDurations)}
+            bad = set(kw["durations"]) - dk
+            if bad:
+                raise ValueError(f"unknown ActionDurations fields {sorted(bad)}; allowed: {sorted(dk)}")
+            kw["durations"] = ActionDurations(**kw["durations"])
+        for k in ("colors", "mix"):
+            if k in kw and isinstance(kw[k], list):
+                kw[k] = tuple(kw[k])
+        if "collision_prob" in kw and isinstance(kw["collision_prob"], list):
+            kw["collision_prob"] = tuple(tuple(r) for r in kw["collision_prob"])
+        return cls(**kw)
+
+
+def feature_names(colors: Sequence[str]) -> tuple[str, ...]:
+    """Reward feature names: each color in its own bin first, then each wrong pairing, then
+    ``ActionPenalty``.  For red and green: RedInRed, GreenInGreen, RedInGreen, GreenInRed,
+    ActionPenalty (the paper's five)."""
+    cap = [c[:1].upper() + c[1:] for c in colors]
+    matched = [f"{c}In{c}" for c in cap]
+    wrong = [f"{cap[i]}In{cap[j]}" for i in range(len(cap)) for j in range(len(cap)) if i != j]
+    return tuple(matched + wrong + ["ActionPenalty"])
+
+
+def _resolve_weights(weights: Any, names: tuple[str, ...], n_colors: int) -> tuple[float, ...]:
+    if weights is None:
+        return tuple([10.0] * n_colors + [-10.0] * (n_colors * (n_colors - 1)) + [-1.0])
+    if isinstance(weights, Mapping):
+        unknown = set(weights) - set(names)
+        missing = set(names) - set(weights)
+        if unknown or missing:
+            raise _fail("weights", dict(weights), f"a weight for each feature {list(names)} "
+                        f"(unknown: {sorted(unknown)}, missing: {sorted(missing)})")
+        weights = [weights[n] for n in names]
+    try:
+        w = np.asarray(weights, dtype=float)
+    except (TypeError, ValueError):
+        raise _fail("weights", weights, f"{len(names)} finite numbers, one per feature {list(names)}") from None
+    if w.shape != (len(names),) or not np.all(np.isfinite(w)):
+        raise _fail("weights", weights, f"{len(names)} finite numbers, one per feature {list(names)}")
+    return tuple(float(x) for x in w)
+
+
+class Task:
+    """Index-level view of a :class:`TaskConfig`: names and indices of locations, arm
+    positions, held items, actions and features, and the rules as lookup arrays.
+
+    Locations: ``0`` home (start), ``1`` table, ``2 + b`` the bin of color ``b``.
+    Held: ``0`` nothing, ``1 + c`` a ball of color ``c``.
+    Actions: ``0`` goto_table, ``1 + b`` goto_bin_<color b>, then extend, close, pickup, drop,
+    noop (eight actions for two colors, in the paper's order).
+    """
+
+    HOME, TABLE = 0, 1
+    NOTHING = 0
+
+    def __init__(self, config: TaskConfig | None = None):
+        self.config = config if config is not None else TaskConfig()
+        c = self.config
+        C = len(c.colors)
+        self.n_colors = C
+        self.colors = c.colors
+        self.counts = c.counts
+        self.locations: tuple[str, ...] = ("home", "table") + tuple(f"bin_{col}" for col in c.colors)
+        self.arm_positions = ARM_POSITIONS
+        self.held_items: tuple[str, ...] = ("nothing",) + c.colors
+        self.actions: tuple[str, ...] = ("goto_table",) + tuple(f"goto_bin_{col}" for col in c.colors) + (
+            "extend", "close", "pickup", "drop", "noop")
+        self.GOTO_TABLE = 0
+        self.EXTEND = 1 + C
+        self.CLOSE = 2 + C
+        self.PICKUP = 3 + C
+        self.DROP = 4 + C
+        self.NOOP = 5 + C
+        self.n_actions = 6 + C
+        self.n_locations = 2 + C
+        self.n_held = 1 + C
+        self.features = feature_names(c.colors)
+        self.n_features = len(self.features)
+        self.ACTION_PENALTY = self.n_features - 1
+        self.weights = np.asarray(c.weights, dtype=float)
+        #: sort_feature[held_color, bin] -> feature index of dropping that color into that bin
+        self.sort_feature = np.empty((C, C), dtype=np.int64)
+        for i in range(C):
+            for j in range(C):
+                self.sort_feature[i, j] = self.features.index(
+                    f"{c.colors[i][:1].upper() + c.colors[i][1:]}In{c.colors[j][:1].upper() + c.colors[j][1:]}")
+        #: kind of each action, for durations and for the physics skills
+        self.action_kinds: tuple[str, ...] = ("goto_table",) + ("goto_bin",) * C + (
+            "extend", "close", "pickup", "drop", "noop")
+        self.durations = np.array([getattr(c.durations, k) for k in self.action_kinds], dtype=float)
+        #: reach_index[a] -> row in collision_prob, or -1 for actions that cannot collide
+        self.reach_index = np.full(self.n_actions, -1, dtype=np.int64)
+        for r, k in enumerate(REACH_KINDS):
+            self.reach_index[self.actions.index(k)] = r
+        self.collision_prob = np.asarray(c.collision_prob, dtype=float)
+        #: intended -> executed action probabilities, ``slip[a, e]``
+        A = self.n_actions
+        p = c.success_prob
+        slip = np.full((A, A), (1.0 - p) / (A - 1))
+        np.fill_diagonal(slip, p)
+        slip[self.NOOP] = 0.0
+        slip[self.NOOP, self.NOOP] = 1.0
+        self.slip = slip
+
+    def goto_bin(self, b: int) -> int:
+        """Action index of driving to the bin of color ``b``."""
+        return 1 + b
+
+    def bin_location(self, b: int) -> int:
+        return 2 + b
+
+    # --- the rules, vectorised over arrays of local-state fields -------------------------
+    def valid(self, action: int, loc, arm, held, left_total):
+        """Whether ``action``'s precondition holds (boolean array over the given fields)."""
+        loc, arm, held, left_total = map(np.asarray, (loc, arm, held, left_total))
+        a = action
+        if a == self.GOTO_TABLE:
+            return (arm == RETRACTED) & (loc != self.TABLE)
+        if 1 <= a <= self.n_colors:
+            return (arm == RETRACTED) & (loc != self.bin_location(a - 1))
+        if a == self.EXTEND:
+            return arm == RETRACTED
+        if a == self.CLOSE:
+            return (loc == self.TABLE) & (arm == EXTENDED) & (held == self.NOTHING) & (left_total > 0)
+        if a == self.PICKUP:
+            return arm == EXTENDED
+        if a == self.DROP:
+            return held != self.NOTHING
+        if a == self.NOOP:
+            return np.ones(np.broadcast(loc, arm, held, left_total).shape, dtype=bool)
+        raise ValueError(f"action {a!r} is not one of 0..{self.n_actions - 1} ({', '.join(self.actions)})")
+
+    def describe_action(self, a: int) -> str:
+        return self.actions[a]
+
+    def check_action(self, action: Any, who: str = "the robot") -> int:
+        """Return ``action`` as an int, or raise a ``ValueError`` that names ``who`` and the allowed actions."""
+        allowed = ", ".join(f"{i}={n}" for i, n in enumerate(self.actions))
+        if isinstance(action, (bool, np.bool_)):
+            raise ValueError(f"invalid action {action!r} for {who}: a bool is not an action; allowed: {allowed}")
+        if isinstance(action, np.ndarray):
+            if action.shape != () or action.dtype.kind not in "iu":
+                raise ValueError(f"invalid action {action!r} for {who}: expected one integer; allowed: {allowed}")
+            action = action.item()
+        if not isinstance(action, (int, np.integer)):
+            raise ValueError(f"invalid action {action!r} ({type(action).__name__}) for {who}: "
+                             f"expected an integer; allowed: {allowed}")
+        a = int(action)
+        if not 0 <= a < self.n_actions:
+            raise ValueError(f"invalid action {a} for {who}: out of range; allowed: {allowed}")
+        return a

@@ -1,0 +1,182 @@
+"""The two-robot model of the sorting task: joint states, the shared table, interactions.
+
+A joint state is ``(location_E, arm_E, held_E, location_L, arm_L, held_L, left_<color>..., lock)``
+(``E`` the expert, ``L`` the learner; the table is shared).  One joint step is the two robots'
+individual steps composed in sequence, expert first, then learner on the table the expert left:
+
+* ``E_step``: CSR ``(A * S, S)``, row ``a * S + s``: the joint state after the expert alone
+  executes intended action ``a`` from ``s`` by its own single-robot dynamics;
+* ``L_step``: the same for the learner.
+
+Where at most one robot can touch the table (not both at it) this composition is exactly the
+product of the two independent individual models.  Where both robots are at the table
+(*interaction states*, ``interaction[s]``) and both attempt a reaching action
+(:data:`sortenv.task.REACH_KINDS`) whose precondition holds, the transition is *interacting*:
+its outcome is drawn from the hidden true interaction model ``outcome_prob[context]``
+
+* ``NONE``: no interference, the composition above;
+* ``MINOR``: a minor collision, both robots lose the step (the state is unchanged);
+* ``MAJOR``: arms locked for ``lock_steps`` steps, held balls lost to the floor.
+
+``context = reach_index[a_E] * len(REACH_KINDS) + reach_index[a_L]``.  A locked state counts
+down deterministically and releases both arms retracted.  Learners must not read
+``outcome_prob``; it is there for the env and for evaluation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from sortenv.codec import StateCodec
+from sortenv.tabular import SoloModel
+from sortenv.task import EXTENDED, REACH_KINDS, RETRACTED, Task, TaskConfig
+
+__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES"]
+
+NONE, MINOR, MAJOR = 0, 1, 2
+OUTCOMES = ("none", "minor", "major")
+ROLES = ("expert", "learner")
+
+
+class TeamModel:
+    """Joint-state codec, composition matrices and the true interaction model.
+
+    Args:
+        config: task configuration shared by both robots.
+        solo: an already built :class:`SoloModel` with ``absorbing=False`` (built if omitted).
+    """
+
+    def __init__(self, config: TaskConfig | None = None, *, solo: SoloModel | None = None):
+        self.task = Task(config)
+        self.config = self.task.config
+        t = self.task
+        if solo is None:
+            solo = SoloModel(self.config, absorbing=False)
+        if solo.absorbing or solo.config != self.config:
+            raise ValueError("TeamModel needs the non-absorbing SoloModel of the same configuration")
+        self.solo = solo
+        C = t.n_colors
+        names = ["location_E", "arm_E", "held_E", "location_L", "arm_L", "held_L"] + [
+            f"left_{c}" for c in t.colors] + ["lock"]
+        radices = [t.n_locations, 2, t.n_held] * 2 + [n + 1 for n in t.counts] + [self.config.lock_steps + 1]
+
+        def valid(location_E, arm_E, held_E, location_L, arm_L, held_L, lock, **left):
+            ok = np.ones(np.shape(lock), dtype=bool)
+            for c, col in enumerate(t.colors):
+                ok &= left[f"left_{col}"] + (held_E == 1 + c) + (held_L == 1 + c) <= t.counts[c]
+            locked_cfg = ((location_E == t.TABLE) & (location_L == t.TABLE) & (arm_E == EXTENDED)
+                          & (arm_L == EXTENDED) & (held_E == t.NOTHING) & (held_L == t.NOTHING))
+            return ok & ((lock == 0) | locked_cfg)
+
+        self.codec = StateCodec(names, radices, valid)
+        S = self.codec.n_states
+        self.n_states = S
+        self.n_actions = t.n_actions
+        tab = self.codec.table
+        self.fields = tab
+        self.left = np.ascontiguousarray(tab[:, 6:6 + C])
+        self.lock = tab[:, 6 + C]
+        #: solo state index of each robot's local view of the joint state
+        self.local = np.stack([self._solo_index(tab[:, 0], tab[:, 1], tab[:, 2], self.left),
+                               self._solo_index(tab[:, 3], tab[:, 4], tab[:, 5], self.left)])
+        both_at_table = (tab[:, 0] == t.TABLE) & (tab[:, 3] == t.TABLE)
+        #: interaction states S_I: both robots at the table (locked states included)
+        self.interaction = both_at_table
+        self.locked = self.lock > 0
+        held_total = (tab[:, 2] != t.NOTHING).astype(int) + (tab[:, 5] != t.NOTHING)
+        self.terminal = (self.left.sum(axis=1) == 0) & (held_total == 0) & (self.lock == 0)
+        self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, t.HOME, RETRACTED, t.NOTHING, *t.counts, 0)
+        # deterministic successors of the special outcomes
+        f = {n: tab[:, i] for i, n in enumerate(names)}
+        lockf = dict(f)
+        lockf.update(arm_E=np.full(S, EXTENDED), arm_L=np.full(S, EXTENDED),
+                     held_E=np.zeros(S, np.int64), held_L=np.zeros(S, np.int64),
+                     lock=np.full(S, self.config.lock_steps))
+        self.major_next = np.where(both_at_table & ~self.locked, self.codec.encode_fields(lockf), -1)
+        cd = dict(f)
+        cd["lock"] = np.maximum(self.lock - 1, 0)
+        released = self.lock == 1
+        cd["arm_E"] = np.where(released, RETRACTED, f["arm_E"])
+        cd["arm_L"] = np.where(released, RETRACTED, f["arm_L"])
+        self.lock_next = np.where(self.locked, self.codec.encode_fields(cd), np.arange(S))
+        self.E_step = self._step_matrix(0)
+        self.L_step = self._step_matrix(1)
+        #: the hidden true interaction model: outcome_prob[context, outcome]
+        cp = self.task.collision_prob.ravel()
+        m = self.config.major_fraction
+        self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
+        self.n_contexts = len(REACH_KINDS) ** 2
+        #: reaching[r, s, a]: robot r's action a is a reaching action whose precondition holds
+        reach = self.task.reach_index >= 0
+        self.reaching = np.stack([solo.valid[self.local[r]] & reach[None, :] for r in range(2)])
+        self.reaching &= (self.interaction & ~self.locked)[None, :, None]
+        #: true team reward pieces: R_local[r, s, a] under the configured weights
+        self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
+        self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
+
+    # ------------------------------------------------------------------ helpers
+    def _solo_index(self, loc, arm, held, left):
+        fields = {"location": loc, "arm": arm, "held": held}
+        fields.update({f"left_{c}": left[:, i] for i, c in enumerate(self.task.colors)})
+        return self.solo.codec.encode_fields(fields)
+
+    def _step_matrix(self, r: int) -> sp.csr_matrix:
+        """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed)."""
+        S, A, C = self.n_states, self.n_actions, self.task.n_colors
+        solo = self.solo
+        sl = self.local[r]
+        Ssolo = solo.n_states
+        rows, cols, vals = [], [], []
+        active = np.flatnonzero(~self.locked)
+        own = slice(0, 3) if r == 0 else slice(3, 6)
+        for a in range(A):
+            P = solo.P[a * Ssolo:(a + 1) * Ssolo][sl[active]].tocoo()
+            src = active[P.row]
+            nxt_local = solo.codec.table[P.col]  # location, arm, held, left...
+            nf = self.fields[src].copy()
+            nf[:, own] = nxt_local[:, :3]
+            nf[:, 6:6 + C] = nxt_local[:, 3:3 + C]
+            nxt = self.codec.encode_fields({n: nf[:, i] for i, n in enumerate(self.codec.names)})
+            if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
+                raise AssertionError(f"{ROLES[r]}'s {self.task.actions[a]} leaves the joint state space")
+            rows.append(a * S + src)
+            cols.append(nxt)
+            vals.append(P.data)
+            locked = np.flatnonzero(self.locked)
+            rows.append(a * S + locked)
+            cols.append(locked)
+            vals.append(np.ones(locked.size))
+        M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(A * S, S))
+        M.sum_duplicates()
+        M.sort_indices()
+        return M
+
+    # ------------------------------------------------------------------ queries
+    def context(self, aE: int, aL: int) -> int:
+        """Interaction context index of the joint action, or -1 if it is not a reaching pair."""
+        rE, rL = self.task.reach_index[aE], self.task.reach_index[aL]
+        if rE < 0 or rL < 0:
+            return -1
+        return int(rE * len(REACH_KINDS) + rL)
+
+    def interacting(self, s, aE, aL):
+        """Whether the joint transition ``(s, aE, aL)`` is interacting (arrays broadcast)."""
+        return self.reaching[0, s, aE] & self.reaching[1, s, aL]
+
+    def team_reward(self, s, aE, aL, *, R_local=None, penalty=None):
+        """Team reward: the two robots' rewards summed outside S_I, the flat penalty inside."""
+        R = self.R_local if R_local is None else R_local
+        pen = self.config.interaction_penalty if penalty is None else penalty
+        return np.where(self.interaction[s], pen, R[0][s, aE] + R[1][s, aL])
+
+    def describe(self, s: int) -> str:
+        t = self.task
+        f = self.codec.decode(int(s))
+        left = " ".join(f"{c}={f[f'left_{c}']}" for c in t.colors)
+        parts = []
+        for r, k in ((0, "E"), (1, "L")):
+            parts.append(f"{ROLES[r]}: {t.locations[f['location_' + k]]}, {t.arm_positions[f['arm_' + k]]}, "
+                         f"holding {t.held_items[f['held_' + k]]}")
+        lock = f", arms locked for {f['lock']} steps" if f["lock"] else ""
+        return "; ".join(parts) + f"; left {left}{lock}"
