@@ -19,7 +19,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 
 from sortenv.render import draw_scene, text_scene
 from sortenv.tabular import SoloModel
@@ -102,8 +102,8 @@ class BallSortEnv(gym.Env):
         if options:
             unknown = set(options) - {"state"}
             if unknown:
-                raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: ['state']")
-            s = int(options["state"])
+                logger.warn(f"ignoring unknown reset options {sorted(unknown)}; this env reads only 'state'")
+            s = int(options.get("state", s))
             if not 0 <= s < self._S:
                 raise ValueError(f"options['state']={s} is out of range 0..{self._S - 1}")
         self._s = s

@@ -6,23 +6,10 @@ their preconditions and effects, the reward features, and the validated configur
 (:class:`TaskConfig`).  The tabular model (:mod:`sortenv.tabular`), the discrete envs and
 the MuJoCo envs all read these definitions; none of them restates a rule.
 
-Semantics of one robot (Wu, Suresh, Doshi et al., "IRL for collaborative planning", Sec. III-A,
+Semantics of one robot (the paper this suite reproduces, Sec. III-A: "IRL for collaborative planning",
 made Markov): a local state is ``(location, arm, held, balls left on the table per color)``.
 
-====================  =================================================================
-action                precondition -> effect (when executed)
-====================  =================================================================
-``goto_table``        arm retracted, not at the table -> location = table
-``goto_bin_<color>``  arm retracted, not at that bin -> location = that bin
-``extend``            arm retracted -> arm extended (over the balls at the table)
-``close``             at the table, arm extended, hand empty, a ball left ->
-                      the gripper closes on a ball whose color is drawn in proportion to
-                      the balls left of each color; that ball leaves the table
-``pickup``            arm extended -> arm retracted (lifting whatever is held)
-``drop``              holding a ball -> hand empty; at a bin the ball lands in it (this
-                      fires the ``<Color>In<Bin>`` feature), at the table it goes back on it
-``noop``              always -> nothing changes
-====================  =================================================================
+The rules of each action are in :data:`ACTION_RULES` (precondition -> effect, when executed).
 
 An action whose precondition fails changes nothing (it still takes its time and counts as
 an action).  An action other than ``noop`` is executed as intended with probability
@@ -51,8 +38,25 @@ __all__ = [
 ARM_POSITIONS: tuple[str, ...] = ("retracted", "extended")
 RETRACTED, EXTENDED = 0, 1
 
+#: precondition -> effect of each action kind, when executed (the README's table is made from it)
+ACTION_RULES: dict[str, tuple[str, str]] = {
+    "goto_table": ("arm retracted, not at the table", "location = table"),
+    "goto_bin": ("arm retracted, not at that bin", "location = that bin"),
+    "extend": ("arm retracted", "arm extended (over the balls at the table, or over a bin)"),
+    "close": ("at the table, arm extended, hand empty, a ball left",
+              "the gripper closes on a ball whose color is drawn in proportion to the balls left; it leaves the table"),
+    "pickup": ("arm extended", "arm retracted, lifting whatever is held"),
+    "drop": ("holding a ball", "hand empty; at a bin the ball lands in it (fires <Color>In<Bin>), "
+             "at the table it goes back on it"),
+    "noop": ("always", "nothing changes (never slips)"),
+}
+
 #: Action kinds (the durations are given per kind; ``goto_bin`` covers every bin).
 ACTION_KINDS: tuple[str, ...] = ("goto_table", "goto_bin", "extend", "close", "pickup", "drop", "noop")
+
+
+def _is_int(x: Any) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
 def _fail(field: str, value: Any, allowed: str) -> ValueError:
@@ -151,7 +155,7 @@ class TaskConfig:
         if len(set(colors)) != len(colors):
             raise _fail("colors", self.colors, "color names must be distinct")
         object.__setattr__(self, "colors", colors)
-        if isinstance(self.n_balls, bool) or not isinstance(self.n_balls, (int, np.integer)) or not 1 <= self.n_balls <= 1000:
+        if not _is_int(self.n_balls) or not 1 <= self.n_balls <= 1000:
             raise _fail("n_balls", self.n_balls, "an integer from 1 to 1000")
         object.__setattr__(self, "n_balls", int(self.n_balls))
         if self.mix is not None:
@@ -163,7 +167,7 @@ class TaskConfig:
             raise _fail("success_prob", self.success_prob, "a probability in (0, 1]")
         if not isinstance(self.discount, (int, float)) or not 0.0 < self.discount < 1.0:
             raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
-        if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, (int, np.integer)) or self.max_steps < 1:
+        if not _is_int(self.max_steps) or self.max_steps < 1:
             raise _fail("max_steps", self.max_steps, "a positive integer")
         if not isinstance(self.durations, ActionDurations):
             raise _fail("durations", self.durations, "an ActionDurations instance")
@@ -179,7 +183,7 @@ class TaskConfig:
         object.__setattr__(self, "collision_prob", tuple(tuple(float(x) for x in row) for row in cp))
         if not isinstance(self.major_fraction, (int, float)) or not 0.0 <= self.major_fraction <= 1.0:
             raise _fail("major_fraction", self.major_fraction, "a probability in [0, 1]")
-        if isinstance(self.lock_steps, bool) or not isinstance(self.lock_steps, (int, np.integer)) or not 1 <= self.lock_steps <= 100:
+        if not _is_int(self.lock_steps) or not 1 <= self.lock_steps <= 100:
             raise _fail("lock_steps", self.lock_steps, "an integer from 1 to 100")
         if not isinstance(self.interaction_penalty, (int, float)) or not math.isfinite(self.interaction_penalty):
             raise _fail("interaction_penalty", self.interaction_penalty, "a finite number")

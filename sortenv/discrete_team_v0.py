@@ -1,0 +1,274 @@
+"""Two robots, one table: the discrete team env, PettingZoo Parallel API.
+
+Agents ``"expert"`` and ``"learner"``.  Each step both act at once; the joint transition is
+sampled from :class:`sortenv.team.TeamModel`'s tables: the expert's individual dynamics,
+then the learner's on the table the expert left, except in interacting transitions (both at
+the table attempting reaching actions) where the hidden true interaction model first draws
+no interference, a minor collision (both lose the step) or a major one (arms locked for
+``lock_steps`` steps, held balls lost to the floor).
+
+Per-agent observation (``observation="fields"``): ``MultiDiscrete``
+``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock]``;
+``observation="index"``: the joint state index, ``Discrete(S)``.  ``state()`` returns the
+joint state fields in the model's order.  Both agents receive the team reward: the sum of
+their individual rewards outside interaction states, the configured flat penalty inside.
+``info[agent]`` has ``action_mask`` (only noop while the arms are locked), ``collision``
+(``"none"``, ``"minor"``, ``"major"`` this step), counts ``collisions_minor``,
+``collisions_major``, ``sorted_correctly``, ``sorted_wrongly``, ``balls`` (how many are on
+the table, in hands, in bins, on the floor: always summing to the number of balls),
+``elapsed_time`` (a joint step lasts as long as the slower robot's action) and ``state``.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_right
+from typing import Any
+
+import numpy as np
+from gymnasium import logger, spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from sortenv.discrete_solo import SamplingTable
+from sortenv.render import draw_scene, text_scene
+from sortenv.task import TaskConfig
+from sortenv.team import MAJOR, MINOR, TeamModel
+
+__all__ = ["env", "parallel_env", "raw_env", "TeamEnv"]
+
+AGENTS = ("expert", "learner")
+
+
+class TeamEnv(ParallelEnv):
+    """The two-robot discrete sorting env (see module docstring)."""
+
+    metadata = {"name": "ballsort_discrete_team_v0", "render_modes": ["ansi", "rgb_array"],
+                "render_fps": 4, "is_parallelizable": True}
+
+    def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
+                 render_mode: str | None = None, model: TeamModel | None = None):
+        if config is not None and not isinstance(config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        if model is not None and config is not None and model.config != config:
+            raise ValueError("model was built for another configuration than config")
+        if observation not in ("fields", "index"):
+            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
+        self.model = model if model is not None else TeamModel(config)
+        m = self.model
+        self.task = m.task
+        self.config = m.config
+        self.render_mode = render_mode
+        self.observation_mode = observation
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        S, A, _C = m.n_states, m.n_actions, self.task.n_colors
+        self._S, self._A = S, A
+        tab = m.codec.table.astype(np.int64)
+        swap = np.r_[3:6, 0:3, 6:tab.shape[1]]
+        self._obs_tables = (tab, np.ascontiguousarray(tab[:, swap]))
+        if observation == "fields":
+            radices = m.codec.radices
+            self.observation_spaces = {a: spaces.MultiDiscrete(radices) for a in AGENTS}
+        else:
+            self.observation_spaces = {a: spaces.Discrete(S) for a in AGENTS}
+        self.action_spaces = {a: spaces.Discrete(A) for a in AGENTS}
+        self.state_space = spaces.MultiDiscrete(m.codec.radices)
+        # sampling tables and per-state lookups (Python objects: the scalar step path)
+        self._E = SamplingTable(m.E_step)
+        self._L = SamplingTable(m.L_step)
+        self._reachE = m.reaching[0].ravel().tolist()
+        self._reachL = m.reaching[1].ravel().tolist()
+        self._reach_index = self.task.reach_index.tolist()
+        self._outcome_cum = np.cumsum(m.outcome_prob, axis=1).tolist()
+        self._nreach = len(self.task.reach_index[self.task.reach_index >= 0])
+        self._interaction = m.interaction.tolist()
+        self._locked = m.locked.tolist()
+        self._lock_next = m.lock_next.tolist()
+        self._major_next = m.major_next.tolist()
+        self._terminal = m.terminal.tolist()
+        self._RE = m.R_local[0].tolist()
+        self._RL = m.R_local[1].tolist()
+        self._locE, self._heldE = tab[:, 0].tolist(), tab[:, 2].tolist()
+        self._locL, self._heldL = tab[:, 3].tolist(), tab[:, 5].tolist()
+        self._left_total = m.left.sum(axis=1).tolist()
+        valid = np.stack([m.solo.valid[m.local[r]] for r in range(2)]).astype(np.int8)
+        valid[:, m.locked, :] = 0
+        valid[:, :, self.task.NOOP] = 1
+        self._masks = (valid[0], valid[1])
+        self._dur = self.task.durations.tolist()
+        self._lock_dur = float(self.config.durations.noop)
+        self._penalty = float(self.config.interaction_penalty)
+        self.np_random, _ = seeding.np_random(None)
+        self._s = m.start
+        self._reset_counters()
+
+    # ------------------------------------------------------------------ PettingZoo API
+    def observation_space(self, agent: str):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str):
+        return self.action_spaces[agent]
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        s = self.model.start
+        if options:
+            unknown = set(options) - {"state"}
+            if unknown:
+                logger.warn(f"ignoring unknown reset options {sorted(unknown)}; this env reads only 'state'")
+            s = int(options.get("state", s))
+            if not 0 <= s < self._S:
+                raise ValueError(f"options['state']={s} is out of range 0..{self._S - 1}")
+        self._s = s
+        self.agents = list(AGENTS)
+        self._reset_counters()
+        return self._observe(s), self._infos(s, "none")
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        aE, aL = self._check_actions(actions)
+        s = self._s
+        rand = self.np_random.random
+        outcome = "none"
+        if self._locked[s]:
+            s2 = self._lock_next[s]
+            dt = self._lock_dur
+        else:
+            dt = max(self._dur[aE], self._dur[aL])
+            k = s * self._A
+            drawn = 0
+            if self._reachE[k + aE] and self._reachL[k + aL]:
+                ctx = self._reach_index[aE] * self._nreach + self._reach_index[aL]
+                drawn = bisect_right(self._outcome_cum[ctx], rand(), 0, 2)
+            if drawn == MINOR:
+                s2 = s
+                outcome = "minor"
+                self._minor += 1
+            elif drawn == MAJOR:
+                s2 = self._major_next[s]
+                outcome = "major"
+                self._major += 1
+                for held in (self._heldE[s], self._heldL[s]):
+                    if held:
+                        self._floor[held - 1] += 1
+            else:
+                mid = self._E.sample(aE * self._S + s, rand())
+                self._sorted(self._heldE[s], self._heldE[mid], self._locE[s])
+                s2 = self._L.sample(aL * self._S + mid, rand())
+                self._sorted(self._heldL[mid], self._heldL[s2], self._locL[mid])
+        r = self._penalty if self._interaction[s] else self._RE[s][aE] + self._RL[s][aL]
+        self._s = s2
+        self._steps += 1
+        self._time += dt
+        term = self._terminal[s2]
+        trunc = (not term) and self._steps >= self.config.max_steps
+        obs = self._observe(s2)
+        infos = self._infos(s2, outcome)
+        rewards = {"expert": r, "learner": r}
+        terminations = {"expert": term, "learner": term}
+        truncations = {"expert": trunc, "learner": trunc}
+        if term or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The joint state fields (``model.codec.names``), the same for every agent."""
+        return self._obs_tables[0][self._s].copy()
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        f = self.model.codec.decode(self._s)
+        robots = [(f["location_E"], f["arm_E"], f["held_E"]), (f["location_L"], f["arm_L"], f["held_L"])]
+        left = self.model.left[self._s]
+        bins = np.asarray(self._bins)
+        if self.render_mode == "ansi":
+            return text_scene(self.task, robots, left, bins, self._floor, bool(f["lock"]), names=AGENTS)
+        return draw_scene(self.task, robots, left, bins, self._floor, bool(f["lock"]))
+
+    def close(self):
+        pass
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def state_index(self) -> int:
+        """Joint state index of the current state."""
+        return self._s
+
+    def _check_actions(self, actions) -> tuple[int, int]:
+        if not isinstance(actions, dict):
+            raise ValueError(f"step() takes a dict {{agent: action}} for agents {self.agents}, "
+                             f"got {type(actions).__name__}")
+        try:
+            aE, aL = actions["expert"], actions["learner"]
+        except KeyError as missing:
+            raise ValueError(f"no action for agent {missing.args[0]!r}: step() needs one action for each of "
+                             f"{self.agents}; allowed actions: " + ", ".join(
+                                 f"{i}={n}" for i, n in enumerate(self.task.actions))) from None
+        if len(actions) != 2:
+            extra = sorted(set(actions) - set(AGENTS))
+            raise ValueError(f"unknown agents {extra} in step(); the agents are {list(AGENTS)}")
+        if type(aE) is not int or not 0 <= aE < self._A:
+            aE = self.task.check_action(aE, "agent 'expert'")
+        if type(aL) is not int or not 0 <= aL < self._A:
+            aL = self.task.check_action(aL, "agent 'learner'")
+        return aE, aL
+
+    def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
+        if held_before and not held_after and loc >= 2:
+            self._bins[held_before - 1][loc - 2] += 1
+            if held_before - 1 == loc - 2:
+                self._correct += 1
+            else:
+                self._wrong += 1
+
+    def _reset_counters(self) -> None:
+        C = self.task.n_colors
+        self._steps = 0
+        self._time = 0.0
+        self._minor = self._major = 0
+        self._correct = self._wrong = 0
+        self._bins = [[0] * C for _ in range(C)]
+        self._floor = [0] * C
+
+    def _observe(self, s: int):
+        if self.observation_mode == "index":
+            return {"expert": np.int64(s), "learner": np.int64(s)}
+        return {"expert": self._obs_tables[0][s].copy(), "learner": self._obs_tables[1][s].copy()}
+
+    def _infos(self, s: int, outcome: str) -> dict[str, dict[str, Any]]:
+        in_hands = (self._heldE[s] > 0) + (self._heldL[s] > 0)
+        floor = sum(self._floor)
+        common = {
+            "collision": outcome,
+            "collisions_minor": self._minor,
+            "collisions_major": self._major,
+            "sorted_correctly": self._correct,
+            "sorted_wrongly": self._wrong,
+            "balls": {"table": self._left_total[s], "hands": in_hands,
+                      "bins": self._correct + self._wrong, "floor": floor},
+            "elapsed_time": self._time,
+            "interaction": self._interaction[s],
+            "state": s,
+        }
+        return {"expert": {"action_mask": self._masks[0][s].copy(), **common},
+                "learner": {"action_mask": self._masks[1][s].copy(), **common}}
+
+
+def parallel_env(config: TaskConfig | None = None, **kwargs) -> TeamEnv:
+    """The two-robot discrete env (PettingZoo Parallel API)."""
+    return TeamEnv(config, **kwargs)
+
+
+def raw_env(config: TaskConfig | None = None, **kwargs):
+    """The AEC version of the same env (PettingZoo's parallel-to-AEC conversion)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(TeamEnv(config, **kwargs))
+
+
+env = raw_env

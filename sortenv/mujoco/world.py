@@ -1,0 +1,190 @@
+"""Compose the MuJoCo world from a :class:`~sortenv.task.TaskConfig` with MjSpec.
+
+``assets/scene.xml`` holds the floor, the table, lights and the overhead camera;
+``assets/robot.xml`` holds one mobile manipulator.  :func:`build_spec` attaches the robot once
+per role with the prefix ``"<role>/"`` (``"expert/"``, ``"learner/"``), gives each robot its own
+collision bit so the two robots touch each other but no robot touches itself, adds one open
+bin per color and the configured balls (colors from ``config.counts``), and a ``home``
+keyframe.  Where things stand is described by a :class:`Layout`, the one place the geometry
+of the world (table, bins, parking poses) is written down for the controllers and the observer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sortenv.render import color_rgb
+from sortenv.task import TaskConfig
+
+__all__ = ["ROLES", "Layout", "asset_dir", "build_model", "build_spec"]
+
+ROLES = ("expert", "learner")
+
+TABLE_TOP = 0.30
+TABLE_HALF = (0.18, 0.25)
+BALL_RADIUS = 0.025
+BALL_MASS = 0.05
+BALL_SPACING = 0.09
+BIN_HALF = (0.30, 0.10)
+BIN_WALL_HEIGHT = 0.12
+BIN_WALL = 0.01
+BIN_Y = (-0.8, 0.8, -1.3, 1.3)
+ARENA = 2.5
+#: robot collision bits (contype of the robot's links; conaffinity is the other robot's bit)
+ROBOT_BITS = (8, 16)
+FINGER_BIT = 4
+BALL_CONTYPE = 2
+BALL_CONAFFINITY = 1 | 2 | 4 | 8 | 16
+#: shoulder_yaw, shoulder_pitch, elbow, wrist of the retracted carrying pose
+ARM_RETRACTED = (0.0, -0.283, 2.135, 1.29)
+
+
+def asset_dir() -> Path:
+    """The MJCF directory: ``sortenv/assets`` in an installed wheel, else the checkout's ``assets/``."""
+    try:
+        p = importlib.resources.files("sortenv") / "assets"
+        if p.is_dir() and (p / "robot.xml").is_file():
+            return Path(str(p))
+    except (ModuleNotFoundError, TypeError):  # pragma: no cover
+        pass
+    p = Path(__file__).resolve().parents[2] / "assets"
+    if not (p / "robot.xml").is_file():
+        raise FileNotFoundError(f"BallSort MJCF assets not found in {p}: reinstall the package or run from the checkout")
+    return p
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Where everything is.  Poses are ``(x, y, yaw)`` in the world frame.
+
+    ``anchors[role][loc]`` is the parking pose of ``role`` at task location ``loc`` (home,
+    table, bin of each color); ``slots`` are the ball positions on the table before jitter.
+    """
+
+    roles: tuple[str, ...]
+    colors: tuple[str, ...]
+    ball_color: tuple[int, ...]
+    anchors: dict[str, tuple[tuple[float, float, float], ...]]
+    bin_center: tuple[tuple[float, float], ...]
+    slots: tuple[tuple[float, float], ...]
+    table_top: float = TABLE_TOP
+    table_half: tuple[float, float] = TABLE_HALF
+    ball_radius: float = BALL_RADIUS
+    bin_half: tuple[float, float] = BIN_HALF
+    bin_wall_height: float = BIN_WALL_HEIGHT
+    arena: float = ARENA
+
+    @property
+    def n_balls(self) -> int:
+        return len(self.ball_color)
+
+
+def _slots(n: int) -> list[tuple[float, float]]:
+    xs = (-BALL_SPACING, 0.0, BALL_SPACING)
+    ys = [BALL_SPACING * (k - 1.5) for k in range(4)] + [-2 * BALL_SPACING, 2 * BALL_SPACING]
+    slots = [(x, y) for y in ys for x in xs]
+    if n > len(slots):
+        raise ValueError(f"the MuJoCo table holds at most {len(slots)} balls, TaskConfig.n_balls={n}; "
+                         f"use a smaller n_balls for the physics envs")
+    return slots
+
+
+def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> Layout:
+    C = len(config.colors)
+    if C > len(BIN_Y):
+        raise ValueError(f"the MuJoCo world has room for {len(BIN_Y)} bins, TaskConfig.colors has {C}")
+    ball_color = tuple(c for c, n in enumerate(config.counts) for _ in range(n))
+    anchors = {}
+    for k, role in enumerate(roles):
+        side = -1.0 if k == 0 else 1.0
+        yaw = 0.0 if k == 0 else float(np.pi)
+        anchors[role] = ((side * 1.0, 0.0, yaw), (side * 0.36, 0.0, yaw)) + tuple(
+            (side * 0.55, BIN_Y[b], yaw) for b in range(C))
+    return Layout(roles=tuple(roles), colors=config.colors, ball_color=ball_color, anchors=anchors,
+                  bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)),
+                  slots=tuple(_slots(len(ball_color))[: len(ball_color)]))
+
+
+def _rgba(name: str) -> list[float]:
+    return [v / 255 for v in color_rgb(name)] + [1.0]
+
+
+def _add_bin(spec: mujoco.MjSpec, b: int, color: str) -> None:
+    cx, cy = 0.0, BIN_Y[b]
+    hx, hy = BIN_HALF
+    body = spec.worldbody.add_body(name=f"bin_{color}", pos=[cx, cy, 0])
+    rgba = _rgba(color)
+    rgba_wall = [0.6 * v for v in rgba[:3]] + [1.0]
+    h, t = BIN_WALL_HEIGHT / 2, BIN_WALL / 2
+    body.add_geom(name=f"bin_{color}_floor", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.005],
+                  pos=[0, 0, 0.005], rgba=rgba, contype=1, conaffinity=0)
+    walls = {"n": ([0, hy + t, h], [hx + 2 * t, t, h]), "s": ([0, -hy - t, h], [hx + 2 * t, t, h]),
+             "e": ([hx + t, 0, h], [t, hy, h]), "w": ([-hx - t, 0, h], [t, hy, h])}
+    for k, (pos, size) in walls.items():
+        body.add_geom(name=f"bin_{color}_wall_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos,
+                      rgba=rgba_wall, contype=1, conaffinity=0)
+
+
+def _prepare_robot(role_index: int) -> mujoco.MjSpec:
+    robot = mujoco.MjSpec.from_file(str(asset_dir() / "robot.xml"))
+    for key in list(robot.keys):
+        robot.delete(key)
+    if role_index == 1:
+        for g in robot.geoms:
+            if g.contype & ROBOT_BITS[0]:
+                g.contype = (g.contype & ~ROBOT_BITS[0]) | ROBOT_BITS[1]
+            if g.conaffinity & ROBOT_BITS[1]:
+                g.conaffinity = (g.conaffinity & ~ROBOT_BITS[1]) | ROBOT_BITS[0]
+    return robot
+
+
+def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujoco.MjSpec, Layout]:
+    """The composed world as an (uncompiled) MjSpec, and its :class:`Layout`."""
+    if not 1 <= len(roles) <= 2 or len(set(roles)) != len(roles):
+        raise ValueError(f"roles={roles!r}: one or two distinct robot names")
+    layout = make_layout(config, roles)
+    spec = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
+    for b, color in enumerate(config.colors):
+        _add_bin(spec, b, color)
+    for k, role in enumerate(roles):
+        frame = spec.worldbody.add_frame()
+        spec.attach(_prepare_robot(k), prefix=f"{role}/", frame=frame)
+    for i, c in enumerate(layout.ball_color):
+        color = config.colors[c]
+        x, y = layout.slots[i]
+        body = spec.worldbody.add_body(name=f"ball_{i}", pos=[x, y, TABLE_TOP + BALL_RADIUS])
+        body.add_freejoint(name=f"ball_{i}")
+        body.add_geom(name=f"ball_{i}_{color}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0],
+                      mass=BALL_MASS, rgba=_rgba(color), contype=BALL_CONTYPE, conaffinity=BALL_CONAFFINITY,
+                      condim=3, friction=[1.0, 0.005, 0.0001])
+    return spec, layout
+
+
+def home_qpos(model: mujoco.MjModel, layout: Layout) -> np.ndarray:
+    """Robots parked at home with the arm retracted and the gripper open; balls on their slots."""
+    q = model.qpos0.copy()
+    for role in layout.roles:
+        x, y, yaw = layout.anchors[role][0]
+        for name, v in zip(("base_x", "base_y", "base_yaw", "shoulder_yaw", "shoulder_pitch", "elbow", "wrist",
+                            "finger_left", "finger_right"), (x, y, yaw, *ARM_RETRACTED, 0.0, 0.0)):
+            q[model.joint(f"{role}/{name}").qposadr[0]] = v
+    return q
+
+
+def build_model(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujoco.MjModel, Layout]:
+    """Compile the world; the model has a ``home`` keyframe (qpos and matching ctrl)."""
+    spec, layout = build_spec(config, roles)
+    model = spec.compile()
+    q = home_qpos(model, layout)
+    ctrl = np.zeros(model.nu)
+    for role in layout.roles:
+        for name, v in zip(("shoulder_yaw", "shoulder_pitch", "elbow", "wrist"), ARM_RETRACTED):
+            ctrl[model.actuator(f"{role}/{name}").id] = v
+    spec.add_key(name="home", qpos=q.tolist(), ctrl=ctrl.tolist())
+    model = spec.compile()
+    return model, layout

@@ -1,0 +1,216 @@
+"""The tabular models: stochastic rows, the configured slip and draw probabilities, the
+value of a fixed policy against Monte Carlo, and the two-robot composition."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from sortenv.discrete_solo import BallSortEnv
+from sortenv.discrete_team_v0 import parallel_env
+from sortenv.tabular import SoloModel
+from sortenv.task import EXTENDED, RETRACTED, TaskConfig
+from sortenv.team import MAJOR, MINOR, NONE, TeamModel
+
+CONFIGS = [TaskConfig(), TaskConfig(n_balls=7, colors=("red", "green", "blue"), success_prob=0.7),
+           TaskConfig(n_balls=4, success_prob=1.0)]
+
+
+@pytest.fixture(scope="module")
+def team():
+    return TeamModel(TaskConfig(n_balls=4))
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic"])
+@pytest.mark.parametrize("absorbing", [True, False])
+def test_every_solo_row_is_a_distribution(cfg, absorbing):
+    m = SoloModel(cfg, absorbing=absorbing)
+    assert m.P.shape == (m.n_actions * m.n_states, m.n_states)
+    assert m.P.data.min() > 0
+    np.testing.assert_allclose(np.asarray(m.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+
+
+def test_every_team_row_is_a_distribution(team):
+    for M in (team.E_step, team.L_step):
+        np.testing.assert_allclose(np.asarray(M.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    np.testing.assert_allclose(team.outcome_prob.sum(axis=1), 1.0)
+
+
+def _frequency_matches(count, n, p):
+    # binomial: within 4.5 standard errors (a false failure about once in 150,000 runs)
+    se = np.sqrt(max(p * (1 - p), 1e-12) / n)
+    return abs(count / n - p) <= 4.5 * se + 1e-12
+
+
+def test_env_samples_success_and_slip_as_configured():
+    cfg = TaskConfig(success_prob=0.8)
+    env = BallSortEnv(cfg)
+    t = env.task
+    m = env.model
+    start = m.start  # home, retracted, hand empty: goto actions and extend are distinguishable
+    n = 20000
+    outcomes = {}
+    env.reset(seed=0)
+    for _ in range(n):
+        env.reset(options={"state": start})
+        _, _, _, _, info = env.step(t.GOTO_TABLE)
+        f = m.codec.decode(info["state"])
+        key = (f["location"], f["arm"])
+        outcomes[key] = outcomes.get(key, 0) + 1
+    slip = (1 - 0.8) / (t.n_actions - 1)
+    assert _frequency_matches(outcomes.get((t.TABLE, RETRACTED), 0), n, 0.8)
+    assert _frequency_matches(outcomes.get((t.bin_location(0), RETRACTED), 0), n, slip)
+    assert _frequency_matches(outcomes.get((t.HOME, EXTENDED), 0), n, slip)
+    # close, pickup, drop and noop change nothing from here
+    assert _frequency_matches(outcomes.get((t.HOME, RETRACTED), 0), n, 4 * slip)
+
+
+def test_closing_draws_a_color_in_proportion_to_the_balls_left():
+    env = BallSortEnv(TaskConfig(n_balls=8, mix=(1, 3)))
+    t, m = env.task, env.model
+    s = m.codec.encode(t.TABLE, EXTENDED, t.NOTHING, 2, 6)
+    n = 20000
+    red = 0
+    env.reset(seed=1)
+    for _ in range(n):
+        env.reset(options={"state": s})
+        _, _, _, _, info = env.step(t.CLOSE)
+        red += m.held[info["state"]] == 1
+    assert _frequency_matches(red, n, 0.9 * 2 / 8)
+    row = m.P[t.CLOSE * m.n_states + s].toarray().ravel()
+    assert row[m.codec.encode(t.TABLE, EXTENDED, 1, 1, 6)] == pytest.approx(0.9 * 2 / 8)
+    assert row[m.codec.encode(t.TABLE, EXTENDED, 2, 2, 5)] == pytest.approx(0.9 * 6 / 8)
+
+
+def _scripted_policy(m: SoloModel) -> np.ndarray:
+    """A hand-written sorting policy over state indices (no solver involved)."""
+    t = m.task
+    pi = np.full(m.n_states, t.NOOP)
+    carrying = m.held != t.NOTHING
+    at_bin = m.loc >= 2
+    right_bin = at_bin & carrying & (m.loc - 2 == m.held - 1)
+    ext = m.arm == EXTENDED
+    left = m.left.sum(axis=1) > 0
+    at_table = m.loc == t.TABLE
+    pi[~carrying & ~at_table & ~ext & left] = t.GOTO_TABLE
+    pi[~carrying & ext] = t.PICKUP
+    pi[~carrying & at_table & ~ext & left] = t.EXTEND
+    pi[~carrying & at_table & ext & left] = t.CLOSE
+    pi[carrying & ext] = t.PICKUP
+    for c in range(t.n_colors):
+        pi[carrying & ~ext & (m.held == 1 + c) & ~right_bin] = t.goto_bin(c)
+    pi[right_bin] = t.DROP
+    pi[m.terminal] = t.NOOP
+    return pi
+
+
+def test_value_of_a_fixed_policy_matches_monte_carlo():
+    cfg = TaskConfig(n_balls=4, discount=0.95)
+    env = BallSortEnv(cfg)
+    m = env.model
+    pi = _scripted_policy(m)
+    S = m.n_states
+    P_pi = m.P[pi * S + np.arange(S)]
+    r_pi = m.reward()[np.arange(S), pi]
+    V = spla.spsolve(sp.identity(S, format="csc") - cfg.discount * P_pi.tocsc(), r_pi)
+    returns = []
+    for seed in range(3000):
+        _, info = env.reset(seed=seed)
+        G, k, done = 0.0, 0, False
+        while not done:
+            _, r, term, trunc, info = env.step(int(pi[info["state"]]))
+            G += cfg.discount ** k * r
+            k += 1
+            done = term or trunc
+        returns.append(G)
+    returns = np.asarray(returns)
+    se = returns.std(ddof=1) / np.sqrt(returns.size)
+    assert abs(returns.mean() - V[m.start]) < 4 * se, (returns.mean(), V[m.start], se)
+
+
+def test_scripted_policy_sorts_everything():
+    env = BallSortEnv()
+    pi = _scripted_policy(env.model)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        term = trunc = False
+        while not (term or trunc):
+            _, _, term, trunc, info = env.step(int(pi[info["state"]]))
+        assert term and info["sorted_correctly"] + info["sorted_wrongly"] == 12
+        assert info["sorted_correctly"] >= 11
+
+
+def _joint_distribution(team: TeamModel, s, aE, aL, outcome_prob=None):
+    """Exact next-state distribution of a joint step, from the model's tables."""
+    S = team.n_states
+    if team.locked[s]:
+        d = np.zeros(S)
+        d[team.lock_next[s]] = 1
+        return d
+    e = team.E_step[aE * S + s].toarray().ravel()
+    comp = team.L_step[aL * S:(aL + 1) * S].T @ e
+    if not team.interacting(s, aE, aL):
+        return comp
+    p = (team.outcome_prob if outcome_prob is None else outcome_prob)[team.context(aE, aL)]
+    d = p[NONE] * comp
+    d[s] += p[MINOR]
+    d[team.major_next[s]] += p[MAJOR]
+    return d
+
+
+def test_non_interacting_joint_steps_are_the_product_of_the_individual_models(team):
+    solo = team.solo
+    t = team.task
+    C = t.n_colors
+    rng = np.random.default_rng(3)
+    S_ni = np.flatnonzero(~team.interaction)
+    for s in rng.choice(S_ni, size=80, replace=False):
+        aE, aL = (int(a) for a in rng.integers(t.n_actions, size=2))
+        d = _joint_distribution(team, s, aE, aL)
+        # the product of the two robots' own rows; each changes the shared table by its own delta
+        expected = np.zeros(team.n_states)
+        left = team.left[s]
+        rows = [solo.P[a * solo.n_states + team.local[r, s]] for r, a in ((0, aE), (1, aL))]
+        for kE, pE in zip(rows[0].indices, rows[0].data):
+            for kL, pL in zip(rows[1].indices, rows[1].data):
+                fE, fL = solo.codec.table[kE], solo.codec.table[kL]
+                new_left = left + (fE[3:3 + C] - left) + (fL[3:3 + C] - left)
+                j = team.codec.encode(*fE[:3], *fL[:3], *new_left, 0)
+                expected[j] += pE * pL
+        np.testing.assert_allclose(d, expected, atol=1e-12, err_msg=team.describe(s))
+
+
+def test_team_env_samples_the_model(team):
+    """Empirical next-state frequencies of the env match the exact joint rows (chi-square-like bound)."""
+    env = parallel_env(team.config, model=team)
+    t = team.task
+    tab = team.codec.table
+    # an interacting state: both at the table, both arms extended, hands empty, balls left
+    s_int = team.codec.encode(t.TABLE, EXTENDED, 0, t.TABLE, EXTENDED, 0, 2, 2, 0)
+    s_far = team.codec.encode(t.TABLE, RETRACTED, 0, t.bin_location(1), RETRACTED, 2, 1, 1, 0)
+    cases = [(s_int, t.CLOSE, t.CLOSE), (s_int, t.CLOSE, t.PICKUP), (s_far, t.EXTEND, t.DROP),
+             (s_int, t.NOOP, t.DROP)]
+    env.reset(seed=5)
+    n = 6000
+    for s, aE, aL in cases:
+        d = _joint_distribution(team, s, aE, aL)
+        counts = np.zeros(team.n_states)
+        for _ in range(n):
+            env.reset(options={"state": int(s)})
+            _, _, _, _, info = env.step({"expert": int(aE), "learner": int(aL)})
+            counts[info["expert"]["state"]] += 1
+        freq = counts / n
+        se = np.sqrt(d * (1 - d) / n)
+        assert np.all(np.abs(freq - d) <= 4.5 * se + 1e-9), (team.describe(s), t.actions[aE], t.actions[aL])
+        assert set(np.flatnonzero(counts)) <= set(np.flatnonzero(d))
+    assert tab.shape[0] == team.n_states
+
+
+def test_interaction_states_and_true_model_are_exposed(team):
+    t = team.task
+    assert team.interaction.any() and (~team.interaction).any()
+    both = (team.codec.field("location_E") == t.TABLE) & (team.codec.field("location_L") == t.TABLE)
+    assert np.array_equal(team.interaction, both)
+    close_close = team.context(t.CLOSE, t.CLOSE)
+    assert 1 - team.outcome_prob[close_close, NONE] == pytest.approx(0.95)
+    assert team.context(t.DROP, t.CLOSE) == -1

@@ -1,0 +1,87 @@
+"""The task definition: validated configuration, names and indices."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sortenv.task import ActionDurations, Task, TaskConfig, feature_names
+
+
+def test_defaults_follow_the_paper():
+    task = Task()
+    assert task.counts == (6, 6)
+    assert task.actions == ("goto_table", "goto_bin_red", "goto_bin_green", "extend", "close",
+                            "pickup", "drop", "noop")
+    assert task.features == ("RedInRed", "GreenInGreen", "RedInGreen", "GreenInRed", "ActionPenalty")
+    assert task.config.success_prob == 0.9
+    # slips: intended with p, the rest uniform over the other seven; noop never slips
+    assert np.allclose(task.slip.sum(axis=1), 1.0)
+    assert task.slip[0, 0] == pytest.approx(0.9)
+    assert task.slip[0, 1] == pytest.approx(0.1 / 7)
+    assert task.slip[task.NOOP, task.NOOP] == 1.0
+
+
+def test_three_colors_extend_actions_and_features():
+    task = Task(TaskConfig(n_balls=10, colors=("red", "green", "blue")))
+    assert task.counts == (4, 3, 3)
+    assert task.n_actions == 9 and task.actions[3] == "goto_bin_blue"
+    assert len(task.features) == 3 * 3 + 1
+    assert task.features[task.sort_feature[2, 0]] == "BlueInRed"
+
+
+@pytest.mark.parametrize("field, value, needle", [
+    ("n_balls", 0, "n_balls=0"),
+    ("n_balls", 2.5, "n_balls=2.5"),
+    ("colors", ("red",), "at least two"),
+    ("colors", ("red", "red"), "distinct"),
+    ("mix", (1.0,), "one per color"),
+    ("mix", (1.0, -1.0), "non-negative"),
+    ("success_prob", 1.5, "(0, 1]"),
+    ("success_prob", 0.0, "(0, 1]"),
+    ("discount", 1.0, "open interval"),
+    ("max_steps", 0, "positive integer"),
+    ("weights", (1.0, 2.0), "5 finite numbers"),
+    ("weights", {"RedInRed": 1.0}, "missing"),
+    ("weights", (np.nan, 0, 0, 0, 0), "finite"),
+    ("collision_prob", ((0.5,),), "3x3"),
+    ("major_fraction", 2.0, "[0, 1]"),
+    ("lock_steps", 0, "1 to 100"),
+])
+def test_invalid_config_names_field_value_and_allowed(field, value, needle):
+    with pytest.raises(ValueError) as err:
+        TaskConfig(**{field: value})
+    msg = str(err.value)
+    assert f"TaskConfig.{field}=" in msg and needle in msg
+
+
+def test_invalid_duration_is_named():
+    with pytest.raises(ValueError, match=r"ActionDurations.extend=-1.*> 0"):
+        ActionDurations(extend=-1)
+
+
+def test_weights_by_name_and_round_trip_through_json():
+    cfg = TaskConfig(weights={"RedInRed": -10, "GreenInGreen": 10, "RedInGreen": 10, "GreenInRed": -10,
+                              "ActionPenalty": -1}, mix=(2, 1), n_balls=9)
+    assert cfg.weights == (-10.0, 10.0, 10.0, -10.0, -1.0)
+    assert cfg.counts == (6, 3)
+    back = TaskConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert back == cfg
+    with pytest.raises(ValueError, match="unknown TaskConfig fields"):
+        TaskConfig.from_dict({"n_balls": 4, "balls": 3})
+
+
+def test_feature_names_general():
+    assert feature_names(("a", "b", "c"))[:3] == ("AInA", "BInB", "CInC")
+    assert feature_names(("a", "b", "c"))[-1] == "ActionPenalty"
+
+
+@pytest.mark.parametrize("bad", [8, -1, 1.5, float("nan"), "go", None, True, np.array([1, 2])])
+def test_check_action_rejects_with_allowed_list(bad):
+    with pytest.raises(ValueError, match=r"agent 'x'.*allowed: 0=goto_table"):
+        Task().check_action(bad, "agent 'x'")
+
+
+def test_check_action_accepts_numpy_ints():
+    assert Task().check_action(np.int64(3)) == 3
+    assert Task().check_action(np.array(4)) == 4
