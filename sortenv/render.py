@@ -76,13 +76,13 @@ def draw_scene(task: Task, robots: Sequence[tuple[int, int, int]], left: Sequenc
     img = np.full((H, W, 3), 225, dtype=np.uint8)
     # table
     _rect(img, W // 2 - 90, 10, W // 2 + 90, 80, (150, 105, 60))
-    _balls_grid(img, task, left, W // 2 - 84, 15, 16, 4)
+    _balls_grid(img, task, left, W // 2 - 82, 16, 11, 6)
     # bins
     for b in range(task.n_colors):
         bx = _bin_x(task, b)
         _rect(img, bx - 45, H - 65, bx + 45, H - 5, color_rgb(task.colors[b]))
         _rect(img, bx - 40, H - 60, bx + 40, H - 10, (250, 250, 250))
-        _balls_grid(img, task, bins[:, b], bx - 37, H - 57, 8, 4)
+        _balls_grid(img, task, bins[:, b], bx - 37, H - 57, 6, 5)
     # floor
     _balls_grid(img, task, floor, 4, H - 60, 2, 4)
     # robots
