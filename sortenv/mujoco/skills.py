@@ -1,0 +1,337 @@
+"""Closed-loop skill controllers: the task's high-level actions executed over many physics steps.
+
+Each robot has one :class:`SkillRunner`.  A skill is a Python generator that writes this
+robot's actuator controls once per control step (``frame_skip`` physics steps) from the
+current physics state and yields; the skill ends when the generator returns.  The skills:
+
+* ``goto_table`` / ``goto_bin_<color>``: unicycle path following (turn, drive, align) to the
+  robot's parking pose at that location (:class:`~sortenv.mujoco.world.Layout`);
+* ``extend``: Cartesian move of the fingertips (analytic inverse kinematics, hand pointing
+  down) to just above the nearest free ball on the table (preferring one the other robot has
+  not claimed), or over the bin / in front of the robot elsewhere;
+* ``close``: descend around the ball under the hand, close the fingers until they stall on it;
+* ``pickup``: lift straight up, then back to the retracted carrying pose;
+* ``drop``: with the arm retracted at a bin (or the table), swing out over it, open, come back;
+  with the arm extended, open in place;
+* ``noop``: wait ``durations.noop`` seconds.
+
+A skill whose precondition fails (:meth:`sortenv.task.Task.valid` on the observer's state)
+ends after one control step as a no-op.  Physics decides the outcome: a closing gripper that
+misses holds nothing, two arms reaching for the same ball collide.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sortenv.mujoco.physics import TABLE, Physics
+from sortenv.task import Task
+
+__all__ = ["SkillRunner", "arm_fk", "arm_ik", "unicycle_to_ctrl"]
+
+SHOULDER = (0.08, 0.37)  # shoulder-yaw axis: forward offset in the base frame, pitch-axis height
+L1, L2, L3 = 0.25, 0.25, 0.10
+ARM_LOW = np.array([-2.6, -1.6, -0.5, -0.8])
+ARM_HIGH = np.array([2.6, 1.9, 2.7, 3.0])
+GRIP_OPEN, GRIP_CLOSED = 0.0, -0.035
+V_MAX, W_MAX = 0.5, 2.0  # TurtleBot 2-like limits (m/s, rad/s)
+ARM_SPEED = 0.4  # fingertip speed of Cartesian moves, m/s
+PRE_GRASP = 0.08  # fingertips this far above the ball centre before closing
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def arm_fk(q) -> np.ndarray:
+    """Fingertip point in the base frame from the 4 arm joints."""
+    ys, p, e, w = q
+    a1, a2, a3 = p, p + e, p + e + w
+    r = L1 * math.sin(a1) + L2 * math.sin(a2) + L3 * math.sin(a3)
+    h = L1 * math.cos(a1) + L2 * math.cos(a2) + L3 * math.cos(a3)
+    return np.array([SHOULDER[0] + r * math.cos(ys), r * math.sin(ys), SHOULDER[1] + h])
+
+
+def arm_ik(p_base) -> np.ndarray:
+    """Arm joints putting the fingertips at ``p_base`` (base frame) with the hand pointing down
+    (elbow up); targets out of reach give the nearest reachable pose, clipped to joint limits."""
+    dx, dy = p_base[0] - SHOULDER[0], p_base[1]
+    ys = math.atan2(dy, dx)
+    r = math.hypot(dx, dy)
+    rw, hw = r, p_base[2] - SHOULDER[1] + L3
+    d2 = rw * rw + hw * hw
+    c2 = max(-1.0, min(1.0, (d2 - L1 * L1 - L2 * L2) / (2 * L1 * L2)))
+    q2 = math.acos(c2)
+    a1 = math.atan2(rw, hw) - math.atan2(L2 * math.sin(q2), L1 + L2 * math.cos(q2))
+    q = np.array([ys, a1, q2, math.pi - a1 - q2])
+    return np.clip(q, ARM_LOW, ARM_HIGH)
+
+
+def to_base(pose, p_world) -> np.ndarray:
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    dx, dy = p_world[0] - x, p_world[1] - y
+    return np.array([c * dx + s * dy, -s * dx + c * dy, p_world[2]])
+
+
+def to_world(pose, p_base) -> np.ndarray:
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([x + c * p_base[0] - s * p_base[1], y + s * p_base[0] + c * p_base[1], p_base[2]])
+
+
+def unicycle_to_ctrl(v: float, w: float, yaw: float) -> tuple[float, float, float]:
+    """World-frame slide and yaw velocity targets of a base moving at speed ``v`` along its heading, turning at ``w``."""
+    return v * math.cos(yaw), v * math.sin(yaw), w
+
+
+ARM_RETRACTED = np.array([0.0, -0.283, 2.135, 1.29])
+RETRACT_TIP = arm_fk(ARM_RETRACTED)
+
+
+class SkillRunner:
+    """Runs one robot's skills.  ``claims`` is shared by the robots of one world: the ball each
+    robot is reaching for, so that an ``extend`` prefers a ball nobody else is after."""
+
+    def __init__(self, physics: Physics, role: str, task: Task, dt: float, claims: dict[str, int]):
+        self.phys, self.role, self.task, self.dt = physics, role, task, dt
+        self.claims = claims
+        self.k = physics.roles.index(role)
+        self.act = physics.act[role]
+        self.anchors = physics.layout.anchors[role]
+        self.action: int | None = None
+        self.elapsed = 0.0
+        self._gen = None
+        self.arm_target = ARM_RETRACTED.copy()
+        self.grip = GRIP_OPEN
+
+    # --- control outputs ------------------------------------------------------------------
+    def _set_base(self, v: float, w: float) -> None:
+        yaw = self.phys.data.qpos[self.phys.qadr[self.role][2]]
+        c = self.phys.data.ctrl
+        c[self.act[0]], c[self.act[1]], c[self.act[2]] = unicycle_to_ctrl(v, w, yaw)
+
+    def _set_arm(self, q) -> None:
+        self.arm_target = np.asarray(q, dtype=float)
+        self.phys.data.ctrl[self.act[3:7]] = self.arm_target
+
+    def _set_grip(self, g: float) -> None:
+        self.grip = g
+        self.phys.data.ctrl[self.act[7:9]] = g
+
+    def hold(self) -> None:
+        """Stand still, keep the arm and gripper where they are commanded."""
+        self._set_base(0.0, 0.0)
+        self._set_arm(self.arm_target)
+        self._set_grip(self.grip)
+
+    # --- lifecycle ------------------------------------------------------------------------
+    @property
+    def busy(self) -> bool:
+        return self._gen is not None
+
+    def start(self, action: int, valid: bool, location: int, arm_extended: bool) -> None:
+        t = self.task
+        self.action, self.elapsed = action, 0.0
+        self.claims.pop(self.role, None)
+        if not valid:
+            gen = self._wait(self.dt)
+        elif action == t.GOTO_TABLE:
+            gen = self._drive(self.anchors[t.TABLE])
+        elif 1 <= action <= t.n_colors:
+            gen = self._drive(self.anchors[t.bin_location(action - 1)])
+        elif action == t.EXTEND:
+            gen = self._extend(location)
+        elif action == t.CLOSE:
+            gen = self._close()
+        elif action == t.PICKUP:
+            gen = self._pickup()
+        elif action == t.DROP:
+            gen = self._drop(location, arm_extended)
+        else:
+            gen = self._wait(t.durations[t.NOOP])
+        self._gen = gen
+
+    def control(self) -> bool:
+        """Write this control step's commands; ``True`` when the skill has just ended."""
+        if self._gen is None:
+            self.hold()
+            return False
+        self.elapsed += self.dt
+        try:
+            next(self._gen)
+            return False
+        except StopIteration:
+            self._gen = None
+            self.hold()
+            return True
+
+    # --- skills ---------------------------------------------------------------------------
+    def _wait(self, seconds: float):
+        t = 0.0
+        self.hold()
+        while t < seconds - 1e-9:
+            t += self.dt
+            yield
+
+    def _drive(self, goal, timeout: float = 30.0):
+        gx, gy, gyaw = goal
+        phys, adr = self.phys, self.phys.qadr[self.role]
+        t, phase = 0.0, "turn"
+        while t < timeout:
+            x, y, yaw = phys.data.qpos[adr[:3]]
+            dx, dy = gx - x, gy - y
+            dist = math.hypot(dx, dy)
+            v = w = 0.0
+            if phase == "turn":
+                if dist < 0.02:
+                    phase = "align"
+                else:
+                    err = wrap(math.atan2(dy, dx) - yaw)
+                    w = float(np.clip(5.0 * err, -W_MAX, W_MAX))
+                    if abs(err) < 0.03:
+                        phase = "go"
+            if phase == "go":
+                heading = math.atan2(dy, dx)
+                err = wrap(heading - yaw)
+                along = dist * math.cos(err)
+                if along < 0.004 or dist < 0.004:
+                    phase = "align"
+                else:
+                    v = float(np.clip(2.5 * along, 0.0, V_MAX))
+                    w = float(np.clip(4.0 * err, -W_MAX, W_MAX)) if dist > 0.03 else 0.0
+            if phase == "align":
+                err = wrap(gyaw - yaw)
+                if abs(err) < 0.01:
+                    self._set_base(0.0, 0.0)
+                    yield
+                    return
+                w = float(np.clip(5.0 * err, -W_MAX, W_MAX))
+            self._set_base(v, w)
+            t += self.dt
+            yield
+        self._set_base(0.0, 0.0)
+
+    def _move(self, waypoints_world, speed: float = ARM_SPEED, tol: float = 0.012, extra: float = 1.0):
+        """Straight-line fingertip moves through ``waypoints_world`` (smoothstep timing), IK each step."""
+        phys = self.phys
+        pose = phys.base_pose(self.role).copy()
+        pts = [to_base(pose, phys.grasp_pos(self.role))] + [to_base(pose, p) for p in waypoints_world]
+        seg = [float(np.linalg.norm(b - a)) for a, b in zip(pts[:-1], pts[1:])]
+        total = sum(seg)
+        T = max(total / speed, self.dt)
+        t = 0.0
+        self._set_base(0.0, 0.0)
+        while True:
+            t += self.dt
+            u = min(t / T, 1.0)
+            s = total * (3 * u * u - 2 * u * u * u)
+            k, acc = 0, 0.0
+            while k < len(seg) - 1 and acc + seg[k] < s:
+                acc += seg[k]
+                k += 1
+            f = 0.0 if seg[k] <= 0 else min(1.0, (s - acc) / seg[k])
+            self._set_arm(arm_ik(pts[k] + f * (pts[k + 1] - pts[k])))
+            yield
+            if t >= T:
+                err = np.linalg.norm(to_base(pose, phys.grasp_pos(self.role)) - pts[-1])
+                if err < tol or t > T + extra:
+                    return
+
+    def _grip_to(self, g: float, min_time: float = 0.25, max_time: float = 1.0):
+        self._set_grip(g)
+        vadr = self.phys.vadr[self.role][7:9]
+        t = 0.0
+        while True:
+            t += self.dt
+            yield
+            if t >= max_time or (t >= min_time and np.abs(self.phys.data.qvel[vadr]).max() < 0.005):
+                return
+
+    def _move_joints(self, q_goal, speed: float = 1.5, tol: float = 0.03, extra: float = 1.0):
+        q0 = self.phys.arm_q(self.role).copy()
+        T = max(float(np.abs(np.asarray(q_goal) - q0).max()) / speed, self.dt)
+        t = 0.0
+        while True:
+            t += self.dt
+            u = min(t / T, 1.0)
+            self._set_arm(q0 + (3 * u * u - 2 * u * u * u) * (q_goal - q0))
+            yield
+            if t >= T and (np.abs(self.phys.arm_q(self.role) - q_goal).max() < tol or t > T + extra):
+                return
+
+    def _free_ball(self) -> int:
+        """Nearest ball on the table to this robot's shoulder, preferring unclaimed ones; -1 if none."""
+        phys = self.phys
+        places = phys.ball_places()
+        free = np.flatnonzero(places == TABLE)
+        if not len(free):
+            return -1
+        pose = phys.base_pose(self.role)
+        sh = to_world(pose, (SHOULDER[0], 0.0, 0.0))
+        p = phys.ball_pos()[free]
+        d = np.hypot(p[:, 0] - sh[0], p[:, 1] - sh[1])
+        claimed = np.array([i in {v for r, v in self.claims.items() if r != self.role} for i in free])
+        d = d + 10.0 * claimed
+        return int(free[np.argmin(d)])
+
+    def _over_pose(self, r: float, z: float) -> np.ndarray:
+        return to_world(self.phys.base_pose(self.role), (SHOULDER[0] + r, 0.0, z))
+
+    def _extend(self, location: int):
+        t, phys = self.task, self.phys
+        if location == t.TABLE:
+            i = self._free_ball()
+            if i >= 0:
+                self.claims[self.role] = i
+                p = phys.ball_pos()[i]
+                yield from self._move([p + (0.0, 0.0, PRE_GRASP)])
+                return
+            target = self._over_pose(0.2, phys.layout.table_top + 0.1)
+        else:
+            target = self._over_pose(0.3, 0.40)
+        yield from self._move([target])
+
+    def _close(self):
+        phys = self.phys
+        i = self.claims.get(self.role, -1)
+        places = phys.ball_places()
+        if i < 0 or places[i] != TABLE:
+            i = self._free_ball()
+        if i >= 0:
+            self.claims[self.role] = i
+            p = phys.ball_pos()[i].copy()
+            above = p + (0.0, 0.0, PRE_GRASP)
+            g = phys.grasp_pos(self.role)
+            path = [above] if np.hypot(*(g[:2] - p[:2])) > 0.01 else []
+            yield from self._move(path + [p + (0.0, 0.0, 0.002)], speed=0.25, tol=0.01, extra=0.5)
+        yield from self._grip_to(GRIP_CLOSED, min_time=0.3, max_time=1.0)
+
+    def _pickup(self):
+        phys = self.phys
+        g = phys.grasp_pos(self.role).copy()
+        lift = g.copy()
+        lift[2] = max(g[2], phys.layout.table_top + 0.14)
+        pose = phys.base_pose(self.role)
+        yield from self._move([lift, to_world(pose, RETRACT_TIP)], speed=0.3)
+        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
+        self.claims.pop(self.role, None)
+
+    def _drop(self, location: int, arm_extended: bool):
+        t = self.task
+        if arm_extended:
+            yield from self._grip_to(GRIP_OPEN, min_time=0.4, max_time=0.8)
+            return
+        if location == t.HOME:
+            yield from self._grip_to(GRIP_OPEN, min_time=0.5, max_time=0.8)
+            return
+        if location == t.TABLE:
+            target = self._over_pose(0.14, self.phys.layout.table_top + self.phys.layout.ball_radius + 0.01)
+        else:
+            target = self._over_pose(0.3, 0.40)
+        yield from self._move([target], speed=0.35)
+        yield from self._grip_to(GRIP_OPEN, min_time=0.4, max_time=0.8)
+        yield from self._move([to_world(self.phys.base_pose(self.role), RETRACT_TIP)], speed=0.35)
+        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
