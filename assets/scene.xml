@@ -6,7 +6,10 @@
 -->
 <mujoco model="ballsort_scene">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="5"/>
+  <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="20">
+    <!-- resting balls sleep: their contacts cost nothing until something wakes them -->
+    <flag sleep="enable"/>
+  </option>
   <size memory="8M"/>
   <statistic center="0 0 0.3" extent="1.6"/>
 
@@ -19,6 +22,10 @@
   <default>
     <default class="world">
       <geom contype="1" conaffinity="0" friction="0.8 0.01 0.001"/>
+      <default class="rolling">
+        <!-- rolling resistance (condim 6) where balls roll: the floor and the table top -->
+        <geom condim="6" friction="0.8 0.01 0.003"/>
+      </default>
       <default class="world_visual">
         <geom contype="0" conaffinity="0" group="2" density="0"/>
       </default>
@@ -35,11 +42,11 @@
 
   <worldbody>
     <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.7 0.7 0.7"/>
-    <geom name="floor" class="world" type="plane" size="3 3 0.05" material="floor"/>
+    <geom name="floor" class="rolling" type="plane" size="3 3 0.05" material="floor"/>
     <camera name="overhead" pos="0 0 3.2" xyaxes="1 0 0 0 1 0" fovy="55"/>
     <camera name="perspective" pos="1.9 -1.9 1.9" xyaxes="0.707 0.707 0 -0.4 0.4 0.82" fovy="50"/>
     <body name="table" pos="0 0 0">
-      <geom name="table_top" class="world" type="box" size="0.18 0.25 0.015" pos="0 0 0.285" material="table"/>
+      <geom name="table_top" class="rolling" type="box" size="0.18 0.25 0.015" pos="0 0 0.285" material="table"/>
       <geom name="table_leg_1" class="world_visual" type="box" size="0.015 0.015 0.135" pos="0.15 0.22 0.135" material="table_leg"/>
       <geom name="table_leg_2" class="world_visual" type="box" size="0.015 0.015 0.135" pos="-0.15 0.22 0.135" material="table_leg"/>
       <geom name="table_leg_3" class="world_visual" type="box" size="0.015 0.015 0.135" pos="0.15 -0.22 0.135" material="table_leg"/>

@@ -11,6 +11,7 @@ from sortenv.task import TaskConfig
 #: id -> entry point; every id truncates at the default configuration's step limit
 ENV_IDS = {
     "BallSort-v0": "sortenv.discrete_solo:BallSortEnv",
+    "BallSortMujoco-v0": "sortenv.mujoco_solo:BallSortMujocoEnv",
 }
 
 

@@ -169,7 +169,7 @@ class Physics:
         place[self.inside_bin(p) >= 0] = BIN
         place[s.held_by >= 0] = GRIPPER
         lost = (~np.all(np.isfinite(p), axis=1) | (np.abs(p[:, 0]) > lay.arena) | (np.abs(p[:, 1]) > lay.arena)
-                | (p[:, 2] < 0.5 * lay.ball_radius) | (p[:, 2] > 2.0))
+                | (p[:, 2] < 0.0) | (p[:, 2] > 2.0))
         place[lost] = LOST
         return place
 
@@ -199,11 +199,10 @@ class Physics:
 
     def warnings(self) -> list[str]:
         """Names of MuJoCo warnings raised since the last reset (``data.warning`` counters)."""
-        out = []
-        for i, w in enumerate(self.data.warning):
-            if w.number:
-                out.append(f"{mujoco.mjtWarning(i).name} (x{w.number})")
-        return out
+        n = self.data.warning.number
+        if not n.any():
+            return []
+        return [f"{mujoco.mjtWarning(i).name} (x{int(k)})" for i, k in enumerate(n) if k]
 
     def finite(self) -> bool:
         d = self.data

@@ -104,6 +104,8 @@ class SkillRunner:
         self.action: int | None = None
         self.elapsed = 0.0
         self._gen = None
+        self.ticked = False
+        self.finished_action: int | None = None
         self.arm_target = ARM_RETRACTED.copy()
         self.grip = GRIP_OPEN
 
@@ -135,6 +137,8 @@ class SkillRunner:
     def start(self, action: int, valid: bool, location: int, arm_extended: bool) -> None:
         t = self.task
         self.action, self.elapsed = action, 0.0
+        self.ticked = False
+        self.finished_action = None
         self.claims.pop(self.role, None)
         if not valid:
             gen = self._wait(self.dt)
@@ -154,19 +158,25 @@ class SkillRunner:
             gen = self._wait(t.durations[t.NOOP])
         self._gen = gen
 
-    def control(self) -> bool:
-        """Write this control step's commands; ``True`` when the skill has just ended."""
+    def tick(self) -> bool:
+        """Advance the skill by one control step (at most once until :attr:`ticked` is cleared,
+        after the physics has stepped); ``True`` when the skill has just ended, in which case
+        nothing more is commanded for this control step and the robot holds still."""
+        if self.ticked:
+            return False
+        self.ticked = True
         if self._gen is None:
             self.hold()
             return False
-        self.elapsed += self.dt
         try:
             next(self._gen)
-            return False
         except StopIteration:
             self._gen = None
+            self.finished_action = self.action
             self.hold()
             return True
+        self.elapsed += self.dt
+        return False
 
     # --- skills ---------------------------------------------------------------------------
     def _wait(self, seconds: float):

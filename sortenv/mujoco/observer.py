@@ -1,0 +1,101 @@
+"""The observer: physics state -> each robot's discrete task state, with an optional noise model.
+
+This is the one abstraction from MuJoCo to :mod:`sortenv.task`: demonstrations recorded in
+physics become the same ``(state, action)`` sequences the discrete envs produce, so the same
+IRL reads them; and misreading a state field or an action with a given probability reproduces
+the paper's sensory-noise failure mode.
+
+* location: the task location whose parking pose (:class:`~sortenv.mujoco.world.Layout`) is
+  nearest to the base;
+* arm: ``extended`` when the fingertips are more than :data:`EXTENDED_TOL` from the retracted
+  carrying pose (in the base frame), else ``retracted``;
+* held: the color of the ball both fingers touch (contacts), else nothing;
+* left per color: balls resting or rolling on the table top and not held.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from sortenv.mujoco.physics import TABLE, ContactSummary, Physics
+from sortenv.mujoco.skills import RETRACT_TIP, to_base
+from sortenv.task import EXTENDED, RETRACTED, Task
+
+__all__ = ["EXTENDED_TOL", "NoiseModel", "Observer"]
+
+EXTENDED_TOL = 0.04
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseModel:
+    """Sensor noise of the observer (the paper's noisy perception of the other robot)."""
+
+    state_error: float = 0.0
+    """Probability that each discrete state field is misread (replaced by another value of that field, uniformly)."""
+    action_error: float = 0.0
+    """Probability that an observed action is misread (replaced by another action, uniformly)."""
+
+    def __post_init__(self) -> None:
+        for f in ("state_error", "action_error"):
+            v = getattr(self, f)
+            if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                raise ValueError(f"NoiseModel.{f}={v!r} is invalid: a probability in [0, 1]")
+
+
+def _misread(value: int, radix: int, p: float, rng: np.random.Generator) -> int:
+    if radix < 2 or p <= 0.0 or rng.random() >= p:
+        return int(value)
+    other = int(rng.integers(radix - 1))
+    return other + (other >= value)
+
+
+class Observer:
+    """Reads :class:`~sortenv.task.Task` states from a :class:`Physics`."""
+
+    def __init__(self, physics: Physics, task: Task):
+        self.phys, self.task = physics, task
+        self.anchor_xy = {r: np.asarray(physics.layout.anchors[r], dtype=float)[:, :2] for r in physics.roles}
+        self.radices = np.array([task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts], dtype=np.int64)
+
+    def location(self, role: str) -> int:
+        xy = self.phys.base_pose(role)[:2]
+        return int(np.argmin(np.sum((self.anchor_xy[role] - xy) ** 2, axis=1)))
+
+    def arm(self, role: str) -> int:
+        pose = self.phys.base_pose(role)
+        p = to_base(pose, self.phys.grasp_pos(role))
+        return EXTENDED if np.linalg.norm(p - RETRACT_TIP) > EXTENDED_TOL else RETRACTED
+
+    def held(self, role: str, summary: ContactSummary) -> int:
+        i = self.phys.gripper_holds(role, summary)
+        return self.task.NOTHING if i < 0 else 1 + int(self.phys.ball_color[i])
+
+    def left(self, summary: ContactSummary) -> np.ndarray:
+        places = self.phys.ball_places(summary)
+        on = places == TABLE
+        return np.bincount(self.phys.ball_color[on], minlength=self.task.n_colors).astype(np.int64)
+
+    def local_state(self, role: str, summary: ContactSummary | None = None) -> np.ndarray:
+        """``[location, arm, held, left_<color>...]`` of ``role``, noise-free (clipped to the task's radices)."""
+        s = self.phys.contacts() if summary is None else summary
+        out = np.concatenate([[self.location(role), self.arm(role), self.held(role, s)], self.left(s)])
+        return np.minimum(out, self.radices - 1)
+
+    def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: NoiseModel | None,
+                      rng: np.random.Generator) -> np.ndarray:
+        if noise is None or noise.state_error <= 0.0:
+            return state
+        return np.array([_misread(v, r, noise.state_error, rng) for v, r in zip(state, radices)], dtype=np.int64)
+
+    def misread_action(self, action: int | None, noise: NoiseModel | None, rng: np.random.Generator) -> int | None:
+        if action is None or noise is None:
+            return action
+        return _misread(action, self.task.n_actions, noise.action_error, rng)
+
+    def observe(self, role: str, last_action: int | None, *, rng: np.random.Generator,
+                noise: NoiseModel | None = None, summary: ContactSummary | None = None):
+        """``(local_state, last_action)`` of ``role`` as a watching robot would read them, with noise."""
+        s = self.local_state(role, summary)
+        return self.misread_state(s, self.radices, noise, rng), self.misread_action(last_action, noise, rng)

@@ -1,0 +1,153 @@
+"""Two mobile manipulators, one table of balls, two bins: the MuJoCo team env (PettingZoo Parallel).
+
+Agents ``"expert"`` and ``"learner"`` (robots attached from ``assets/robot.xml`` with those
+prefixes).  ``action_mode`` is chosen at construction:
+
+* ``"low_level"``: ``Box(7)`` per agent, ``[wheel_left, wheel_right, shoulder_yaw,
+  shoulder_pitch, elbow, wrist, gripper]`` (rad/s, rad, 0 open .. 1 closed); one env step is
+  one control step of ``dt`` seconds.  Out-of-range values are clipped (``info["action_clipped"]``),
+  non-finite ones raise ``ValueError``.  Observation: the ``Box`` vector below.
+* ``"skills"``: ``Discrete(8)``, the task's high-level actions (:class:`sortenv.task.Task`),
+  each a closed-loop controller over many physics steps (:mod:`sortenv.mujoco.skills`).  Both
+  robots' skills run at once; ``step`` advances until at least one robot's skill ends.  A robot
+  still busy has ``info[agent]["busy"]`` true, its action for that step is ignored and its
+  ``action_mask`` allows only noop.  Observation: ``Dict(observation=Box, task=MultiDiscrete,
+  action_mask=Box(int8))`` where ``task`` is the discrete team env's observation
+  ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock]``
+  read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
+
+The observation vector is, per agent: own base pose and velocity, arm joint positions and
+velocities, finger positions, each ball's position and color (one-hot), and the other robot's
+pose (:func:`sortenv.mujoco.base.observation_names` names every entry).
+
+Reward of each agent: ``phi @ weights`` with the task's features read from physics events
+(a ball coming to rest in a bin fires ``<Color>In<Bin>`` for the robot that last held it;
+``ActionPenalty`` per non-noop skill started).  ``info[agent]`` also has ``reward_terms``,
+``elapsed_time`` (simulated seconds), ``collision`` this step, counts ``collisions_minor``,
+``collisions_major``, ``robot_contacts``, ``sorted_correctly``, ``sorted_wrongly``,
+``balls_fell``, ``balls`` (per place: table, gripper, bin, floor, lost -- always summing to the
+number of balls, ``lost`` always 0), ``task_state``, ``last_action``, ``other_last_action``
+(through the observer's noise model).  The episode terminates when every ball rests in a bin
+or on the floor and truncates after ``config.max_steps`` steps, or at once on simulation
+instability (``info["truncated_reason"]``).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from sortenv.mujoco.base import BallSortSim
+from sortenv.mujoco.observer import NoiseModel
+from sortenv.task import TaskConfig
+
+__all__ = ["MujocoTeamEnv", "env", "parallel_env", "raw_env"]
+
+AGENTS = ("expert", "learner")
+
+
+class MujocoTeamEnv(ParallelEnv):
+    """See the module docstring."""
+
+    metadata = {"name": "ballsort_mujoco_team_v0", "render_modes": ["human", "rgb_array"], "render_fps": 20,
+                "is_parallelizable": True}
+
+    def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
+                 noise: NoiseModel | None = None, frame_skip: int = 10, width: int = 640, height: int = 480,
+                 camera: str = "perspective"):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
+        self.sim = BallSortSim(config, roles=AGENTS, mode=action_mode, frame_skip=frame_skip, noise=noise,
+                               render_mode=render_mode, width=width, height=height, camera=camera)
+        self.task, self.config = self.sim.task, self.sim.config
+        self.action_mode, self.render_mode = action_mode, render_mode
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        # one space object per agent, built once (returned as the same objects)
+        self.observation_spaces = {a: copy.deepcopy(self.sim.observation_space) for a in AGENTS}
+        self.action_spaces = {a: copy.deepcopy(self.sim.action_space) for a in AGENTS}
+        self.dt = self.sim.dt
+        self.np_random, _ = seeding.np_random(None)
+        self._noise_rng = np.random.default_rng(0)
+
+    def observation_space(self, agent: str):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str):
+        return self.action_spaces[agent]
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None or not hasattr(self, "_seeded"):
+            self.np_random, s = seeding.np_random(seed)
+            self._noise_rng = np.random.default_rng(self.np_random.integers(2**63))
+            self._seeded = True
+        self.sim.reset(self.np_random)
+        self.agents = list(AGENTS)
+        zero = np.zeros((len(AGENTS), self.task.n_features))
+        obs = {a: self.sim.observation(a, self._noise_rng) for a in self.agents}
+        infos = {a: self.sim.info(a, k, zero, "none", self._noise_rng) for k, a in enumerate(AGENTS)}
+        return obs, infos
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        unknown = set(actions) - set(self.agents)
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live agents: {self.agents}")
+        sim = self.sim
+        clipped = {}
+        if self.action_mode == "low_level":
+            missing = set(self.agents) - set(actions)
+            if missing:
+                raise ValueError(f"low-level step needs an action for every live agent; missing {sorted(missing)}")
+            phi, label, clipped, _ = sim.step_low_level(actions)
+        else:
+            phi, label, _, _ = sim.step_skills(actions)
+        truncated_all = sim.unstable is not None or sim.steps >= self.config.max_steps
+        terminated_all = sim.done() and sim.unstable is None
+        obs, rew, term, trunc, infos = {}, {}, {}, {}, {}
+        for k, a in enumerate(AGENTS):
+            obs[a] = sim.observation(a, self._noise_rng)
+            rew[a], terms = sim.reward(phi[k])
+            term[a] = terminated_all
+            trunc[a] = truncated_all and not terminated_all
+            infos[a] = sim.info(a, k, phi, label, self._noise_rng)
+            infos[a]["reward_terms"] = terms
+            if a in clipped:
+                infos[a]["action_clipped"] = clipped[a]
+        if terminated_all or truncated_all:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rew, term, trunc, infos
+
+    def state(self) -> np.ndarray:
+        """Joint discrete state as the discrete team env orders it (the expert's task vector)."""
+        return self.sim.task_vector("expert")
+
+    def render(self):
+        return self.sim.render()
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def raw_env(**kwargs) -> MujocoTeamEnv:
+    return MujocoTeamEnv(**kwargs)
+
+
+def parallel_env(**kwargs) -> MujocoTeamEnv:
+    """The PettingZoo parallel env (keyword arguments of :class:`MujocoTeamEnv`)."""
+    return MujocoTeamEnv(**kwargs)
+
+
+#: PettingZoo versioned modules export ``env`` too; this world is parallel only
+env = parallel_env
