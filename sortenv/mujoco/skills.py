@@ -139,7 +139,8 @@ class SkillRunner:
         self.action, self.elapsed = action, 0.0
         self.ticked = False
         self.finished_action = None
-        self.claims.pop(self.role, None)
+        if valid and action not in (self.task.CLOSE, self.task.PICKUP):
+            self.claims.pop(self.role, None)
         if not valid:
             gen = self._wait(self.dt)
         elif action == t.GOTO_TABLE:

@@ -1,0 +1,136 @@
+"""The two-robot MuJoCo env: PettingZoo API, seeding, determinism, concurrency, collisions."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from sortenv import mujoco_team_v0
+from sortenv.mujoco.scripted import team_sort_policy
+from sortenv.task import TaskConfig
+
+
+def no_warnings(data: mujoco.MjData) -> None:
+    n = data.warning.number
+    assert not n.any(), {mujoco.mjtWarning(i).name: int(k) for i, k in enumerate(n) if k}
+
+
+def test_versioned_module_exports():
+    assert mujoco_team_v0.parallel_env is not None and mujoco_team_v0.raw_env is not None and mujoco_team_v0.env
+    e = mujoco_team_v0.parallel_env()
+    assert e.metadata["name"] == "ballsort_mujoco_team_v0"
+    assert e.possible_agents == ["expert", "learner"]
+
+
+@pytest.mark.parametrize("mode", ["skills", "low_level"])
+def test_parallel_api(mode):
+    env = mujoco_team_v0.parallel_env(action_mode=mode, config=TaskConfig(max_steps=120))
+    parallel_api_test(env, num_cycles=150)
+    no_warnings(env.sim.data)
+
+
+@pytest.mark.parametrize("mode", ["skills", "low_level"])
+def test_parallel_seed(mode):
+    parallel_seed_test(lambda: mujoco_team_v0.parallel_env(action_mode=mode, config=TaskConfig(max_steps=60)),
+                       num_cycles=60)
+
+
+def _team_episode(seed: int, max_steps: int = 1000):
+    env = mujoco_team_v0.parallel_env()
+    obs, _ = env.reset(seed=seed)
+    traj = [env.sim.data.qpos.copy()]
+    for _ in range(max_steps):
+        acts = {a: team_sort_policy(env.task, obs[a]["task"], yield_to_other=a == "learner") for a in env.agents}
+        obs, _, term, trunc, info = env.step(acts)
+        traj.append(env.sim.data.qpos.copy())
+        if any(term.values()) or any(trunc.values()):
+            break
+    return env, np.array(traj), info, term
+
+
+def test_same_seed_same_trajectory_to_the_bit_over_a_full_skills_episode():
+    _, a, info_a, term = _team_episode(3)
+    _, b, info_b, _ = _team_episode(3)
+    assert term["expert"], "the scripted team did not finish: the trajectory is not a full episode"
+    assert a.shape == b.shape and np.array_equal(a, b)
+    assert info_a["expert"]["elapsed_time"] == info_b["expert"]["elapsed_time"]
+    _, c, _, _ = _team_episode(4)
+    assert not (c.shape == a.shape and np.array_equal(c, a))
+
+
+def test_scripted_team_sorts_everything():
+    env, _, info, term = _team_episode(0)
+    assert term["expert"] and term["learner"]
+    assert info["expert"]["sorted_correctly"] == 12 and info["expert"]["sorted_wrongly"] == 0
+    assert info["expert"]["balls"]["bin"] == 12
+    no_warnings(env.sim.data)
+
+
+def test_skills_run_concurrently_and_a_busy_robot_is_reported():
+    env = mujoco_team_v0.parallel_env()
+    t = env.task
+    obs, info = env.reset(seed=0)
+    assert obs["expert"]["action_mask"].tolist() == info["expert"]["action_mask"].tolist()
+    # a long drive against a short noop: the step ends with the noop, the driver still busy
+    obs, _, _, _, info = env.step({"expert": t.GOTO_TABLE, "learner": t.NOOP})
+    assert info["expert"]["busy"] and not info["learner"]["busy"]
+    assert info["expert"]["skill"] == "goto_table"
+    assert obs["expert"]["action_mask"].tolist() == [0] * t.NOOP + [1]
+    assert info["learner"]["elapsed_time"] == pytest.approx(t.config.durations.noop, abs=0.051)
+    # the busy robot's action is ignored
+    obs, _, _, _, info = env.step({"expert": t.DROP, "learner": t.GOTO_TABLE})
+    assert info["expert"]["last_action"] in (None, t.GOTO_TABLE)
+    seen = [info["expert"]["last_action"]]
+    while info["expert"]["busy"] or info["learner"]["busy"]:
+        obs, _, _, _, info = env.step({"expert": t.NOOP, "learner": t.NOOP})
+        seen.append(info["expert"]["last_action"])
+    assert info["expert"]["task_state"][0] == t.TABLE and info["learner"]["task_state"][0] == t.TABLE
+    assert t.GOTO_TABLE in seen
+
+
+def test_two_robots_reaching_for_the_same_ball_collide_and_it_is_counted():
+    env = mujoco_team_v0.parallel_env(config=TaskConfig(n_balls=1))
+    t = env.task
+    obs, info = env.reset(seed=0)
+    both = lambda a: {r: a for r in env.agents}  # noqa: E731
+    for a in (t.GOTO_TABLE, t.EXTEND):
+        obs, _, _, _, info = env.step(both(a))
+        while info["expert"]["busy"] or info["learner"]["busy"]:
+            # repeating the action waits: its precondition now fails, so it ends at once as a no-op
+            obs, _, _, _, info = env.step(both(a))
+    assert env.sim.claims == {"expert": 0, "learner": 0}
+    contact = False
+    for _ in range(6):
+        obs, _, _, _, info = env.step(both(t.CLOSE))
+        contact |= info["expert"]["robots_in_contact"]
+        if info["expert"]["collisions_minor"] + info["expert"]["collisions_major"]:
+            break
+    assert info["expert"]["robot_contacts"] >= 1
+    assert info["expert"]["collisions_minor"] + info["expert"]["collisions_major"] >= 1
+    assert info["learner"]["collisions_minor"] == info["expert"]["collisions_minor"]
+
+
+def test_team_task_observation_matches_the_discrete_team_env():
+    from sortenv.discrete_team_v0 import parallel_env as discrete
+
+    d = discrete()
+    m = mujoco_team_v0.parallel_env()
+    assert (m.observation_space("expert")["task"].nvec == d.observation_space("expert").nvec).all()
+    assert m.action_space("learner").n == d.action_space("learner").n
+
+
+def test_invalid_actions_are_clear_errors():
+    env = mujoco_team_v0.parallel_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="out of range"):
+        env.step({"expert": 8, "learner": 0})
+    with pytest.raises(ValueError, match="unknown or finished"):
+        env.step({"robot3": 0})
+    low = mujoco_team_v0.parallel_env(action_mode="low_level")
+    low.reset(seed=0)
+    with pytest.raises(ValueError, match="not finite"):
+        low.step({"expert": np.full(7, np.nan), "learner": np.zeros(7)})
+    with pytest.raises(ValueError, match="shape"):
+        low.step({"expert": np.zeros(3), "learner": np.zeros(7)})
