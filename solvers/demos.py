@@ -1,0 +1,280 @@
+"""Demonstrations: the expert sorting the table, recorded as (state, action) pairs.
+
+:func:`record_demonstration` runs an agent in ``BallSort-v0`` and records, per step, the flat
+state the robot was in (``info["state"]``) and the action it chose (the *intended* action;
+slips are part of the dynamics the learner knows).  An optional :class:`NoiseModel` makes
+the observer misread some of them.
+
+File format (``.npz``, read with ``np.load(allow_pickle=False)``; never pickle), version 1:
+
+==================  ==========  =====================================================
+key                 dtype       content
+==================  ==========  =====================================================
+``format``          str         ``"ballsort-demonstrations"``
+``version``         int64       ``1``
+``states``          int64 (N,)  observed state index of each step
+``actions``         int64 (N,)  observed action of each step
+``true_states``     int64 (N,)  state before observation noise
+``true_actions``    int64 (N,)  action before observation noise
+``rewards``         float (N,)  reward received at each step (true weights)
+``episode_starts``  int64 (E+1) offsets: episode ``e`` is steps ``[starts[e], starts[e+1])``
+``final_states``    int64 (E,)  state after the last step of each episode
+``terminated``      bool (E,)   whether the episode ended with the table sorted
+``meta``            str         JSON: ``n_states``, ``n_actions``, ``config`` (TaskConfig
+                                dict), ``noise``, ``seed``
+==================  ==========  =====================================================
+
+:meth:`Demonstrations.load` checks every key, dtype, shape and range and raises a
+``ValueError`` that says what is wrong.  Files are written atomically (temporary file in
+the same folder, then ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import zipfile
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FORMAT", "VERSION", "Demonstrations", "NoiseModel", "record_demonstration"]
+
+FORMAT = "ballsort-demonstrations"
+VERSION = 1
+
+_INT_KEYS = ("states", "actions", "true_states", "true_actions", "episode_starts", "final_states")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseModel:
+    """Observation noise of the watching robot.
+
+    Each recorded state is misread with probability ``p_state``: one of its fields, chosen
+    uniformly, is read as a different value of that field drawn uniformly, redrawn until the
+    tuple is a valid state of the model (a misread location, arm position, held ball or ball
+    count).  Each recorded action is misread with probability ``p_action``: replaced by a
+    different action drawn uniformly.  All draws come from the ``rng`` passed to :meth:`apply`.
+    """
+
+    p_state: float = 0.0
+    """Probability that a recorded state is misread."""
+    p_action: float = 0.0
+    """Probability that a recorded action is misread."""
+
+    def __post_init__(self) -> None:
+        for f in ("p_state", "p_action"):
+            v = getattr(self, f)
+            if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                raise ValueError(f"NoiseModel.{f}={v!r} is invalid: a probability in [0, 1]")
+
+    def apply(self, model, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator):
+        """Observed ``(states, actions)`` from the true ones; ``model`` gives the state codec."""
+        states = np.array(states, dtype=np.int64)
+        actions = np.array(actions, dtype=np.int64)
+        n = states.size
+        codec = model.codec
+        flip_s = rng.random(n) < self.p_state
+        flip_a = rng.random(n) < self.p_action
+        for i in np.flatnonzero(flip_s):
+            fields = codec.table[states[i]].copy()
+            while True:
+                f = int(rng.integers(len(codec.names)))
+                r = int(codec.radices[f])
+                if r < 2:
+                    continue
+                cand = fields.copy()
+                cand[f] = (fields[f] + 1 + int(rng.integers(r - 1))) % r
+                s = codec.state_of_full[int(cand @ codec.place)]
+                if s >= 0:
+                    states[i] = s
+                    break
+        A = model.n_actions
+        k = int(flip_a.sum())
+        actions[flip_a] = (actions[flip_a] + 1 + rng.integers(A - 1, size=k)) % A
+        return states, actions
+
+    def to_dict(self) -> dict[str, float]:
+        return {"p_state": float(self.p_state), "p_action": float(self.p_action)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Demonstrations:
+    """Recorded episodes (see the module docstring for the arrays)."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    true_states: np.ndarray
+    true_actions: np.ndarray
+    rewards: np.ndarray
+    episode_starts: np.ndarray
+    final_states: np.ndarray
+    terminated: np.ndarray
+    n_states: int
+    n_actions: int
+    config: dict = dataclasses.field(default_factory=dict)
+    noise: dict = dataclasses.field(default_factory=lambda: NoiseModel().to_dict())
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        _validate(self._arrays(), self.n_states, self.n_actions)
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.episode_starts.size - 1)
+
+    def __len__(self) -> int:
+        return int(self.states.size)
+
+    def episodes(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """Observed ``(states, actions)`` of each episode."""
+        b = self.episode_starts
+        for e in range(self.n_episodes):
+            yield self.states[b[e]:b[e + 1]], self.actions[b[e]:b[e + 1]]
+
+    def subset(self, n: int) -> Demonstrations:
+        """The first ``n`` episodes."""
+        if not 1 <= n <= self.n_episodes:
+            raise ValueError(f"subset({n}): this recording has {self.n_episodes} episodes")
+        end = int(self.episode_starts[n])
+        return dataclasses.replace(
+            self, states=self.states[:end], actions=self.actions[:end], true_states=self.true_states[:end],
+            true_actions=self.true_actions[:end], rewards=self.rewards[:end],
+            episode_starts=self.episode_starts[:n + 1], final_states=self.final_states[:n],
+            terminated=self.terminated[:n])
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in _INT_KEYS + ("rewards", "terminated")}
+
+    def meta(self) -> dict[str, Any]:
+        return {"n_states": int(self.n_states), "n_actions": int(self.n_actions), "config": self.config,
+                "noise": self.noise, "seed": self.seed}
+
+    # ------------------------------------------------------------------ files
+    def save(self, path) -> None:
+        """Write the versioned ``.npz`` atomically (temporary file + ``os.replace``)."""
+        path = os.fspath(path)
+        folder = os.path.dirname(os.path.abspath(path))
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".demos-", suffix=".npz.tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION, dtype=np.int64),
+                         meta=np.array(json.dumps(self.meta(), sort_keys=True)), **self._arrays())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def load(cls, path) -> Demonstrations:
+        """Read and validate a file written by :meth:`save`."""
+        path = os.fspath(path)
+        if not os.path.isfile(path) or not zipfile.is_zipfile(path):
+            raise ValueError(f"{path!r} is not a readable demonstrations file: not an .npz (zip) archive")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            raise ValueError(f"{path!r} is not a readable demonstrations file (.npz): {exc}") from None
+        except ValueError as exc:  # e.g. object arrays that would need pickle
+            raise ValueError(f"{path!r} holds data that cannot be read without pickle: {exc}") from None
+        fmt = data.get("format")
+        if fmt is None or fmt.shape != () or str(fmt) != FORMAT:
+            raise ValueError(f"{path!r} is not a {FORMAT} file (format field is {None if fmt is None else str(fmt)!r})")
+        ver = data.get("version")
+        if ver is None or ver.shape != () or ver.dtype.kind not in "iu" or int(ver) != VERSION:
+            raise ValueError(f"{path!r} has format version {None if ver is None else ver.tolist()!r}; "
+                             f"this reader understands version {VERSION} only")
+        required = set(_INT_KEYS) | {"rewards", "terminated", "meta"}
+        missing = sorted(required - set(data))
+        if missing:
+            raise ValueError(f"{path!r} lacks the fields {missing}; it may be truncated or from another tool")
+        try:
+            meta = json.loads(str(data["meta"]))
+            n_states, n_actions = int(meta["n_states"]), int(meta["n_actions"])
+        except (ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path!r}: the meta field is not valid JSON with n_states and n_actions ({exc})") from None
+        arrays = {k: data[k] for k in required - {"meta"}}
+        for k in _INT_KEYS:
+            if arrays[k].dtype.kind not in "iu":
+                raise ValueError(f"{path!r}: field {k!r} has dtype {arrays[k].dtype}, expected integers")
+            arrays[k] = arrays[k].astype(np.int64)
+        if arrays["terminated"].dtype != bool:
+            raise ValueError(f"{path!r}: field 'terminated' has dtype {arrays['terminated'].dtype}, expected bool")
+        if arrays["rewards"].dtype.kind != "f":
+            raise ValueError(f"{path!r}: field 'rewards' has dtype {arrays['rewards'].dtype}, expected floats")
+        return cls(**arrays, n_states=n_states, n_actions=n_actions, config=meta.get("config") or {},
+                   noise=meta.get("noise") or NoiseModel().to_dict(), seed=meta.get("seed"))
+
+
+def _validate(a: dict[str, np.ndarray], n_states: int, n_actions: int) -> None:
+    N = a["states"].shape[0] if a["states"].ndim == 1 else -1
+    for k in ("states", "actions", "true_states", "true_actions", "rewards"):
+        if a[k].ndim != 1 or a[k].shape[0] != N:
+            raise ValueError(f"demonstrations: field {k!r} has shape {a[k].shape}, expected ({N},) like 'states'")
+    b = a["episode_starts"]
+    if b.ndim != 1 or b.size < 2 or b[0] != 0 or b[-1] != N or np.any(np.diff(b) < 1):
+        raise ValueError(f"demonstrations: episode_starts {b.tolist()[:10]} must rise strictly from 0 to the "
+                         f"number of steps {N} (every episode non-empty)")
+    E = b.size - 1
+    for k in ("final_states", "terminated"):
+        if a[k].shape != (E,):
+            raise ValueError(f"demonstrations: field {k!r} has shape {a[k].shape}, expected ({E},), one per episode")
+    for k in ("states", "true_states", "final_states"):
+        if a[k].size and (a[k].min() < 0 or a[k].max() >= n_states):
+            raise ValueError(f"demonstrations: field {k!r} holds states outside 0..{n_states - 1}")
+    for k in ("actions", "true_actions"):
+        if a[k].size and (a[k].min() < 0 or a[k].max() >= n_actions):
+            raise ValueError(f"demonstrations: field {k!r} holds actions outside 0..{n_actions - 1}")
+    if not np.all(np.isfinite(a["rewards"])):
+        raise ValueError("demonstrations: field 'rewards' holds non-finite values")
+
+
+def record_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: NoiseModel | None = None,
+                         rng: np.random.Generator | None = None) -> Demonstrations:
+    """Record ``n_episodes`` of ``agent`` acting in ``env`` (``BallSort-v0``).
+
+    The env is reset with ``seed`` for the first episode and unseeded after (one random
+    stream over all episodes).  Each episode runs until it terminates (the table is sorted)
+    or truncates.  Observation noise, if any, is drawn from ``rng`` (default
+    ``np.random.default_rng([seed, 1])``, independent of the env's stream)."""
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
+        raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected a positive integer")
+    base = env.unwrapped
+    model = getattr(base, "model", None)
+    if model is None:
+        raise ValueError(f"record_demonstration needs BallSort-v0 (an env with .unwrapped.model), got {base!r}")
+    states, actions, rewards, starts, finals, terms = [], [], [], [0], [], []
+    for e in range(n_episodes):
+        obs, info = env.reset(seed=int(seed) if e == 0 else None)
+        s = int(info["state"])
+        while True:
+            a = int(agent.act(obs))
+            obs, r, terminated, truncated, info = env.step(a)
+            states.append(s)
+            actions.append(a)
+            rewards.append(float(r))
+            s = int(info["state"])
+            if terminated or truncated:
+                break
+        starts.append(len(states))
+        finals.append(s)
+        terms.append(bool(terminated))
+    true_s = np.asarray(states, dtype=np.int64)
+    true_a = np.asarray(actions, dtype=np.int64)
+    obs_s, obs_a = true_s.copy(), true_a.copy()
+    noise = noise if noise is not None else NoiseModel()
+    if noise.p_state > 0 or noise.p_action > 0:
+        rng = rng if rng is not None else np.random.default_rng([int(seed), 1])
+        obs_s, obs_a = noise.apply(model, true_s, true_a, rng)
+    config = model.config.to_dict() if hasattr(model.config, "to_dict") else {}
+    return Demonstrations(states=obs_s, actions=obs_a, true_states=true_s, true_actions=true_a,
+                          rewards=np.asarray(rewards, dtype=float), episode_starts=np.asarray(starts, dtype=np.int64),
+                          final_states=np.asarray(finals, dtype=np.int64), terminated=np.asarray(terms, dtype=bool),
+                          n_states=int(model.n_states), n_actions=int(model.n_actions), config=config,
+                          noise=noise.to_dict(), seed=int(seed))
