@@ -1,0 +1,9 @@
+"""Shared fixtures: a seeded random generator (imitation's ``tests/conftest.py`` pattern)."""
+
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
