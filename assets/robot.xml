@@ -60,7 +60,8 @@
       <geom name="post_3" class="visual" type="cylinder" size="0.008 0.07" pos="-0.1 0.1 0.225" material="arm"/>
       <geom name="post_4" class="visual" type="cylinder" size="0.008 0.07" pos="-0.1 -0.1 0.225" material="arm"/>
       <geom name="bumper" class="visual" type="box" size="0.02 0.06 0.02" pos="0.16 0 0.04" material="servo"/>
-      <geom name="base_collision" class="collision" type="cylinder" size="0.17 0.15" pos="0 0 0.15"/>
+      <!-- collision body clears balls lying on the floor (they pass under), so a driving base never crushes one -->
+      <geom name="base_collision" class="collision" type="cylinder" size="0.17 0.115" pos="0 0 0.185"/>
       <camera name="ego" pos="-0.05 0 0.55" xyaxes="0 -1 0 0.6 0 0.8" fovy="70"/>
       <site name="base_site" pos="0 0 0.3" size="0.01"/>
 

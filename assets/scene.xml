@@ -43,6 +43,11 @@
   <worldbody>
     <light name="sun" pos="0 0 3" dir="0 0 -1" directional="true" diffuse="0.7 0.7 0.7"/>
     <geom name="floor" class="rolling" type="plane" size="3 3 0.05" material="floor"/>
+    <!-- a low fence around the room keeps batted balls on the floor -->
+    <geom name="fence_n" class="world" type="box" size="2.8 0.02 0.06" pos="0 2.8 0.06" rgba="0.5 0.5 0.55 1"/>
+    <geom name="fence_s" class="world" type="box" size="2.8 0.02 0.06" pos="0 -2.8 0.06" rgba="0.5 0.5 0.55 1"/>
+    <geom name="fence_e" class="world" type="box" size="0.02 2.8 0.06" pos="2.8 0 0.06" rgba="0.5 0.5 0.55 1"/>
+    <geom name="fence_w" class="world" type="box" size="0.02 2.8 0.06" pos="-2.8 0 0.06" rgba="0.5 0.5 0.55 1"/>
     <camera name="overhead" pos="0 0 3.2" xyaxes="1 0 0 0 1 0" fovy="55"/>
     <camera name="perspective" pos="1.9 -1.9 1.9" xyaxes="0.707 0.707 0 -0.4 0.4 0.82" fovy="50"/>
     <body name="table" pos="0 0 0">

@@ -112,9 +112,10 @@ def test_invalid_and_out_of_range_actions():
             low.step(bad)
     with pytest.raises(ValueError, match="shape"):
         low.step(np.zeros(8))
-    _, _, _, _, info = low.step(np.full(7, 100.0))
-    assert info["action_clipped"]
-    assert (low.sim.data.ctrl[low.sim.phys.act["expert"][3:7]] == low.action_space.high[2:6]).all()
+    for _ in range(40):  # the arm set points move at a bounded speed towards the clipped targets
+        _, _, _, _, info = low.step(np.full(7, 100.0))
+        assert info["action_clipped"]
+    assert np.allclose(low.sim.data.ctrl[low.sim.phys.act["expert"][3:7]], low.action_space.high[2:6])
     _, _, _, _, info = low.step(np.zeros(7))
     assert not info["action_clipped"]
 

@@ -11,7 +11,8 @@ a skills env step runs control steps until at least one robot's skill ends.
 
 Low-level action of one robot (``Box``, float64): ``[wheel_left, wheel_right]`` in rad/s
 (TurtleBot-like differential drive: wheel radius :data:`WHEEL_RADIUS`, track :data:`WHEEL_TRACK`;
-the base moves as that unicycle), the four arm joint position targets in rad, and the gripper
+the base moves as that unicycle), the four arm joint position targets in rad (the servo set points move towards them at
+:data:`ARM_SERVO_SPEED`), and the gripper
 command in ``[0, 1]`` (0 open, 1 closed).  Out-of-range values are **clipped** to the box (and
 ``info["action_clipped"]`` is set); a wrong shape or a non-finite value raises ``ValueError``.
 
@@ -43,6 +44,8 @@ MODES = ("low_level", "skills")
 WHEEL_RADIUS = 0.035
 WHEEL_TRACK = 0.23
 WHEEL_MAX = 15.0
+ARM_SERVO_SPEED = 2.0
+"""rad/s: in low-level mode an arm joint's set point moves towards its commanded target at most this fast."""
 LOCK_TIME = 1.0
 """Seconds of continuous robot-robot contact after which the arms count as locked (a major collision)."""
 
@@ -200,11 +203,13 @@ class BallSortSim:
         if self.unstable is None:
             warn = p.warnings()
             if warn or not p.finite():
-                self.unstable = ("simulation unstable at t=%.3f s: %s" % (self.time, ", ".join(warn) or "non-finite state")
-                                 + "; likely cause: an extreme action or a numerical blow-up; the episode is truncated")
+                what = ", ".join(warn) or "non-finite state"
+                self.unstable = (f"simulation unstable at t={self.time:.3f} s: {what}; likely cause: an extreme "
+                                 "action or a numerical blow-up; the episode is truncated")
             elif (places == LOST).any():
-                self.unstable = (f"ball conservation violated at t={self.time:.3f} s: balls {np.flatnonzero(places == LOST).tolist()} "
-                                 "left the world; the episode is truncated")
+                gone = np.flatnonzero(places == LOST).tolist()
+                self.unstable = (f"ball conservation violated at t={self.time:.3f} s: balls {gone} left the world; "
+                                 "the episode is truncated")
             if self.unstable is not None:
                 log.warning(self.unstable)
         return label
@@ -246,7 +251,9 @@ class BallSortSim:
             v = WHEEL_RADIUS * (a[0] + a[1]) / 2
             w = WHEEL_RADIUS * (a[1] - a[0]) / WHEEL_TRACK
             d.ctrl[act[0]], d.ctrl[act[1]], d.ctrl[act[2]] = sk.unicycle_to_ctrl(v, w, yaw)
-            d.ctrl[act[3:7]] = a[2:6]
+            # arm servos move their set point at a bounded speed (as the Pincher's Dynamixels do)
+            step = ARM_SERVO_SPEED * self.dt
+            d.ctrl[act[3:7]] += np.clip(a[2:6] - d.ctrl[act[3:7]], -step, step)
             d.ctrl[act[7:9]] = sk.GRIP_CLOSED * a[6]
         label = self._advance(phi)
         self.steps += 1

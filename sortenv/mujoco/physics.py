@@ -65,8 +65,8 @@ class Physics:
         self.geom_robot = np.full(G, -1, dtype=np.int64)
         self.geom_finger = np.full(G, -1, dtype=np.int64)  # 2 * robot + (0 left, 1 right)
         for i in range(self.n_balls):
-            for g in range(m.body_geomadr[self.ball_body[i]], m.body_geomadr[self.ball_body[i]] + m.body_geomnum[self.ball_body[i]]):
-                self.geom_ball[g] = i
+            first = m.body_geomadr[self.ball_body[i]]
+            self.geom_ball[first:first + m.body_geomnum[self.ball_body[i]]] = i
         for b, color in enumerate(layout.colors):
             bid = m.body(f"bin_{color}").id
             for g in range(m.body_geomadr[bid], m.body_geomadr[bid] + m.body_geomnum[bid]):

@@ -34,7 +34,7 @@ BIN_HALF = (0.30, 0.10)
 BIN_WALL_HEIGHT = 0.12
 BIN_WALL = 0.01
 BIN_Y = (-0.8, 0.8, -1.3, 1.3)
-ARENA = 2.9
+ARENA = 2.85
 #: robot collision bits (contype of the robot's links; conaffinity is the other robot's bit)
 ROBOT_BITS = (8, 16)
 FINGER_BIT = 4
