@@ -68,23 +68,26 @@ class ActionDurations:
     """How long each high-level action takes, in seconds of task time.
 
     The same figures give "time to sort" in the discrete envs and in the MuJoCo world; the
-    physics layer measures its skills' durations and writes them in this form.
+    physics layer measures its skills' durations and writes them in this form.  In the
+    two-robot discrete env both robots decide at once and a joint step lasts as long as the
+    slower action, so the default gives every action one 2-second step (the paper's
+    abstraction: one high-level action per decision).
     """
 
-    goto_table: float = 8.0
+    goto_table: float = 2.0
     """Drive from anywhere to the pick-up table."""
-    goto_bin: float = 8.0
+    goto_bin: float = 2.0
     """Drive from anywhere to one of the bins."""
     extend: float = 2.0
     """Extend the arm over the table (or a bin)."""
-    close: float = 1.5
+    close: float = 2.0
     """Close the gripper on a ball."""
     pickup: float = 2.0
     """Lift the arm back to its carrying pose."""
-    drop: float = 1.5
+    drop: float = 2.0
     """Open the gripper."""
-    noop: float = 1.0
-    """Wait."""
+    noop: float = 2.0
+    """Wait one step."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -1,0 +1,449 @@
+"""The learner's collaborative planning model (a Bayes-adaptive Dec-MDP) and its best response.
+
+Section III-B of the paper: the joint state is the pair of local states (with the shared
+table); outside the interaction states S_I the joint dynamics are the product of the two
+robots' known individual dynamics; inside, the interacting transitions are learned from
+Dirichlet counts ``psi`` (uniform prior, posterior mean, eq. 4); the joint reward is the
+learned expert reward plus the learner's (the same learned weights) outside S_I and a flat
+penalty inside.  With the expert's learned policy fixed, the Bellman equation (eq. 5)
+maximises over the learner's actions only, so the best response is the solution of an
+ordinary MDP over joint states; we build its sparse transition matrix and solve it with
+:func:`solvers.mdp.value_iteration`.
+
+Design decisions (documented in the README):
+
+* **Tied counts.**  An interacting transition is one from a joint state where both robots
+  are at the table and both attempt a reaching action (``extend``, ``close``, ``pickup``)
+  whose precondition holds.  Its outcome is one of ``none`` (no interference: the individual
+  dynamics compose), ``minor`` (both lose the step) or ``major`` (arms locked, held balls
+  lost); what each outcome does to the state is structural and known, its probability is
+  not.  The counts ``psi[context, outcome]`` are shared by all joint states with the same
+  pair of reaching actions (``context``), which is what lets a few thousand transitions
+  teach the model; the induced ``P_I^psi(s' | s, a)`` is the outcome mixture.
+* **Certainty equivalence.**  The BA-Dec-MDP's state includes ``psi``; like the paper's
+  experiments we plan with the posterior mean and re-plan as counts change
+  (:class:`ReplanningLearner`), rather than over the space of count vectors.
+
+The learner never reads :attr:`sortenv.team.TeamModel.outcome_prob` (the hidden truth) nor
+the true weights: :class:`JointModel` takes the team model's *structure* (codec, individual
+dynamics, interaction states) and the learned weights.  The oracle, an evaluation reference,
+is given the truth explicitly by the caller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers import mdp
+from sortenv.team import MAJOR, MINOR, NONE, OUTCOMES, TeamModel
+
+__all__ = [
+    "BestResponse",
+    "InteractionCounts",
+    "JointModel",
+    "JointPolicyAgent",
+    "LEARNING_ACTIONS",
+    "ReplanningLearner",
+    "best_response",
+    "expert_joint_policy",
+    "learn_interactions",
+    "oracle",
+]
+
+#: actions the robots take in interaction-learning episodes (the paper's Fig. 3 protocol)
+LEARNING_ACTIONS = ("extend", "close", "pickup", "drop", "noop")
+_FORMAT = "ballsort.interaction_counts"
+_VERSION = 1
+
+
+@dataclasses.dataclass
+class InteractionCounts:
+    """Dirichlet counts ``psi[context, outcome]`` over interaction outcomes.
+
+    ``counts`` are the observed transitions; the posterior is Dirichlet(``prior + counts``)
+    (``prior = 1``: uniform) and :meth:`mean` its mean (eq. 4).
+    """
+
+    counts: np.ndarray
+    prior: float = 1.0
+
+    @classmethod
+    def empty(cls, n_contexts: int, prior: float = 1.0) -> InteractionCounts:
+        if not prior > 0:
+            raise ValueError(f"prior={prior!r} is invalid: Dirichlet pseudo-counts must be > 0")
+        return cls(np.zeros((n_contexts, len(OUTCOMES))), float(prior))
+
+    def mean(self) -> np.ndarray:
+        a = self.counts + self.prior
+        return a / a.sum(axis=1, keepdims=True)
+
+    def std(self) -> np.ndarray:
+        """Posterior standard deviation of each outcome probability."""
+        a = self.counts + self.prior
+        a0 = a.sum(axis=1, keepdims=True)
+        m = a / a0
+        return np.sqrt(m * (1 - m) / (a0 + 1))
+
+    def update(self, context: int, outcome: int) -> None:
+        self.counts[context, outcome] += 1
+
+    def linf(self, true_prob: np.ndarray) -> float:
+        """L-infinity distance between the posterior mean and ``true_prob`` (evaluation only)."""
+        return float(np.abs(self.mean() - true_prob).max())
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write a versioned ``.npz`` atomically (temp file + ``os.replace``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, format=np.array(_FORMAT), version=np.array(_VERSION), counts=self.counts,
+                         prior=np.array(self.prior), outcomes=np.array(OUTCOMES))
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> InteractionCounts:
+        """Read a file written by :meth:`save`, validating it (never unpickles)."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                fmt, ver = str(z["format"]), int(z["version"])
+                counts, prior, outcomes = z["counts"], float(z["prior"]), tuple(z["outcomes"].tolist())
+        except (OSError, KeyError, ValueError) as exc:
+            raise ValueError(f"{path}: not a BallSort interaction-counts file ({exc})") from None
+        if fmt != _FORMAT or ver != _VERSION:
+            raise ValueError(f"{path}: format {fmt!r} version {ver}, expected {_FORMAT!r} version {_VERSION}")
+        if outcomes != OUTCOMES or counts.ndim != 2 or counts.shape[1] != len(OUTCOMES):
+            raise ValueError(f"{path}: counts of shape {counts.shape} over {outcomes}, expected (contexts, 3) over {OUTCOMES}")
+        if not np.all(np.isfinite(counts)) or counts.min() < 0 or not prior > 0:
+            raise ValueError(f"{path}: counts must be finite and >= 0 and the prior > 0")
+        return cls(counts.astype(float), prior)
+
+
+def expert_joint_policy(team: TeamModel, solo_policy: np.ndarray) -> np.ndarray:
+    """The expert's policy over joint states: its solo policy on its local view of the
+    state, noop where its own task is done (table and hand empty) or the arms are locked."""
+    solo = team.solo
+    solo_policy = np.asarray(solo_policy)
+    if solo_policy.shape != (solo.n_states,):
+        raise ValueError(f"solo_policy has shape {solo_policy.shape}, expected ({solo.n_states},) over solo states")
+    local = team.local[0]
+    pi = solo_policy[local].astype(np.int64)
+    pi[solo.terminal[local] | team.locked] = team.task.NOOP
+    return pi
+
+
+class JointModel:
+    """The learner's joint planning model over :class:`~sortenv.team.TeamModel`'s joint states.
+
+    Args:
+        team: the joint state space and the robots' individual dynamics (its hidden
+            ``outcome_prob`` is never read here).
+        weights: reward weights of each robot (the learned expert weights, shared by the learner).
+        penalty: flat team reward in interaction states (default: the configuration's).
+        discount: planning discount (default: the configuration's).
+        normalise: divide the weights by the magnitude of the ``ActionPenalty`` weight first.
+            IRL recovers weights only up to scale, while the flat interaction penalty is
+            written in units of one action (the paper's -1 against an action penalty of -1);
+            without this the penalty's meaning would change with the scale IRL happens to find.
+        collision_cost: expected cost charged on an interacting transition, times the
+            model's probability that it collides (``1 - P(none)``); ``None`` (default) takes
+            the largest weight (the value of one well-sorted ball), 0 gives the paper's flat
+            penalty alone.  It makes the learner weigh a collision's damage, which the flat
+            penalty does not see, so a best response yields rather than reach with the expert.
+    """
+
+    def __init__(self, team: TeamModel, weights, *, penalty: float | None = None, discount: float | None = None,
+                 collision_cost: float | None = None, normalise: bool = True):
+        self.team = team
+        self.task = team.task
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (self.task.n_features,):
+            raise ValueError(f"weights have shape {w.shape}, expected ({self.task.n_features},) for {self.task.features}")
+        if normalise:
+            scale = abs(w[self.task.ACTION_PENALTY])
+            if not scale > 1e-9:
+                raise ValueError(f"cannot normalise weights {w.tolist()} by their ActionPenalty weight (zero); "
+                                 "pass normalise=False")
+            w = w / scale
+        self.weights = w
+        self.penalty = float(team.config.interaction_penalty if penalty is None else penalty)
+        self.discount = float(team.config.discount if discount is None else discount)
+        if collision_cost is None:
+            collision_cost = max(float(w.max()), 0.0)
+        if not np.isfinite(collision_cost) or collision_cost < 0:
+            raise ValueError(f"collision_cost={collision_cost!r} is invalid: expected a finite number >= 0")
+        self.collision_cost = float(collision_cost)
+        #: R_local[r, s, a]: robot r's reward under the given weights
+        self.R_local = team.phi_local @ w
+        S = team.n_states
+        self._ar = np.arange(S)
+        self._L_blocks = [team.L_step[a * S:(a + 1) * S] for a in range(team.n_actions)]
+        self._E_blocks = [team.E_step[a * S:(a + 1) * S] for a in range(team.n_actions)]
+        self._special_rows = team.locked | team.terminal
+
+    # ------------------------------------------------------------------ building blocks
+    def _joint_block(self, E_rows: sp.csr_matrix, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> sp.csr_matrix:
+        """``(S, S)`` transitions of the joint action (aE[s], aL) for every state s."""
+        t, team = self.task, self.team
+        S = team.n_states
+        comp = (E_rows @ self._L_blocks[aL]).tocsr()
+        inter = team.reaching[0, self._ar, aE] & team.reaching[1, :, aL]
+        rows = np.flatnonzero(inter)
+        ctx = t.reach_index[aE[rows]] * len(t.reach_index[t.reach_index >= 0]) + t.reach_index[aL]
+        p = outcome_prob[ctx]
+        scale = np.ones(S)
+        scale[rows] = p[:, NONE]
+        scale[self._special_rows] = 0.0
+        comp = sp.diags(scale) @ comp
+        lock_rows = np.flatnonzero(team.locked)
+        term_rows = np.flatnonzero(team.terminal)
+        extra = sp.csr_matrix(
+            (np.concatenate([p[:, MINOR], p[:, MAJOR], np.ones(lock_rows.size), np.ones(term_rows.size)]),
+             (np.concatenate([rows, rows, lock_rows, term_rows]),
+              np.concatenate([rows, team.major_next[rows], team.lock_next[lock_rows], term_rows]))),
+            shape=(S, S))
+        M = (comp + extra).tocsr()
+        M.eliminate_zeros()
+        return M
+
+    def _reward(self, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> np.ndarray:
+        t, team = self.task, self.team
+        r = np.where(team.interaction, self.penalty, self.R_local[0, self._ar, aE] + self.R_local[1, :, aL])
+        if self.collision_cost:
+            rows = np.flatnonzero(team.reaching[0, self._ar, aE] & team.reaching[1, :, aL])
+            ctx = t.reach_index[aE[rows]] * len(t.reach_index[t.reach_index >= 0]) + t.reach_index[aL]
+            r[rows] -= self.collision_cost * (1.0 - outcome_prob[ctx, NONE])
+        r[team.terminal] = 0.0
+        return r
+
+    # ------------------------------------------------------------------ the two MDPs
+    def best_response_mdp(self, expert_policy: np.ndarray, outcome_prob: np.ndarray):
+        """``(P, R)`` of the learner's MDP with the expert's joint policy fixed (eq. 5).
+
+        ``P`` is CSR ``(A * S, S)`` (row ``aL * S + s``), ``R`` is ``(S, A)``."""
+        team = self.team
+        S, A = team.n_states, team.n_actions
+        aE = np.asarray(expert_policy, dtype=np.int64)
+        if aE.shape != (S,):
+            raise ValueError(f"expert_policy has shape {aE.shape}, expected ({S},) over joint states")
+        self._check_outcomes(outcome_prob)
+        E_rows = team.E_step[aE * S + self._ar]
+        blocks = [self._joint_block(E_rows, aE, aL, outcome_prob) for aL in range(A)]
+        R = np.stack([self._reward(aE, aL, outcome_prob) for aL in range(A)], axis=1)
+        return sp.vstack(blocks, format="csr"), R
+
+    def joint_mdp(self, outcome_prob: np.ndarray):
+        """``(P, R)`` of the centralised MDP over joint actions ``aE * A + aL`` (the oracle's)."""
+        team = self.team
+        S, A = team.n_states, team.n_actions
+        self._check_outcomes(outcome_prob)
+        blocks, rewards = [], []
+        for aE_ in range(A):
+            aE = np.full(S, aE_, dtype=np.int64)
+            E_rows = self._E_blocks[aE_]
+            for aL in range(A):
+                blocks.append(self._joint_block(E_rows, aE, aL, outcome_prob))
+                rewards.append(self._reward(aE, aL, outcome_prob))
+        return sp.vstack(blocks, format="csr"), np.stack(rewards, axis=1)
+
+    def _check_outcomes(self, outcome_prob) -> None:
+        shape = (self.team.n_contexts, len(OUTCOMES))
+        p = np.asarray(outcome_prob)
+        if p.shape != shape or np.any(p < 0) or not np.allclose(p.sum(axis=1), 1.0):
+            raise ValueError(f"outcome_prob must be {shape} rows of probabilities over {OUTCOMES}, got shape {p.shape}")
+
+
+@dataclasses.dataclass(frozen=True)
+class BestResponse:
+    """A solved joint policy: ``policy[s]`` over joint states (learner's action, or joint
+    action ``aE * A + aL`` for the oracle), its values and solver statistics."""
+
+    policy: np.ndarray
+    V: np.ndarray
+    Q: np.ndarray
+    states: int
+    nonzeros: int
+    build_seconds: float
+    solve_seconds: float
+    iterations: int
+
+    def summary(self) -> str:
+        return (f"{self.states:,} joint states, {self.nonzeros:,} non-zeros, built in {self.build_seconds:.2f} s, "
+                f"solved in {self.solve_seconds:.2f} s ({self.iterations} backups)")
+
+
+def _solve(P, R, discount, epsilon, V0, t_build) -> BestResponse:
+    t0 = time.perf_counter()
+    res = mdp.value_iteration(P, R, discount=discount, epsilon=epsilon, V0=V0)
+    return BestResponse(policy=res.policy, V=res.V, Q=res.Q, states=R.shape[0], nonzeros=int(P.nnz),
+                        build_seconds=t_build, solve_seconds=time.perf_counter() - t0, iterations=res.iterations)
+
+
+def best_response(model: JointModel, expert_policy: np.ndarray, counts: InteractionCounts, *,
+                  epsilon: float = 1e-4, V0=None) -> BestResponse:
+    """The learner's best response to the expert's (joint) policy under the posterior-mean
+    interaction model of ``counts``."""
+    t0 = time.perf_counter()
+    P, R = model.best_response_mdp(expert_policy, counts.mean())
+    return _solve(P, R, model.discount, epsilon, V0, time.perf_counter() - t0)
+
+
+def oracle(team: TeamModel, *, epsilon: float = 1e-4, collision_cost: float | None = None) -> BestResponse:
+    """The centrally optimal joint policy for both robots under the *true* interaction model
+    and the true weights: an upper bound on teamwork (evaluation only)."""
+    model = JointModel(team, team.task.weights, collision_cost=collision_cost)
+    t0 = time.perf_counter()
+    P, R = model.joint_mdp(team.outcome_prob)
+    return _solve(P, R, model.discount, epsilon, None, time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------- learning the model
+def _learning_action_ids(task) -> np.ndarray:
+    return np.array([task.actions.index(a) for a in LEARNING_ACTIONS])
+
+
+def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np.random.Generator,
+                       horizon: int = 3, strategy: str = "random", true_prob: np.ndarray | None = None,
+                       interaction_states: np.ndarray | None = None) -> dict:
+    """Learn the interaction counts from episodes in the two-robot env (the paper's Fig. 3).
+
+    Each episode starts in a random interaction state (both robots at the table, arms free),
+    lasts ``horizon`` steps or until a collision, and the robots take actions among
+    :data:`LEARNING_ACTIONS`.  Every interacting transition adds its observed outcome
+    (``info["collision"]``) to ``counts``.  ``strategy="random"`` draws both actions
+    uniformly; ``strategy="active"`` starts each episode where the least-known context can be
+    tried and, at each step, takes the available reaching pair whose outcome probabilities
+    have the largest posterior standard deviation (random actions where none is available).
+
+    ``true_prob`` (evaluation only) gives the L-infinity curve after every episode.
+    Returns ``{"linf": [...], "steps": env steps taken, "interacting": transitions counted}``.
+    """
+    if strategy not in ("random", "active"):
+        raise ValueError(f"strategy={strategy!r} is invalid: allowed 'random' or 'active'")
+    if episodes < 0 or horizon < 1:
+        raise ValueError(f"episodes={episodes} must be >= 0 and horizon={horizon} >= 1")
+    team: TeamModel = env.model
+    t = team.task
+    n_reach = int((t.reach_index >= 0).sum())
+    acts = _learning_action_ids(t)
+    reach_acts = np.flatnonzero(t.reach_index >= 0)
+    if interaction_states is None:
+        interaction_states = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
+    # which contexts each interaction state offers: avail[s_idx, ctx]
+    rE = team.reaching[0][interaction_states][:, reach_acts]
+    rL = team.reaching[1][interaction_states][:, reach_acts]
+    avail = (rE[:, :, None] & rL[:, None, :]).reshape(len(interaction_states), -1)
+    curve, steps, counted = [], 0, 0
+    env.reset(seed=int(rng.integers(2**63)))  # the env's own stream, from the caller's rng
+    for _ in range(episodes):
+        if strategy == "active":
+            unc = counts.std().max(axis=1)
+            unc[~avail.any(axis=0)] = -1.0
+            target = int(np.argmax(unc))
+            s = int(rng.choice(interaction_states[avail[:, target]]))
+        else:
+            s = int(rng.choice(interaction_states))
+        _, infos = env.reset(options={"state": s})
+        for _h in range(horizon):
+            s = infos["expert"]["state"]
+            if strategy == "active":
+                ok = team.reaching[0, s, reach_acts][:, None] & team.reaching[1, s, reach_acts][None, :]
+                if ok.any():
+                    unc = np.where(ok.ravel(), counts.std().max(axis=1), -1.0)
+                    c = int(np.argmax(unc))
+                    aE, aL = int(reach_acts[c // n_reach]), int(reach_acts[c % n_reach])
+                else:
+                    aE, aL = (int(x) for x in rng.choice(acts, size=2))
+            else:
+                aE, aL = (int(x) for x in rng.choice(acts, size=2))
+            interacting = bool(team.interacting(s, aE, aL))
+            _, _, term, trunc, infos = env.step({"expert": aE, "learner": aL})
+            steps += 1
+            outcome = infos["expert"]["collision"]
+            if interacting:
+                counts.update(team.context(aE, aL), OUTCOMES.index(outcome))
+                counted += 1
+            if outcome != "none" or not env.agents:
+                break
+        if true_prob is not None:
+            curve.append(counts.linf(true_prob))
+    return {"linf": curve, "steps": steps, "interacting": counted}
+
+
+# ---------------------------------------------------------------------- agents
+class JointPolicyAgent:
+    """Acts by a policy over joint states, from either robot's observation.
+
+    ``role`` is ``"learner"`` (the policy gives the learner's action) or ``"expert"``;
+    ``joint_actions=True`` means the policy gives joint actions ``aE * A + aL`` (the oracle)
+    and the agent returns its own part.
+    """
+
+    def __init__(self, team: TeamModel, policy: np.ndarray, *, role: str = "learner", joint_actions: bool = False):
+        if role not in ("expert", "learner"):
+            raise ValueError(f"role={role!r} is invalid: allowed 'expert' or 'learner'")
+        self.team, self.policy, self.role, self.joint_actions = team, np.asarray(policy), role, joint_actions
+
+    def joint_state(self, observation) -> int:
+        obs = np.asarray(observation)
+        if obs.ndim == 0:
+            return int(obs)
+        if self.role == "learner":
+            obs = np.concatenate([obs[3:6], obs[0:3], obs[6:]])
+        return int(self.team.codec.encode(*obs))
+
+    def act(self, observation) -> int:
+        a = int(self.policy[self.joint_state(observation)])
+        if self.joint_actions:
+            A = self.team.n_actions
+            return a // A if self.role == "expert" else a % A
+        return a
+
+
+class ReplanningLearner(JointPolicyAgent):
+    """A best-response learner that keeps counting interaction outcomes while deployed and
+    re-plans every ``replan_every`` interacting transitions (warm-started).
+
+    ``reset()`` (called at the start of each evaluated run) restores the counts and the
+    policy it was created with, so runs stay independent and a resumed benchmark repeats.
+    """
+
+    def __init__(self, model: JointModel, expert_policy: np.ndarray, counts: InteractionCounts,
+                 initial: BestResponse, *, replan_every: int, epsilon: float = 1e-4):
+        if replan_every < 1:
+            raise ValueError(f"replan_every={replan_every} is invalid: expected a positive number of transitions")
+        super().__init__(model.team, initial.policy, role="learner")
+        self.model, self.expert_policy, self.epsilon = model, np.asarray(expert_policy), epsilon
+        self.replan_every = int(replan_every)
+        self._initial_counts, self._initial = counts, initial
+        self.replans = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.counts = InteractionCounts(self._initial_counts.counts.copy(), self._initial_counts.prior)
+        self.policy, self._V = self._initial.policy, self._initial.V
+        self._seen = 0
+
+    def observe(self, prev_infos, actions, infos) -> None:
+        s = prev_infos["expert"]["state"]
+        aE, aL = actions["expert"], actions["learner"]
+        if not self.team.interacting(s, aE, aL):
+            return
+        self.counts.update(self.team.context(aE, aL), OUTCOMES.index(infos["expert"]["collision"]))
+        self._seen += 1
+        if self._seen % self.replan_every == 0:
+            br = best_response(self.model, self.expert_policy, self.counts, epsilon=self.epsilon, V0=self._V)
+            self.policy, self._V = br.policy, br.V
+            self.replans += 1
