@@ -1,0 +1,216 @@
+"""The learner's joint model, interaction learning and the best response (issue: BA-Dec-MDP)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solvers import ba_dec_mdp as bdm
+from solvers import mdp
+from solvers.agents import ExpertAgent
+from solvers.evaluate import run_team
+from sortenv.discrete_team_v0 import parallel_env
+from sortenv.tabular import SoloModel
+from sortenv.task import TaskConfig
+from sortenv.team import NONE, OUTCOMES, TeamModel
+
+SMALL = TaskConfig(n_balls=4)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def small():
+    team = TeamModel(SMALL)
+    solo = SoloModel(SMALL)
+    expert = ExpertAgent(solo)
+    return team, solo, expert, bdm.expert_joint_policy(team, expert.policy)
+
+
+def _true_counts(team):
+    # counts so large that the posterior mean is the truth to 1e-9 (for tests only)
+    return bdm.InteractionCounts(team.outcome_prob * 1e12, 1e-3)
+
+
+def test_non_interaction_rows_are_the_product_of_the_individual_models(small):
+    team, _, _, piE = small
+    solo = team.solo  # the individual dynamics the joint model composes (not absorbing)
+    t = team.task
+    C = t.n_colors
+    P, _ = bdm.JointModel(team, t.weights).best_response_mdp(piE, _true_counts(team).mean())
+    S = team.n_states
+    rng = np.random.default_rng(0)
+    cand = np.flatnonzero(~team.interaction & ~team.terminal)
+    for s in rng.choice(cand, 60, replace=False):
+        aL = int(rng.integers(t.n_actions))
+        row = P[aL * S + s].toarray().ravel()
+        expected = np.zeros(S)
+        left = team.left[s]
+        rE = solo.P[piE[s] * solo.n_states + team.local[0, s]]
+        rL = solo.P[aL * solo.n_states + team.local[1, s]]
+        for kE, pE in zip(rE.indices, rE.data):
+            for kL, pL in zip(rL.indices, rL.data):
+                fE, fL = solo.codec.table[kE], solo.codec.table[kL]
+                j = team.codec.encode(*fE[:3], *fL[:3], *(fE[3:3 + C] + fL[3:3 + C] - left), 0)
+                expected[j] += pE * pL
+        np.testing.assert_allclose(row, expected, atol=1e-12)
+
+
+def test_learner_never_reads_the_hidden_truth(small):
+    team, _, _, piE = small
+    hidden = team.outcome_prob
+    try:
+        team.outcome_prob = None  # any read would fail
+        counts = bdm.InteractionCounts.empty(team.n_contexts)
+        br = bdm.best_response(bdm.JointModel(team, team.task.weights * 3.0), piE, counts)
+        env = parallel_env(SMALL, model=TeamModel(SMALL))
+        bdm.learn_interactions(env, counts, episodes=50, rng=np.random.default_rng(1))
+    finally:
+        team.outcome_prob = hidden
+    assert br.policy.shape == (team.n_states,) and counts.counts.sum() > 0
+
+
+def test_counts_converge_to_the_true_interaction_probabilities():
+    team = TeamModel(SMALL)
+    env = parallel_env(SMALL, model=team)
+    counts = bdm.InteractionCounts.empty(team.n_contexts)
+    out = bdm.learn_interactions(env, counts, episodes=4000, strategy="active", rng=np.random.default_rng(2),
+                                 true_prob=team.outcome_prob)
+    n = counts.counts.sum(axis=1, keepdims=True)
+    assert n.min() >= 200, "active exploration must try every context"
+    p = team.outcome_prob
+    # each posterior mean within 4.5 binomial standard errors plus the prior's pull (3 pseudo-counts)
+    tol = 4.5 * np.sqrt(p * (1 - p) / n) + 3.0 / (n + 3)
+    assert np.all(np.abs(counts.mean() - p) <= tol)
+    assert out["linf"][-1] < out["linf"][9] < out["linf"][0]
+
+
+def test_active_exploration_learns_faster_than_random_play():
+    team = TeamModel(SMALL)
+    env = parallel_env(SMALL, model=team)
+    finals = {}
+    for strategy in ("random", "active"):
+        c = bdm.InteractionCounts.empty(team.n_contexts)
+        finals[strategy] = bdm.learn_interactions(env, c, episodes=300, strategy=strategy,
+                                                  rng=np.random.default_rng(3), true_prob=team.outcome_prob)["linf"][-1]
+    assert finals["active"] < finals["random"]
+
+
+def test_best_response_admits_no_improving_single_state_deviation(small):
+    team, _, _, piE = small
+    jm = bdm.JointModel(team, team.task.weights)
+    counts = bdm.InteractionCounts(np.array([[3, 1, 0]] * team.n_contexts, float))  # some learned model
+    br = bdm.best_response(jm, piE, counts, epsilon=1e-8)
+    P, R = jm.best_response_mdp(piE, counts.mean())
+    V = mdp.policy_evaluation(P, R, br.policy, discount=jm.discount)
+    Q = mdp.q_values(P, R, V, discount=jm.discount)
+    assert np.all(Q.max(axis=1) <= V + 1e-6)
+    assert np.abs(V - br.V).max() < 1e-6
+
+
+def test_value_of_the_best_response_matches_monte_carlo_when_counts_are_the_truth(small):
+    team, _, expert, piE = small
+    # with the true weights, the true model and no collision cost the planning reward is the env's
+    jm = bdm.JointModel(team, team.task.weights, collision_cost=0.0)
+    br = bdm.best_response(jm, piE, _true_counts(team), epsilon=1e-8)
+    env = parallel_env(SMALL, model=team)
+    learner = bdm.JointPolicyAgent(team, br.policy)
+    g = jm.discount
+    returns = []
+    for seed in range(1500):
+        obs, infos = env.reset(seed=seed)
+        G, k = 0.0, 0
+        while env.agents:
+            obs, rew, *_ = env.step({"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])})
+            G += g ** k * rew["expert"]
+            k += 1
+        returns.append(G)
+    returns = np.asarray(returns)
+    se = returns.std(ddof=1) / np.sqrt(returns.size)
+    assert abs(returns.mean() - br.V[team.start]) < 4 * se + 1e-9, (returns.mean(), br.V[team.start], se)
+
+
+def test_team_beats_solo_and_avoids_collisions(small):
+    team, _, expert, piE = small
+    br = bdm.best_response(bdm.JointModel(team, team.task.weights), piE, _true_counts(team))
+    env = parallel_env(SMALL, model=team)
+    learner = bdm.JointPolicyAgent(team, br.policy)
+    runs = [run_team(env, expert, learner, seed=s) for s in range(40)]
+    naive = [run_team(env, expert, ExpertAgent(team.config), seed=s) for s in range(40)]
+    assert all(r["finished"] and r["sorted_correctly"] == 4 for r in runs)
+    assert sum(r["collisions_major"] for r in runs) == 0
+    assert sum(r["collisions_major"] + r["collisions_minor"] for r in naive) > 0
+
+
+def test_oracle_policy_acts_for_both_robots(small):
+    team = small[0]
+    orc = bdm.oracle(team)
+    A = team.n_actions
+    assert orc.policy.max() < A * A
+    env = parallel_env(SMALL, model=team)
+    e = bdm.JointPolicyAgent(team, orc.policy, role="expert", joint_actions=True)
+    L = bdm.JointPolicyAgent(team, orc.policy, role="learner", joint_actions=True)
+    assert run_team(env, e, L, seed=0)["finished"]
+
+
+def test_counts_files_round_trip_and_reject_bad_input(tmp_path):
+    c = bdm.InteractionCounts(np.arange(27, dtype=float).reshape(9, 3), 0.5)
+    c.save(tmp_path / "c.npz")
+    back = bdm.InteractionCounts.load(tmp_path / "c.npz")
+    assert np.array_equal(back.counts, c.counts) and back.prior == 0.5
+    (tmp_path / "bad.npz").write_bytes(b"not a file")
+    with pytest.raises(ValueError, match="not a BallSort interaction-counts file"):
+        bdm.InteractionCounts.load(tmp_path / "bad.npz")
+    np.savez(tmp_path / "old.npz", format=np.array("ballsort.interaction_counts"), version=np.array(99),
+             counts=c.counts, prior=np.array(1.0), outcomes=np.array(OUTCOMES))
+    with pytest.raises(ValueError, match="version 99"):
+        bdm.InteractionCounts.load(tmp_path / "old.npz")
+
+
+def test_bad_arguments_are_named(small):
+    team, _, _, piE = small
+    with pytest.raises(ValueError, match=r"weights have shape \(3,\)"):
+        bdm.JointModel(team, [1, 2, 3])
+    jm = bdm.JointModel(team, team.task.weights)
+    with pytest.raises(ValueError, match="outcome_prob must be"):
+        jm.best_response_mdp(piE, np.ones((2, 3)))
+    with pytest.raises(ValueError, match="strategy='smart'"):
+        bdm.learn_interactions(parallel_env(SMALL, model=team), bdm.InteractionCounts.empty(9), episodes=1,
+                               strategy="smart", rng=np.random.default_rng())
+    assert jm.weights[team.task.ACTION_PENALTY] == -1.0  # normalised by the action penalty
+    assert np.all(team.outcome_prob[:, NONE] <= 1)
+
+
+def _bench(out: Path, *extra: str) -> dict:
+    cmd = [sys.executable, "-m", "benchmarks.solo_vs_team", "--quick", "--no-progress", "--out", str(out), *extra]
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True, timeout=300)
+    return json.loads((out / "results.json").read_text())
+
+
+def test_benchmark_end_to_end_and_resume_after_interruption(tmp_path):
+    full = _bench(tmp_path / "full", "--trials", "6")
+    for name in ("summary.md", "balls_sorted.png", "task_time.png", "linf.png", "trials.jsonl", "plan.npz"):
+        assert (tmp_path / "full" / name).exists()
+    s = full["summary"]
+    assert set(s["agents"]) == {"solo", "team", "naive", "oracle"}
+    assert s["agents"]["team"]["time_mean"] < s["agents"]["solo"]["time_mean"]
+    # an interrupted run leaves the plan and some finished trials, the last line torn
+    part = tmp_path / "part"
+    part.mkdir()
+    (part / "plan.npz").write_bytes((tmp_path / "full" / "plan.npz").read_bytes())
+    lines = (tmp_path / "full" / "trials.jsonl").read_text().splitlines()
+    (part / "trials.jsonl").write_text("\n".join(lines[:9]) + "\n" + lines[9][: len(lines[9]) // 2])
+    resumed = _bench(part, "--trials", "6")
+    assert resumed["runs"] == full["runs"]
+    assert resumed["summary"] == full["summary"]
+    # the same settings from scratch give the same results (seeded throughout)
+    again = _bench(tmp_path / "again", "--trials", "6")
+    assert again["runs"] == full["runs"]
+
+
+def test_benchmark_rejects_bad_settings():
+    out = subprocess.run([sys.executable, "-m", "benchmarks.solo_vs_team", "--exploration", "smart"], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "--exploration='smart' is invalid" in out.stderr
