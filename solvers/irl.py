@@ -28,8 +28,9 @@ actions, Ziebart 2010; smooth, not concave in general)
     weighs the decision at step ``t`` by ``discount^t``, so the random order in which colors
     come off the table (drawn by the dynamics, not chosen by the expert) shifts the learned
     weight of each sort, while the likelihood counts every demonstrated decision once.  On
-    the default sorting task with one demonstration the dual gave zero policy divergence in
-    12 of 20 seeds, the likelihood in 20 of 20 (see ``benchmarks/irl_accuracy.py``).
+    the default sorting task with one demonstration (``l2 = 1e-2``, 20 seeds) the dual gave
+    zero policy divergence in 12 seeds, the likelihood in all 20;
+    ``benchmarks/irl_accuracy.py`` reports both at the defaults.
 
 Both use ``psi = (I - discount P_pi)^{-1} phi_pi`` ``(S, K)``, ``psi[s] = dV_theta[s]/dtheta``:
 one sparse solve with ``K`` right-hand sides reusing the factorisation of the last Newton
@@ -39,8 +40,13 @@ Regularisation: features that are never demonstrated (the wrong sorts, for a cor
 expert) have ``mu_demo[k] = 0`` while ``mu_theta[k] > 0`` for every finite ``theta``, so
 without a penalty their weights can run to ``-inf`` (in practice their gradient vanishes
 once the soft policy stops reaching them, leaving the weight wherever it then is).  The
-default ``l2 = 1e-2`` (a Gaussian prior, ``l2 / 2 * ||theta||^2`` subtracted from the
-objective) keeps every weight finite and unique; ``bounds`` can box the weights instead.
+default ``l2 = 1e-3`` (a Gaussian prior, ``l2 / 2 * ||theta||^2`` subtracted from the
+objective) keeps every weight finite and the optimum unique; ``bounds`` can box the weights
+instead.  The penalty is kept small on purpose: a near-deterministic expert only bounds the
+sort weights from below (relative to the well-determined action penalty), and a strong
+penalty pulls a rarely-seen color's weight under the cost of the actions that sort it
+(``l2 = 1e-2`` made the learner stop sorting the last balls of one color in 2 of 10 seeds
+at 12 balls and three colors, ``1e-3`` in none).
 
 Terminal states (``terminal`` mask, default ``model.terminal`` for a ``SoloModel``) end the
 episode: their soft value is 0, their features are ignored and demonstrated steps in them
@@ -281,7 +287,7 @@ def _unpack_model(model_or_arrays):
     return m.P, m.phi, getattr(m, "start", None), getattr(m, "terminal", None), discount
 
 
-def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: float = 1e-2,
+def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: float = 1e-3,
                objective: str = "likelihood", temperature: float = 1.0, init=None, bounds=None,
                max_iter: int = 500, gtol: float = 1e-6, terminal=None, use_terminal: bool = True,
                linear: str = "auto") -> IRLResult:

@@ -1,0 +1,403 @@
+"""Speed of our value iteration against ``mdpsolver`` (C++ modified policy iteration), the
+memory bandwidth of one sweep against a numpy copy, and the cost of MaxEnt IRL.
+
+Problems: the single-robot model at 12, 24 and 48 balls (two colors, discount 0.99) and
+random sparse MDPs (``--random-states``, 8 actions, 4 successors with exponential
+probabilities, normal rewards, discount 0.99).  Both solvers get the same tolerance
+``epsilon``; ours is :func:`solvers.mdp.value_iteration` (modified VI, span stopping rule,
+``epsilon``-optimal by construction), mdpsolver runs ``algorithm="mpi"``, ``update="standard"``
+(span-norm stopping) with its default partial-evaluation limit, both with its OpenMP
+threads (``parallel=True``, two cores) and serially; the ratio is taken against the faster
+of the two (on this 2-core machine the threaded mode was the slower one, by far, whenever
+another process was busy).  Both results are
+checked against a reference (exact policy iteration on the sorting models, our value
+iteration at ``epsilon / 1000`` on the random ones): the sup-norm value error and the
+sub-optimality of each returned policy (evaluated exactly or to ``epsilon / 1000``).
+
+Times are wall-clock seconds of the solve call only (model construction, and mdpsolver's
+Python-list input, are excluded), best of ``--repeats``.  The sweep bandwidth counts the
+bytes a fused Bellman sweep must stream: ``P``'s data, column indices and row pointers,
+``R``, and ``V`` read and written once; the copy bandwidth is ``2 * nbytes / time`` of
+``np.copyto`` on an array of the same size as ``P``'s data.
+
+IRL: :func:`solvers.irl.maxent_irl` on the default model (one demonstration) and on a random
+1,024-state MDP with 5 binary features (the ``imitation`` library's tabular MCE IRL takes
+about 0.29 s per iteration there on this machine, a figure given in the project's issue, not
+measured here since ``imitation`` is not installed).
+
+Run: ``python -m benchmarks.solver_speed`` (``--quick``, ``--help``).  Writes
+``results.json`` and ``solver_speed.png`` to ``--out``.
+"""
+
+from __future__ import annotations
+
+import os
+
+if __name__ == "__main__":
+    # our solvers are single-threaded; OpenBLAS threads on small kernels only add contention
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("OMP_NUM_THREADS", "2")  # mdpsolver's OpenMP threads: both cores
+
+import dataclasses  # noqa: E402
+import gc  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+
+from benchmarks._bench_util_irl import (  # noqa: E402
+    goal,
+    goal_lines,
+    parse_settings,
+    save_png_atomic,
+    table,
+    versions,
+    write_json_atomic,
+)
+
+IMITATION_SECONDS_PER_ITERATION = 0.29
+
+
+@dataclasses.dataclass
+class Settings:
+    """Value iteration against mdpsolver, sweep bandwidth, and MaxEnt IRL cost."""
+
+    solo_balls: tuple[int, ...] = (12, 24, 48)
+    """Ball counts of the single-robot models (two colors)."""
+    random_states: tuple[int, ...] = (10_000, 100_000, 1_000_000)
+    """State counts of the random sparse MDPs."""
+    n_actions: int = 8
+    """Actions of the random MDPs."""
+    successors: int = 4
+    """Successor states per (state, action) of the random MDPs."""
+    discount: float = 0.99
+    """Discount of the random MDPs (the sorting models use their configured 0.99)."""
+    epsilon: float = 1e-3
+    """Tolerance given to both solvers (our policy is epsilon-optimal in sup-norm)."""
+    repeats: int = 3
+    """Timed repetitions per solve (the best is reported)."""
+    mdpsolver: bool = True
+    """Run mdpsolver (off: only our solver)."""
+    irl_random_states: int = 1024
+    """States of the random MDP for the IRL timing."""
+    irl_features: int = 5
+    """Binary features of the random MDP for the IRL timing."""
+    seed: int = 0
+    """Seed of the random MDPs and demonstrations."""
+    out: str = "results/solver_speed"
+    """Output folder for results.json and solver_speed.png."""
+    quick: bool = False
+    """Tiny settings for a smoke test."""
+
+    def __post_init__(self):
+        if self.quick:
+            self.solo_balls, self.random_states, self.repeats = (4,), (2_000,), 1
+            self.irl_random_states = 128
+
+
+# ----------------------------------------------------------------------------- problems
+def random_mdp(rng, S, A, k, discount):
+    """Random sparse MDP: CSR (A*S, S) with k distinct successors per row, rewards (S, A)."""
+    n = A * S
+    first = rng.integers(S, size=n)
+    gaps = rng.integers(1, max(2, S // k), size=(n, k - 1))
+    cols = (first[:, None] + np.concatenate([np.zeros((n, 1), dtype=np.int64), np.cumsum(gaps, axis=1)], axis=1)) % S
+    cols.sort(axis=1)
+    probs = rng.exponential(size=(n, k))
+    probs /= probs.sum(axis=1, keepdims=True)
+    P = sp.csr_matrix((probs.ravel(), cols.ravel().astype(np.int32), np.arange(0, n * k + 1, k, dtype=np.int32)),
+                      shape=(n, S))
+    R = rng.normal(size=(S, A))
+    return P, R, discount
+
+
+def solo_mdp(n_balls):
+    from sortenv.tabular import SoloModel
+    from sortenv.task import TaskConfig
+
+    m = SoloModel(TaskConfig(n_balls=n_balls))
+    return m.P, m.reward(), m.config.discount
+
+
+def _mdpsolver_input(P, R):
+    """mdpsolver's nested lists [state][action][successor] from our action-major CSR."""
+    S, A = R.shape
+    P = P.tocsr()
+    lengths = np.diff(P.indptr)
+    if np.all(lengths == lengths[0]):
+        k = int(lengths[0])
+        probs = P.data.reshape(A, S, k).transpose(1, 0, 2).tolist()
+        cols = P.indices.reshape(A, S, k).transpose(1, 0, 2).tolist()
+    else:
+        data, ind, ptr = P.data.tolist(), P.indices.tolist(), P.indptr.tolist()
+        probs = [[data[ptr[a * S + s]:ptr[a * S + s + 1]] for a in range(A)] for s in range(S)]
+        cols = [[ind[ptr[a * S + s]:ptr[a * S + s + 1]] for a in range(A)] for s in range(S)]
+    return R.tolist(), probs, cols
+
+
+def _best(fn, repeats):
+    best, out = np.inf, None
+    for _ in range(repeats):
+        gc.collect()
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _reference(P, R, discount, eps, exact):
+    from solvers import mdp
+
+    if exact:
+        return mdp.policy_iteration(P, R, discount=discount).V
+    return mdp.value_iteration(P, R, discount=discount, epsilon=eps / 1000).V
+
+
+def _policy_value(P, R, policy, discount, eps, exact):
+    from solvers import mdp
+
+    if exact:
+        return mdp.policy_evaluation(P, R, policy, discount=discount)
+    V, _ = mdp.evaluate_iterative(mdp.policy_transition(P, policy), mdp.policy_reward(R, policy),
+                                  discount=discount, epsilon=eps / 1000)
+    return V
+
+
+def sweep_bandwidth(P, R, discount, repeats=5):
+    """Seconds per Bellman sweep, streamed bytes, and a numpy copy's bandwidth on this machine."""
+    S, A = R.shape
+    Rt = np.ascontiguousarray(R.T)
+    V = np.zeros(S)
+    n_rep = max(repeats, int(2e8 // max(P.nnz * 12, 1)))
+
+    def sweep():
+        Qt = (P @ V).reshape(A, S)
+        Qt *= discount
+        Qt += Rt
+        return Qt.max(axis=0)
+
+    sweep()
+    t, _ = _best(lambda: [sweep() for _ in range(n_rep)], 3)
+    t_sweep = t / n_rep
+    bytes_sweep = P.data.nbytes + P.indices.nbytes + P.indptr.nbytes + R.nbytes + 2 * V.nbytes
+    src = np.random.default_rng(0).random(max(P.data.size, 1 << 22))
+    dst = np.empty_like(src)
+    n_copy = max(3, int(4e8 // src.nbytes))
+    tc, _ = _best(lambda: [np.copyto(dst, src) for _ in range(n_copy)], 3)
+    t_copy = tc / n_copy
+    bw_sweep = bytes_sweep / t_sweep
+    bw_copy = 2 * src.nbytes / t_copy
+    return {"sweep_seconds": t_sweep, "sweep_bytes": int(bytes_sweep), "sweep_GBps": bw_sweep / 1e9,
+            "copy_GBps": bw_copy / 1e9, "copy_bytes": int(2 * src.nbytes), "fraction_of_copy": bw_sweep / bw_copy}
+
+
+def solve_both(name, P, R, discount, cfg, exact):
+    from solvers import mdp
+
+    S, A = R.shape
+    eps = cfg.epsilon
+    t_ours, res = _best(lambda: mdp.value_iteration(P, R, discount=discount, epsilon=eps), cfg.repeats)
+    V_ref = _reference(P, R, discount, eps, exact)
+    row = {"problem": name, "states": S, "actions": A, "nnz": int(P.nnz), "ours_seconds": t_ours,
+           "ours_backups": res.iterations, "ours_sweeps": res.sweeps,
+           "ours_value_error": float(np.max(np.abs(res.V - V_ref))),
+           "ours_policy_suboptimality": float(np.max(V_ref - _policy_value(P, R, res.policy, discount, eps, exact)))}
+    row.update(sweep_bandwidth(P, R, discount))
+    if cfg.mdpsolver:
+        import mdpsolver
+
+        t0 = time.perf_counter()
+        rewards, probs, cols = _mdpsolver_input(P, R)
+        row["mdpsolver_input_seconds"] = time.perf_counter() - t0
+        best = {}
+        for parallel in (True, False):
+            times, runtimes = [], []
+            for _ in range(cfg.repeats):
+                m = mdpsolver.model()
+                m.mdp(discount=discount, rewards=rewards, tranMatProbs=probs, tranMatColumns=cols)
+                gc.collect()
+                t0 = time.perf_counter()
+                m.solve(algorithm="mpi", tolerance=eps, update="standard", verbose=False, parallel=parallel)
+                times.append(time.perf_counter() - t0)
+                runtimes.append(m.getRuntime())
+            tag = "parallel" if parallel else "serial"
+            V_m = np.asarray(m.getValueVector(), dtype=float)
+            pol_m = np.asarray(m.getPolicy(), dtype=np.int64)
+            del m
+            gc.collect()
+            best[tag] = float(min(times))
+            row.update({f"mdpsolver_{tag}_seconds": float(min(times)),
+                        f"mdpsolver_{tag}_reported_runtime_ms": float(min(runtimes)),
+                        f"mdpsolver_{tag}_value_error": float(np.max(np.abs(V_m - V_ref))),
+                        f"mdpsolver_{tag}_policy_suboptimality":
+                            float(np.max(V_ref - _policy_value(P, R, pol_m, discount, eps, exact)))})
+        del rewards, probs, cols
+        fastest = min(best, key=best.get)
+        row.update(mdpsolver_seconds=best[fastest], mdpsolver_fastest_mode=fastest,
+                   mdpsolver_value_error=row[f"mdpsolver_{fastest}_value_error"],
+                   mdpsolver_policy_suboptimality=row[f"mdpsolver_{fastest}_policy_suboptimality"],
+                   ratio_ours_to_mdpsolver=t_ours / best[fastest])
+    return row
+
+
+# ----------------------------------------------------------------------------- IRL
+def _irl_row(name, problem, demos, discount, objective, l2):
+    from solvers.irl import maxent_irl
+
+    maxent_irl(problem, demos, discount=discount, objective=objective, l2=l2)  # warm-up (imports, caches)
+    t0 = time.perf_counter()
+    res = maxent_irl(problem, demos, discount=discount, objective=objective, l2=l2)
+    total = time.perf_counter() - t0
+    h = res.history
+    gaps = np.asarray(h["feature_gap"])
+    at = np.asarray(h["seconds_at"])
+    ref = float(np.linalg.norm(res.demo_features))
+    reach = {}
+    for rel in (1e-1, 1e-2, 1e-3):
+        idx = np.flatnonzero(gaps <= rel * ref)
+        reach[f"seconds_to_gap_{rel:g}"] = float(at[idx[0]]) if idx.size else None
+    n_it = max(h["iterations"], 1)
+    return {"problem": name, "objective": objective, "seconds_total": total, "iterations": h["iterations"],
+            "evaluations": h["n_evaluations"], "seconds_per_iteration": h["seconds_optimiser"] / n_it,
+            "seconds_per_evaluation": h["seconds_optimiser"] / max(h["n_evaluations"], 1),
+            "final_feature_gap": h["final_feature_gap"], "relative_final_gap": h["final_feature_gap"] / ref,
+            "demo_feature_norm": ref, "converged": h["converged"], "linear": h["linear"],
+            "speedup_vs_imitation_per_iteration": IMITATION_SECONDS_PER_ITERATION / (h["seconds_optimiser"] / n_it),
+            **reach}
+
+
+def irl_rows(cfg):
+    from solvers import mdp
+    from solvers.agents import ExpertAgent
+    from solvers.demos import record_demonstration
+    from sortenv.discrete_solo import BallSortEnv
+    from sortenv.tabular import SoloModel
+
+    rows = []
+    model = SoloModel()
+    demo = record_demonstration(BallSortEnv(model=model), ExpertAgent(model), seed=cfg.seed)
+    for obj in ("likelihood", "dual"):
+        rows.append(_irl_row(f"solo 12 balls (S={model.n_states})", model, demo, None, obj, 1e-3))
+    # random MDP with binary features; demonstrations from the soft-optimal policy of a random reward
+    rng = np.random.default_rng(cfg.seed + 1)
+    S, A, K = cfg.irl_random_states, cfg.n_actions, cfg.irl_features
+    P, _, _ = random_mdp(rng, S, A, cfg.successors, 0.95)
+    phi = (rng.random((S, A, K)) < 0.3).astype(float)
+    w = rng.normal(size=K)
+    soft = mdp.soft_value_iteration(P, phi @ w, discount=0.95)
+    cum = np.cumsum(soft.policy, axis=1)
+    Pc = P.tocsr()
+    episodes = []
+    for _ in range(20):
+        s = int(rng.integers(S))
+        st, ac = [], []
+        for _ in range(200):
+            a = min(int(np.searchsorted(cum[s], rng.random())), A - 1)
+            st.append(s)
+            ac.append(a)
+            row = Pc.indptr[a * S + s], Pc.indptr[a * S + s + 1]
+            s = int(rng.choice(Pc.indices[row[0]:row[1]], p=Pc.data[row[0]:row[1]]))
+        episodes.append((np.array(st), np.array(ac)))
+    arrays = {"P": P, "phi": phi, "discount": 0.95}
+    for obj in ("dual", "likelihood"):
+        rows.append(_irl_row(f"random S={S}, K={K}", arrays, episodes, 0.95, obj, 1e-3))
+    return rows
+
+
+# ----------------------------------------------------------------------------- main
+def main(cfg: Settings) -> dict:
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    rows = []
+    for n in cfg.solo_balls:
+        P, R, g = solo_mdp(n)
+        rows.append(solve_both(f"solo {n} balls", P, R, g, cfg, exact=True))
+        print(f"done: solo {n} balls", flush=True)
+    for S in cfg.random_states:
+        P, R, g = random_mdp(rng, S, cfg.n_actions, cfg.successors, cfg.discount)
+        rows.append(solve_both(f"random {S}", P, R, g, cfg, exact=False))
+        del P, R
+        gc.collect()
+        print(f"done: random {S}", flush=True)
+    irl = irl_rows(cfg)
+    goals = []
+    if cfg.mdpsolver:
+        worst = max(rows, key=lambda r: r["ratio_ours_to_mdpsolver"])
+        goals.append(goal(f"solve time ours / mdpsolver, worst problem ({worst['problem']})",
+                          worst["ratio_ours_to_mdpsolver"], 1.0, higher_is_better=False, unit="x"))
+        for r in rows:
+            goals.append(goal(f"solve time ours / mdpsolver, {r['problem']}", r["ratio_ours_to_mdpsolver"], 1.0,
+                              higher_is_better=False, unit="x"))
+    big = max(rows, key=lambda r: r["nnz"])
+    goals.append(goal(f"sweep bandwidth / copy bandwidth ({big['problem']})", big["fraction_of_copy"], 0.5,
+                      higher_is_better=True))
+    rnd = [r for r in irl if r["problem"].startswith("random") and r["objective"] == "dual"][0]
+    goals.append(goal("IRL speed-up per iteration vs imitation's 0.29 s (random 1,024 states, dual)",
+                      rnd["speedup_vs_imitation_per_iteration"], 30.0, higher_is_better=True, unit="x"))
+    result = {"benchmark": "solver_speed", "settings": dataclasses.asdict(cfg), "versions": versions(),
+              "solves": rows, "irl": irl, "goals": goals, "imitation_seconds_per_iteration": IMITATION_SECONDS_PER_ITERATION,
+              "wall_seconds": time.perf_counter() - t_start}
+    out = Path(cfg.out)
+    write_json_atomic(out / "results.json", result)
+    _plot(result, out / "solver_speed.png")
+    _print(result)
+    return result
+
+
+def _plot(r, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    rows = r["solves"]
+    nnz = [x["nnz"] for x in rows]
+    axes[0].loglog(nnz, [x["ours_seconds"] for x in rows], "o-", label="ours (modified VI)")
+    if rows and "mdpsolver_seconds" in rows[0]:
+        axes[0].loglog(nnz, [x["mdpsolver_serial_seconds"] for x in rows], "s-", label="mdpsolver serial")
+        axes[0].loglog(nnz, [x["mdpsolver_parallel_seconds"] for x in rows], "^-", label="mdpsolver 2 threads")
+    axes[0].set_xlabel("non-zeros of P")
+    axes[0].set_ylabel("seconds per solve")
+    axes[0].legend()
+    axes[0].set_title(f"epsilon = {r['settings']['epsilon']:g}")
+    axes[1].semilogx(nnz, [x["fraction_of_copy"] for x in rows], "o-")
+    axes[1].axhline(0.5, color="gray", ls="--", label="goal")
+    axes[1].set_xlabel("non-zeros of P")
+    axes[1].set_ylabel("sweep bandwidth / copy bandwidth")
+    axes[1].legend()
+    save_png_atomic(fig, path)
+    plt.close(fig)
+
+
+def _print(r):
+    rows = r["solves"]
+    has_m = rows and "mdpsolver_seconds" in rows[0]
+    hdr = ["problem", "states", "nnz", "ours s", "backups/sweeps", "ours |V-V*|", "ours subopt"]
+    if has_m:
+        hdr += ["mdpsolver s (threads/serial)", "mdpsolver |V-V*|", "mdpsolver subopt", "ours/mdpsolver"]
+    hdr += ["us/sweep", "sweep GB/s", "copy GB/s", "sweep/copy"]
+    out = []
+    for x in rows:
+        line = [x["problem"], x["states"], x["nnz"], x["ours_seconds"], f"{x['ours_backups']}/{x['ours_sweeps']}",
+                x["ours_value_error"], x["ours_policy_suboptimality"]]
+        if has_m:
+            line += [f"{x['mdpsolver_parallel_seconds']:.4g}/{x['mdpsolver_serial_seconds']:.4g}",
+                     x["mdpsolver_value_error"], x["mdpsolver_policy_suboptimality"], x["ratio_ours_to_mdpsolver"]]
+        line += [1e6 * x["sweep_seconds"], x["sweep_GBps"], x["copy_GBps"], x["fraction_of_copy"]]
+        out.append(line)
+    print(f"\nvalue iteration, epsilon = {r['settings']['epsilon']:g} (times: best of {r['settings']['repeats']})")
+    print(table(out, hdr))
+    print("\nMaxEnt IRL")
+    print(table([[x["problem"], x["objective"], x["linear"], x["seconds_total"], x["iterations"], x["evaluations"],
+                  1e3 * x["seconds_per_iteration"], x["relative_final_gap"], x["speedup_vs_imitation_per_iteration"]]
+                 for x in r["irl"]],
+                ["problem", "objective", "inner solver", "s to converge", "iterations", "evaluations", "ms/iteration",
+                 "final gap / ||mu_demo||", "x faster/iter than imitation (0.29 s)"]))
+    print("\n" + goal_lines(r["goals"]))
+    print(f"\nwall time {r['wall_seconds']:.1f} s; results in {os.path.join(r['settings']['out'], 'results.json')}")
+
+
+if __name__ == "__main__":
+    main(parse_settings(Settings))
