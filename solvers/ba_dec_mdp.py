@@ -322,8 +322,9 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
     Each episode starts in a random interaction state (both robots at the table, arms free),
     lasts ``horizon`` steps or until a collision, and the robots take actions among
     :data:`LEARNING_ACTIONS`.  Every interacting transition adds its observed outcome
-    (``info["collision"]``) to ``counts``.  ``strategy="random"`` draws both actions
-    uniformly; ``strategy="active"`` starts each episode where the least-known context can be
+    (``info["collision"]``) to ``counts``.  ``strategy="random"`` draws each robot's action
+    uniformly among those of :data:`LEARNING_ACTIONS` its action mask allows (a robot does not
+    try to close a gripper that is already closed); ``strategy="active"`` starts each episode where the least-known context can be
     tried and, at each step, takes the available reaching pair whose outcome probabilities
     have the largest posterior standard deviation (random actions where none is available).
 
@@ -365,9 +366,9 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
                     c = int(np.argmax(unc))
                     aE, aL = int(reach_acts[c // n_reach]), int(reach_acts[c % n_reach])
                 else:
-                    aE, aL = (int(x) for x in rng.choice(acts, size=2))
+                    aE, aL = _random_pair(infos, acts, rng)
             else:
-                aE, aL = (int(x) for x in rng.choice(acts, size=2))
+                aE, aL = _random_pair(infos, acts, rng)
             interacting = bool(team.interacting(s, aE, aL))
             _, _, term, trunc, infos = env.step({"expert": aE, "learner": aL})
             steps += 1
@@ -380,6 +381,14 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
         if true_prob is not None:
             curve.append(counts.linf(true_prob))
     return {"linf": curve, "steps": steps, "interacting": counted}
+
+
+def _random_pair(infos, acts: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
+    pair = []
+    for agent in ("expert", "learner"):
+        allowed = acts[infos[agent]["action_mask"][acts] == 1]
+        pair.append(int(rng.choice(allowed)))
+    return pair[0], pair[1]
 
 
 # ---------------------------------------------------------------------- agents
