@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+import time
 
 import mujoco
 import numpy as np
@@ -120,6 +121,11 @@ class BallSortSim:
             hi = np.concatenate([[WHEEL_MAX, WHEEL_MAX], sk.ARM_HIGH, [1.0]])
             self.action_space = spaces.Box(lo, hi, dtype=np.float64)
         self._home = self.model.key("home").id
+        #: wall-clock seconds spent inside mj_step (for the overhead benchmark)
+        self.physics_seconds = 0.0
+        self._masks: dict = {}  # action masks by (role, busy, local state): the rules are fixed
+        #: called after every control step when set (e.g. to record video frames inside long skills)
+        self.tick_callback = None
 
     # --- episode --------------------------------------------------------------------------
     def reset(self, rng: np.random.Generator) -> None:
@@ -139,6 +145,9 @@ class BallSortSim:
             self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims)
         self.time = 0.0
         self.steps = 0
+        #: (role, action, valid, start time, duration in simulated seconds) of every finished skill
+        self.skill_log: list[tuple[str, int, bool, float, float]] = []
+        self._started: dict[str, tuple[int, bool, float]] = {}
         self.in_bin = np.full(n, -1, dtype=np.int64)
         self.fell = np.zeros(n, dtype=bool)
         self.last_holder = np.full(n, -1, dtype=np.int64)
@@ -154,7 +163,9 @@ class BallSortSim:
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:
         """Step ``frame_skip`` physics steps, then read the events; returns this tick's collision label."""
+        t0 = time.perf_counter()
         mujoco.mj_step(self.model, self.data, self.frame_skip)
+        self.physics_seconds += time.perf_counter() - t0
         self.time += self.dt
         p = self.phys
         s = p.contacts()
@@ -162,21 +173,21 @@ class BallSortSim:
         held = s.held_by >= 0
         self.last_holder[held] = s.held_by[held]
         label = "none"
-        # balls coming to rest in a bin: the reward features
-        rest = p.ball_in_bin(s)
-        new = np.flatnonzero((rest >= 0) & (self.in_bin < 0))
-        for i in new:
-            b = int(rest[i])
-            self.in_bin[i] = b
-            c = int(p.ball_color[i])
-            k = int(self.last_holder[i])
-            if k >= 0:
-                phi[k, self.task.sort_feature[c, b]] += 1.0
-            self.counts["sorted_correctly" if c == b else "sorted_wrongly"] += 1
-        fell = s.floor_contact & ~self.fell & (p.inside_bin() < 0)
-        if fell.any():
-            self.fell |= fell
-            self.counts["balls_fell"] += int(fell.sum())
+        # only awake balls can change place: sleeping ones (resting, untouched) are skipped
+        places = self._places
+        for i in np.flatnonzero(self.data.body_awake[p.ball_body]).tolist():
+            place, inside, rest = p.classify_ball(i, s)
+            places[i] = place
+            if rest >= 0 and self.in_bin[i] < 0:  # a ball comes to rest in a bin: the reward features
+                self.in_bin[i] = rest
+                c = int(p.ball_color[i])
+                k = int(self.last_holder[i])
+                if k >= 0:
+                    phi[k, self.task.sort_feature[c, rest]] += 1.0
+                self.counts["sorted_correctly" if c == rest else "sorted_wrongly"] += 1
+            if s.floor_contact[i] and not self.fell[i] and inside < 0:
+                self.fell[i] = True
+                self.counts["balls_fell"] += 1
         # robot-robot contact: minor when it ends in time with nothing lost, major when locked or a ball is lost
         c = self.contact
         if s.robots_touch:
@@ -199,10 +210,9 @@ class BallSortSim:
                 self.counts["collisions_minor"] += 1
                 label = "minor"
             self.contact = _Contact()
-        self._places = places = p.ball_places(s)
         if self.unstable is None:
             warn = p.warnings()
-            if warn or not p.finite():
+            if warn or not p.finite_fast():
                 what = ", ".join(warn) or "non-finite state"
                 self.unstable = (f"simulation unstable at t={self.time:.3f} s: {what}; likely cause: an extreme "
                                  "action or a numerical blow-up; the episode is truncated")
@@ -212,6 +222,8 @@ class BallSortSim:
                                  "the episode is truncated")
             if self.unstable is not None:
                 log.warning(self.unstable)
+        if self.tick_callback is not None:
+            self.tick_callback()
         return label
 
     @staticmethod
@@ -221,6 +233,8 @@ class BallSortSim:
 
     def done(self) -> bool:
         """Every ball rests in a bin or on the floor (nothing on the table, in a hand or in flight)."""
+        if ((self._places == TABLE) | (self._places == GRIPPER)).any():
+            return False
         return bool(np.all((self.in_bin >= 0) | (self.fell & (self._places == FLOOR) & (self._speed() < 0.05))))
 
     def _speed(self) -> np.ndarray:
@@ -257,6 +271,7 @@ class BallSortSim:
             d.ctrl[act[7:9]] = sk.GRIP_CLOSED * a[6]
         label = self._advance(phi)
         self.steps += 1
+        self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
         return phi, label, clipped, self.dt
 
     def step_skills(self, actions: dict[str, int]):
@@ -272,6 +287,7 @@ class BallSortSim:
             ok = bool(t.valid(a, st[0], st[1], st[2], st[3:].sum()))
             run.start(a, ok, int(st[0]), st[1] == EXTENDED)
             started[r] = a
+            self._started[r] = (a, ok, self.time)
             if a != t.NOOP:
                 phi[k, t.ACTION_PENALTY] += 1.0
         t0 = self.time
@@ -290,8 +306,10 @@ class BallSortSim:
             if not run.busy and run.action is not None and run.finished_action is not None:
                 self.last_action[r] = run.finished_action
                 run.finished_action = None
+                a, ok, t_start = self._started.pop(r)
+                self.skill_log.append((r, a, ok, t_start, self.time - t_start))
         self.steps += 1
-        self._states = {r: self.observer.local_state(r, self._summary) for r in self.roles}
+        self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
         return phi, label, started, self.time - t0
 
     # --- observation, mask, reward ----------------------------------------------------------
@@ -329,14 +347,19 @@ class BallSortSim:
     def action_mask(self, role: str) -> np.ndarray:
         """1 where the action's precondition holds on the (noise-free) observed state; only noop while busy."""
         t = self.task
-        m = np.zeros(t.n_actions, dtype=np.int8)
-        if self.runners[role].busy:
-            m[t.NOOP] = 1
-            return m
-        st = self._states[role]
-        for a in range(t.n_actions):
-            m[a] = bool(t.valid(a, st[0], st[1], st[2], st[3:].sum()))
-        return m
+        busy = self.runners[role].busy
+        key = (role, busy, tuple(self._states[role].tolist()))
+        m = self._masks.get(key)
+        if m is None:
+            m = np.zeros(t.n_actions, dtype=np.int8)
+            if busy:
+                m[t.NOOP] = 1
+            else:
+                st = self._states[role]
+                for a in range(t.n_actions):
+                    m[a] = bool(t.valid(a, st[0], st[1], st[2], st[3:].sum()))
+            self._masks[key] = m
+        return m.copy()
 
     def observation(self, role: str, rng: np.random.Generator | None = None):
         vec = self.obs_vector(role)
@@ -360,7 +383,7 @@ class BallSortSim:
             "features": phi[k].copy(),
             "collision": label,
             "robots_in_contact": bool(self._summary.robots_touch),
-            "balls": {name: int(np.sum(places == i)) for i, name in enumerate(BALL_PLACES)},
+            "balls": dict(zip(BALL_PLACES, np.bincount(places, minlength=len(BALL_PLACES)).tolist())),
             "balls_in_bins": self.in_bin.copy(),
             "task_state": self._states[role].copy(),
             "last_action": self.last_action[role],

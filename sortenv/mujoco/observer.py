@@ -16,6 +16,7 @@ the paper's sensory-noise failure mode.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -57,31 +58,39 @@ class Observer:
     def __init__(self, physics: Physics, task: Task):
         self.phys, self.task = physics, task
         self.anchor_xy = {r: np.asarray(physics.layout.anchors[r], dtype=float)[:, :2] for r in physics.roles}
+        self._anchors = {r: [tuple(a) for a in self.anchor_xy[r].tolist()] for r in physics.roles}
+        self._retract = tuple(RETRACT_TIP.tolist())
         self.radices = np.array([task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts], dtype=np.int64)
+        self._top = self.radices - 1
 
     def location(self, role: str) -> int:
-        xy = self.phys.base_pose(role)[:2]
-        return int(np.argmin(np.sum((self.anchor_xy[role] - xy) ** 2, axis=1)))
+        x, y = self.phys.base_pose(role)[:2].tolist()
+        d = [(ax - x) ** 2 + (ay - y) ** 2 for ax, ay in self._anchors[role]]
+        return d.index(min(d))
 
     def arm(self, role: str) -> int:
-        pose = self.phys.base_pose(role)
-        p = to_base(pose, self.phys.grasp_pos(role))
-        return EXTENDED if np.linalg.norm(p - RETRACT_TIP) > EXTENDED_TOL else RETRACTED
+        pose = self.phys.base_pose(role).tolist()
+        p = to_base(pose, self.phys.grasp_pos(role).tolist())
+        r = self._retract
+        err = math.sqrt((p[0] - r[0]) ** 2 + (p[1] - r[1]) ** 2 + (p[2] - r[2]) ** 2)
+        return EXTENDED if err > EXTENDED_TOL else RETRACTED
 
     def held(self, role: str, summary: ContactSummary) -> int:
         i = self.phys.gripper_holds(role, summary)
         return self.task.NOTHING if i < 0 else 1 + int(self.phys.ball_color[i])
 
-    def left(self, summary: ContactSummary) -> np.ndarray:
-        places = self.phys.ball_places(summary)
+    def left(self, summary: ContactSummary, places: np.ndarray | None = None) -> np.ndarray:
+        places = self.phys.ball_places(summary) if places is None else places
         on = places == TABLE
         return np.bincount(self.phys.ball_color[on], minlength=self.task.n_colors).astype(np.int64)
 
-    def local_state(self, role: str, summary: ContactSummary | None = None) -> np.ndarray:
-        """``[location, arm, held, left_<color>...]`` of ``role``, noise-free (clipped to the task's radices)."""
+    def local_state(self, role: str, summary: ContactSummary | None = None,
+                    places: np.ndarray | None = None) -> np.ndarray:
+        """``[location, arm, held, left_<color>...]`` of ``role``, noise-free (clipped to the task's radices);
+        ``places`` (:meth:`Physics.ball_places`) may be passed when already known."""
         s = self.phys.contacts() if summary is None else summary
-        out = np.concatenate([[self.location(role), self.arm(role), self.held(role, s)], self.left(s)])
-        return np.minimum(out, self.radices - 1)
+        out = np.array([self.location(role), self.arm(role), self.held(role, s), *self.left(s, places).tolist()])
+        return np.minimum(out, self._top)
 
     def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: NoiseModel | None,
                       rng: np.random.Generator) -> np.ndarray:

@@ -10,6 +10,7 @@ from what a script intended.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
 import numpy as np
@@ -81,6 +82,9 @@ class Physics:
                     self.geom_robot[g] = k
             for s, side in enumerate(FINGER_JOINTS):
                 self.geom_finger[m.geom(f"{role}/{side}_collision").id] = 2 * k + s
+        self._gball, self._grobot = self.geom_ball.tolist(), self.geom_robot.tolist()
+        self._gbin, self._gfinger = self.geom_bin.tolist(), self.geom_finger.tolist()
+        self._ball_v_idx = (self.ball_vadr[:, None] + np.arange(3)[None, :]).ravel()
         self.qadr = {r: np.array([m.joint(f"{r}/{j}").qposadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
                      for r in self.roles}
         self.vadr = {r: np.array([m.joint(f"{r}/{j}").dofadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
@@ -88,6 +92,10 @@ class Physics:
         self.act = {r: np.array([m.actuator(f"{r}/{a}").id for a in ACTUATORS]) for r in self.roles}
         self.grasp_site = {r: m.site(f"{r}/grasp").id for r in self.roles}
         self.bin_center = np.asarray(layout.bin_center, dtype=float)
+        self._table_half = np.asarray(layout.table_half) + 0.005
+        self._bin_center_t = [tuple(c) for c in layout.bin_center]
+        self._bin_half_t = tuple(layout.bin_half)
+        self._table_z = layout.table_top + 0.5 * layout.ball_radius
         self.bin_half = np.asarray(layout.bin_half, dtype=float)
 
     # --- robots ----------------------------------------------------------------------
@@ -111,75 +119,118 @@ class Physics:
         return self.data.qpos[self._ball_q_idx].reshape(self.n_balls, 3)
 
     def contacts(self) -> ContactSummary:
+        """One pass over ``data.contact`` (a few contacts: resting balls sleep and have none)."""
         d = self.data
-        n, R = self.n_balls, len(self.roles)
-        held_by = np.full(n, -1, dtype=np.int64)
-        bin_contact = np.full(n, -1, dtype=np.int64)
-        floor_contact = np.zeros(n, dtype=bool)
-        table_contact = np.zeros(n, dtype=bool)
+        n = self.n_balls
+        held_by = [-1] * n
+        bin_contact = [-1] * n
+        floor_contact = [False] * n
+        table_contact = [False] * n
         robots_touch = False
         if d.ncon:
-            g = d.contact.geom[: d.ncon]
-            g1, g2 = g[:, 0], g[:, 1]
-            r1, r2 = self.geom_robot[g1], self.geom_robot[g2]
-            robots_touch = bool(np.any((r1 >= 0) & (r2 >= 0) & (r1 != r2)))
-            b1, b2 = self.geom_ball[g1], self.geom_ball[g2]
-            for ball, other in ((b1, g2), (b2, g1)):
-                sel = ball >= 0
-                if not sel.any():
-                    continue
-                bi, og = ball[sel], other[sel]
-                floor_contact[bi[og == self.floor_geom]] = True
-                table_contact[bi[og == self.table_geom]] = True
-                ob = self.geom_bin[og]
-                bin_contact[bi[ob >= 0]] = ob[ob >= 0]
-                of = self.geom_finger[og]
-                if (of >= 0).any():
-                    touch = np.zeros((n, 2 * R), dtype=bool)
-                    touch[bi[of >= 0], of[of >= 0]] = True
-                    for k in range(R):
-                        both = touch[:, 2 * k] & touch[:, 2 * k + 1]
-                        held_by[both] = k
-        return ContactSummary(held_by, bin_contact, floor_contact, table_contact, robots_touch)
+            gball, grobot, gbin, gfinger = self._gball, self._grobot, self._gbin, self._gfinger
+            floor, table = self.floor_geom, self.table_geom
+            touch = None
+            for g1, g2 in d.contact.geom.tolist():
+                b = gball[g1]
+                if b >= 0:
+                    other = g2
+                    if gball[g2] >= 0:
+                        continue
+                else:
+                    b = gball[g2]
+                    other = g1
+                    if b < 0:
+                        r1, r2 = grobot[g1], grobot[g2]
+                        if r1 >= 0 and r2 >= 0 and r1 != r2:
+                            robots_touch = True
+                        continue
+                if other == floor:
+                    floor_contact[b] = True
+                elif other == table:
+                    table_contact[b] = True
+                elif gbin[other] >= 0:
+                    bin_contact[b] = gbin[other]
+                elif gfinger[other] >= 0:
+                    if touch is None:
+                        touch = set()
+                    touch.add((b, gfinger[other]))
+            if touch:
+                for b, f in touch:
+                    if f % 2 == 0 and (b, f + 1) in touch:
+                        held_by[b] = f // 2
+        return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
+                              np.array(table_contact), robots_touch)
 
     def inside_bin(self, pos: np.ndarray | None = None) -> np.ndarray:
         """Index of the bin whose footprint (inside its walls, below the rim + 0.6 m) holds each ball, or -1."""
         p = self.ball_pos() if pos is None else pos
-        out = np.full(len(p), -1, dtype=np.int64)
-        for b, (cx, cy) in enumerate(self.bin_center):
-            ok = (np.abs(p[:, 0] - cx) < self.bin_half[0]) & (np.abs(p[:, 1] - cy) < self.bin_half[1]) & (p[:, 2] < 0.75)
-            out[ok] = b
-        return out
+        ok = (np.abs(p[:, None, :2] - self.bin_center[None]) < self.bin_half).all(axis=2) & (p[:, 2:3] < 0.75)
+        return np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
 
     def on_table(self, pos: np.ndarray | None = None) -> np.ndarray:
         """Ball centre over the table top and not below it (resting or rolling on it)."""
         p = self.ball_pos() if pos is None else pos
-        lay = self.layout
-        return ((np.abs(p[:, 0]) < lay.table_half[0] + 0.005) & (np.abs(p[:, 1]) < lay.table_half[1] + 0.005)
-                & (p[:, 2] > lay.table_top + 0.5 * lay.ball_radius))
+        return (np.abs(p[:, :2]) < self._table_half).all(axis=1) & (p[:, 2] > self._table_z)
 
-    def ball_places(self, summary: ContactSummary | None = None) -> np.ndarray:
+    def ball_places(self, summary: ContactSummary | None = None, pos: np.ndarray | None = None,
+                    inside: np.ndarray | None = None) -> np.ndarray:
         """One :data:`BALL_PLACES` code per ball: held (both fingers touch it) before bin before
         table; anything else inside the arena is on (or falling to) the floor; outside, lost."""
         s = self.contacts() if summary is None else summary
-        p = self.ball_pos()
-        lay = self.layout
-        place = np.full(self.n_balls, FLOOR, dtype=np.int64)
-        place[self.on_table(p)] = TABLE
-        place[self.inside_bin(p) >= 0] = BIN
+        p = self.ball_pos() if pos is None else pos
+        inside = self.inside_bin(p) if inside is None else inside
+        place = np.where(inside >= 0, BIN, np.where(self.on_table(p), TABLE, FLOOR))
         place[s.held_by >= 0] = GRIPPER
-        lost = (~np.all(np.isfinite(p), axis=1) | (np.abs(p[:, 0]) > lay.arena) | (np.abs(p[:, 1]) > lay.arena)
-                | (p[:, 2] < 0.0) | (p[:, 2] > 2.0))
-        place[lost] = LOST
+        # NaN compares False, so a non-finite ball fails the "inside the arena" test too
+        ok = (np.abs(p[:, :2]) <= self.layout.arena).all(axis=1) & (p[:, 2] >= 0.0) & (p[:, 2] <= 2.0)
+        place[~ok] = LOST
         return place
 
-    def ball_in_bin(self, summary: ContactSummary | None = None) -> np.ndarray:
+    def classify_ball(self, i: int, summary: ContactSummary) -> tuple[int, int, int]:
+        """``(place, bin footprint or -1, bin it rests in or -1)`` of ball ``i`` -- the scalar path
+        of :meth:`ball_places`, :meth:`inside_bin` and :meth:`ball_in_bin` for the few awake balls."""
+        q, v = self.data.qpos, self.data.qvel
+        a = int(self.ball_qadr[i])
+        x, y, z = float(q[a]), float(q[a + 1]), float(q[a + 2])
+        lay = self.layout
+        if not (abs(x) <= lay.arena and abs(y) <= lay.arena and 0.0 <= z <= 2.0):
+            return LOST, -1, -1
+        inside = -1
+        hx, hy = self._bin_half_t
+        for b, (cx, cy) in enumerate(self._bin_center_t):
+            if abs(x - cx) < hx and abs(y - cy) < hy and z < 0.75:
+                inside = b
+                break
+        held = summary.held_by[i] >= 0
+        if held:
+            place = GRIPPER
+        elif inside >= 0:
+            place = BIN
+        elif abs(x) < self._table_half[0] and abs(y) < self._table_half[1] and z > self._table_z:
+            place = TABLE
+        else:
+            place = FLOOR
+        rest = -1
+        bc = summary.bin_contact[i]
+        if bc >= 0 and bc == inside and not held:
+            d = int(self.ball_vadr[i])
+            if float(v[d]) ** 2 + float(v[d + 1]) ** 2 + float(v[d + 2]) ** 2 < 0.09:
+                rest = inside
+        return place, inside, rest
+
+    def ball_speed(self) -> np.ndarray:
+        v = self.data.qvel[self._ball_v_idx].reshape(self.n_balls, 3)
+        return np.sqrt(np.einsum("ij,ij->i", v, v))
+
+    def ball_in_bin(self, summary: ContactSummary | None = None, inside: np.ndarray | None = None) -> np.ndarray:
         """Bin index of each ball *resting* in a bin (touching that bin's geoms or, stacked, inside
         its footprint and touching nothing but other balls, slowly), else -1."""
         s = self.contacts() if summary is None else summary
-        inside = self.inside_bin()
-        speed = np.linalg.norm(self.data.qvel[self.ball_vadr[:, None] + np.arange(3)[None, :]], axis=1)
-        resting = (s.bin_contact >= 0) & (s.bin_contact == inside) & (speed < 0.3)
+        if not (s.bin_contact >= 0).any():
+            return s.bin_contact
+        inside = self.inside_bin() if inside is None else inside
+        resting = (s.bin_contact >= 0) & (s.bin_contact == inside) & (self.ball_speed() < 0.3)
         return np.where(resting & (s.held_by < 0), inside, -1)
 
     def ball_on_floor(self, summary: ContactSummary | None = None) -> np.ndarray:
@@ -203,6 +254,11 @@ class Physics:
         if not n.any():
             return []
         return [f"{mujoco.mjtWarning(i).name} (x{int(k)})" for i, k in enumerate(n) if k]
+
+    def finite_fast(self) -> bool:
+        """Whether position and velocity are finite (one sum each: any NaN or inf poisons it)."""
+        d = self.data
+        return math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum()))
 
     def finite(self) -> bool:
         d = self.data

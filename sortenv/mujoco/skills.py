@@ -35,10 +35,15 @@ SHOULDER = (0.08, 0.37)  # shoulder-yaw axis: forward offset in the base frame, 
 L1, L2, L3 = 0.25, 0.25, 0.10
 ARM_LOW = np.array([-2.6, -1.6, -0.5, -0.8])
 ARM_HIGH = np.array([2.6, 1.9, 2.7, 3.0])
+_LOW, _HIGH = tuple(ARM_LOW.tolist()), tuple(ARM_HIGH.tolist())
 GRIP_OPEN, GRIP_CLOSED = 0.0, -0.035
 V_MAX, W_MAX = 0.5, 2.0  # TurtleBot 2-like limits (m/s, rad/s)
 ARM_SPEED = 0.4  # fingertip speed of Cartesian moves, m/s
 PRE_GRASP = 0.08  # fingertips this far above the ball centre before closing
+
+
+def _clip(x: float, lim: float) -> float:
+    return -lim if x < -lim else (lim if x > lim else x)
 
 
 def wrap(a: float) -> float:
@@ -65,8 +70,8 @@ def arm_ik(p_base) -> np.ndarray:
     c2 = max(-1.0, min(1.0, (d2 - L1 * L1 - L2 * L2) / (2 * L1 * L2)))
     q2 = math.acos(c2)
     a1 = math.atan2(rw, hw) - math.atan2(L2 * math.sin(q2), L1 + L2 * math.cos(q2))
-    q = np.array([ys, a1, q2, math.pi - a1 - q2])
-    return np.clip(q, ARM_LOW, ARM_HIGH)
+    q = (ys, a1, q2, math.pi - a1 - q2)
+    return np.array([lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(q, _LOW, _HIGH)])
 
 
 def to_base(pose, p_world) -> np.ndarray:
@@ -100,28 +105,36 @@ class SkillRunner:
         self.claims = claims
         self.k = physics.roles.index(role)
         self.act = physics.act[role]
+        if not np.array_equal(self.act, self.act[0] + np.arange(len(self.act))):  # pragma: no cover
+            raise AssertionError(f"actuators of {role!r} are not contiguous: {self.act}")
+        self._a0 = int(self.act[0])
+        self._yaw_adr = int(physics.qadr[role][2])
         self.anchors = physics.layout.anchors[role]
         self.action: int | None = None
         self.elapsed = 0.0
         self._gen = None
         self.ticked = False
+        self._holding = False
         self.finished_action: int | None = None
         self.arm_target = ARM_RETRACTED.copy()
         self.grip = GRIP_OPEN
 
     # --- control outputs ------------------------------------------------------------------
     def _set_base(self, v: float, w: float) -> None:
-        yaw = self.phys.data.qpos[self.phys.qadr[self.role][2]]
-        c = self.phys.data.ctrl
-        c[self.act[0]], c[self.act[1]], c[self.act[2]] = unicycle_to_ctrl(v, w, yaw)
+        d = self.phys.data
+        yaw = float(d.qpos[self._yaw_adr])
+        a = self._a0
+        d.ctrl[a] = v * math.cos(yaw)
+        d.ctrl[a + 1] = v * math.sin(yaw)
+        d.ctrl[a + 2] = w
 
     def _set_arm(self, q) -> None:
-        self.arm_target = np.asarray(q, dtype=float)
-        self.phys.data.ctrl[self.act[3:7]] = self.arm_target
+        self.arm_target = q
+        self.phys.data.ctrl[self._a0 + 3:self._a0 + 7] = q
 
     def _set_grip(self, g: float) -> None:
         self.grip = g
-        self.phys.data.ctrl[self.act[7:9]] = g
+        self.phys.data.ctrl[self._a0 + 7:self._a0 + 9] = g
 
     def hold(self) -> None:
         """Stand still, keep the arm and gripper where they are commanded."""
@@ -167,8 +180,11 @@ class SkillRunner:
             return False
         self.ticked = True
         if self._gen is None:
-            self.hold()
+            if not self._holding:
+                self.hold()
+                self._holding = True
             return False
+        self._holding = False
         try:
             next(self._gen)
         except StopIteration:
@@ -201,7 +217,7 @@ class SkillRunner:
                     phase = "align"
                 else:
                     err = wrap(math.atan2(dy, dx) - yaw)
-                    w = float(np.clip(5.0 * err, -W_MAX, W_MAX))
+                    w = _clip(5.0 * err, W_MAX)
                     if abs(err) < 0.03:
                         phase = "go"
             if phase == "go":
@@ -211,15 +227,15 @@ class SkillRunner:
                 if along < 0.004 or dist < 0.004:
                     phase = "align"
                 else:
-                    v = float(np.clip(2.5 * along, 0.0, V_MAX))
-                    w = float(np.clip(4.0 * err, -W_MAX, W_MAX)) if dist > 0.03 else 0.0
+                    v = min(2.5 * along, V_MAX)
+                    w = _clip(4.0 * err, W_MAX) if dist > 0.03 else 0.0
             if phase == "align":
                 err = wrap(gyaw - yaw)
                 if abs(err) < 0.01:
                     self._set_base(0.0, 0.0)
                     yield
                     return
-                w = float(np.clip(5.0 * err, -W_MAX, W_MAX))
+                w = _clip(5.0 * err, W_MAX)
             self._set_base(v, w)
             t += self.dt
             yield

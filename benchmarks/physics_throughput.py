@@ -1,0 +1,339 @@
+"""Throughput of the MuJoCo world: raw physics, env steps in both modes, overhead, real-time
+factor, full sorts, rendering, Gymnasium's Pusher-v5 as a reference; plus the scripted solo
+robot's success rate over many seeds and the measured mean duration of every skill.
+
+    python -m benchmarks.physics_throughput            # full run (~5 min on 2 cores)
+    python -m benchmarks.physics_throughput --quick    # smoke run (seconds)
+
+Goals (ratios measured in this one run): env overhead over the physics it steps <= 15 %,
+real-time factor of the two-robot scene >= 100x on one core, solo success >= 98 % of seeds.
+Writes ``<out>/physics_throughput.json`` and, with ``--write-durations``, the measured skill
+durations to ``sortenv/data/skill_durations.json`` (:func:`sortenv.mujoco.calibration.load_measured_durations`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+import os
+import platform
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Settings:
+    """Throughput of the BallSort MuJoCo world (see the module docstring)."""
+
+    seconds: float = 60.0
+    """Simulated seconds of raw mj_step and of low-level env play per measurement."""
+    episodes: int = 100
+    """Seeds of the scripted solo sort (success rate, skill durations, solo wall time)."""
+    team_episodes: int = 10
+    """Seeds of the scripted team sort (team wall time and real-time factor)."""
+    render_frames: int = 30
+    """Frames rendered (640x480, rgb_array) to measure frames per second; 0 skips rendering."""
+    pusher: bool = True
+    """Measure Gymnasium's Pusher-v5 as a reference."""
+    write_durations: bool = True
+    """Write the measured mean skill durations to sortenv/data/skill_durations.json."""
+    quick: bool = False
+    """Tiny settings for a smoke test (overrides the counts above; never writes durations)."""
+    seed: int = 0
+    """First seed."""
+    out: str = "results/physics_throughput"
+    """Output directory of the JSON results."""
+
+
+# --- small shared plumbing (also used by benchmarks.render_demo) --------------------------
+def field_docs(cls) -> dict[str, str]:
+    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if (isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)):
+            docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def parse_settings(cls, argv=None):
+    docs = field_docs(cls)
+    p = argparse.ArgumentParser(description=(cls.__doc__ or "").strip(),
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(cls):
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(f.default, bool):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=docs.get(f.name))
+        else:
+            p.add_argument(flag, type=type(f.default), default=f.default, help=docs.get(f.name))
+    return cls(**vars(p.parse_args(argv)))
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import mujoco
+    import pettingzoo
+
+    return {"python": platform.python_version(), "numpy": np.__version__, "mujoco": mujoco.__version__,
+            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
+            "platform": platform.platform(), "cpus": str(os.cpu_count()),
+            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "")}
+
+
+def write_json_atomic(path, data) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=2, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
+        fh.write("\n")
+    os.replace(tmp, path)
+    return path
+
+
+def table(rows, header) -> str:
+    cells = [header] + [[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r] for r in rows]
+    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    lines = ["| " + " | ".join(c.ljust(x) for c, x in zip(r, w)) + " |" for r in cells]
+    lines.insert(1, "|" + "|".join("-" * (x + 2) for x in w) + "|")
+    return "\n".join(lines)
+
+
+# --- measurements -------------------------------------------------------------------------
+def raw_step_rate(model, data, n_steps: int) -> float:
+    import mujoco
+
+    mujoco.mj_step(model, data, min(200, n_steps))
+    t = time.perf_counter()
+    mujoco.mj_step(model, data, n_steps)
+    return n_steps / (time.perf_counter() - t)
+
+
+def low_level_run(env_factory, sim_seconds: float, seed: int, team: bool) -> dict:
+    """Smooth random low-level play: env steps/s and overhead over the physics stepped."""
+    env = env_factory()
+    rng = np.random.default_rng(seed)
+    if team:
+        env.reset(seed=seed)
+        space = env.action_space("expert")
+        agents = list(env.agents)
+    else:
+        env.reset(seed=seed)
+        space = env.action_space
+    sim = env.sim if team else env.unwrapped.sim
+    n = max(1, int(sim_seconds / sim.dt))
+    sim.physics_seconds = 0.0
+    t = time.perf_counter()
+    for i in range(n):
+        if i % 20 == 0:
+            target = {a: rng.uniform(space.low, space.high) for a in agents} if team else rng.uniform(space.low, space.high)
+        out = env.step(target)
+        if team and not env.agents or not team and (out[2] or out[3]):
+            env.reset(seed=seed + i + 1)
+    wall = time.perf_counter() - t
+    return {"env_steps_per_s": n / wall, "overhead": (wall - sim.physics_seconds) / sim.physics_seconds,
+            "rtf": n * sim.dt / wall, "physics_steps_per_s": n * sim.frame_skip / sim.physics_seconds}
+
+
+def skills_solo(seeds) -> dict:
+    from sortenv.mujoco.scripted import sort_policy
+    from sortenv.mujoco_solo import BallSortMujocoEnv
+
+    env = BallSortMujocoEnv()
+    t = env.task
+    ok, walls, sims, steps, phys, logs, fails = 0, [], [], 0, 0.0, [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        env.sim.physics_seconds = 0.0
+        w = time.perf_counter()
+        for _ in range(t.config.max_steps):
+            obs, _, term, trunc, info = env.step(sort_policy(t, obs["task"]))
+            steps += 1
+            if term or trunc:
+                break
+        walls.append(time.perf_counter() - w)
+        phys += env.sim.physics_seconds
+        sims.append(info["elapsed_time"])
+        good = bool(term and info["sorted_correctly"] == t.config.n_balls and info["sorted_wrongly"] == 0)
+        ok += good
+        if not good:
+            fails.append({"seed": int(seed), "balls": info["balls"], "sorted_correctly": info["sorted_correctly"],
+                          "sorted_wrongly": info["sorted_wrongly"], "reason": info.get("truncated_reason")})
+        logs.extend((t.action_kinds[a], d) for _, a, valid, _, d in env.sim.skill_log if valid)
+    wall = sum(walls)
+    return {"success_rate": ok / len(walls), "episodes": len(walls), "failures": fails,
+            "wall_per_sort_s": float(np.mean(walls)), "sim_per_sort_s": float(np.mean(sims)),
+            "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall, "overhead": (wall - phys) / phys,
+            "skill_samples": logs}
+
+
+def skills_team(seeds) -> dict:
+    from sortenv.mujoco.scripted import team_sort_policy
+    from sortenv.mujoco_team_v0 import parallel_env
+
+    env = parallel_env()
+    t = env.task
+    walls, sims, ok, steps, phys, coll = [], [], 0, 0, 0.0, 0
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        env.sim.physics_seconds = 0.0
+        w = time.perf_counter()
+        while env.agents:
+            acts = {a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner") for a in env.agents}
+            obs, _, term, trunc, info = env.step(acts)
+            steps += 1
+        walls.append(time.perf_counter() - w)
+        phys += env.sim.physics_seconds
+        i = info["expert"]
+        sims.append(i["elapsed_time"])
+        ok += bool(term["expert"] and i["sorted_correctly"] == t.config.n_balls)
+        coll += i["collisions_minor"] + i["collisions_major"]
+    wall = sum(walls)
+    return {"success_rate": ok / len(walls), "episodes": len(walls), "wall_per_sort_s": float(np.mean(walls)),
+            "sim_per_sort_s": float(np.mean(sims)), "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall,
+            "overhead": (wall - phys) / phys, "collisions": coll, "raw_physics_rtf": sum(sims) / phys}
+
+
+def render_fps(env, frames: int) -> float | None:
+    if frames <= 0:
+        return None
+    try:
+        env.render()
+    except Exception as exc:  # noqa: BLE001 - no GL here
+        print(f"rendering unavailable: {type(exc).__name__}: {exc}")
+        return None
+    t = time.perf_counter()
+    for _ in range(frames):
+        env.render()
+    return frames / (time.perf_counter() - t)
+
+
+def pusher(sim_seconds: float, frames: int, seed: int) -> dict:
+    import gymnasium as gym
+    import mujoco
+
+    env = gym.make("Pusher-v5", render_mode="rgb_array" if frames else None)
+    env.reset(seed=seed)
+    u = env.unwrapped
+    model, data = u.model, u.data
+    n_raw = max(100, int(sim_seconds / model.opt.timestep))
+    raw = raw_step_rate(model, data, n_raw)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    n = max(10, int(sim_seconds / u.dt))
+    acts = [env.action_space.sample() for _ in range(n)]
+    t = time.perf_counter()
+    for a in acts:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    wall = time.perf_counter() - t
+    # the physics those steps contain, timed alone
+    d2 = mujoco.MjData(model)
+    t = time.perf_counter()
+    for a in acts:
+        d2.ctrl[:] = a
+        mujoco.mj_step(model, d2, u.frame_skip)
+    phys = time.perf_counter() - t
+    fps = render_fps(u, frames) if frames else None
+    env.close()
+    return {"raw_steps_per_s": raw, "env_steps_per_s": n / wall, "overhead": (wall - phys) / phys,
+            "rtf": n * u.dt / wall, "render_fps": fps}
+
+
+def main(s: Settings) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from sortenv.mujoco.calibration import write_measured_durations
+    from sortenv.mujoco_solo import BallSortMujocoEnv
+    from sortenv.mujoco_team_v0 import parallel_env
+    from sortenv.task import ActionDurations
+
+    if s.quick:
+        s = dataclasses.replace(s, seconds=2.0, episodes=1, team_episodes=1, render_frames=min(s.render_frames, 3),
+                                write_durations=False)
+    res: dict = {"settings": dataclasses.asdict(s), "versions": versions()}
+    team = parallel_env()
+    team.reset(seed=s.seed)
+    m, d = team.sim.model, team.sim.data
+    n_raw = int(s.seconds / m.opt.timestep)
+    res["raw_team_idle_steps_per_s"] = raw_step_rate(m, d, n_raw)
+    res["low_level_team"] = low_level_run(lambda: parallel_env(action_mode="low_level"), s.seconds, s.seed, True)
+    res["low_level_solo"] = low_level_run(lambda: BallSortMujocoEnv(action_mode="low_level"), s.seconds, s.seed, False)
+    seeds = range(s.seed, s.seed + s.episodes)
+    solo = skills_solo(seeds)
+    samples = solo.pop("skill_samples")
+    res["skills_solo"] = solo
+    res["skills_team"] = skills_team(range(s.seed, s.seed + s.team_episodes))
+    by_kind: dict[str, list[float]] = {}
+    for k, dur in samples:
+        by_kind.setdefault(k, []).append(dur)
+    stats = {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)} for k, v in by_kind.items()}
+    noop = float(team.task.config.durations.noop)
+    stats.setdefault("noop", {"mean": noop, "std": 0.0, "n": 0})
+    defaults = ActionDurations().as_dict()
+    durations = ActionDurations(**{k: round(stats[k]["mean"], 3) if k in stats else v for k, v in defaults.items()})
+    res["skill_durations"] = durations.as_dict()
+    res["skill_duration_stats"] = stats
+    if s.write_durations:
+        res["durations_written_to"] = str(write_measured_durations(durations, stats))
+    rteam = parallel_env(render_mode="rgb_array")
+    rteam.reset(seed=s.seed)
+    res["render_fps_640x480"] = render_fps(rteam, s.render_frames)
+    rteam.close()
+    if s.pusher:
+        res["pusher_v5"] = pusher(s.seconds, s.render_frames, s.seed)
+    res["mujoco_timestep"] = m.opt.timestep
+    res["control_dt"] = team.sim.dt
+    res["goals"] = {
+        "env_overhead_le_15pct": max(res["skills_team"]["overhead"], res["low_level_team"]["overhead"]) <= 0.15,
+        "team_rtf_ge_100x": res["skills_team"]["rtf"] >= 100.0,
+        "solo_success_ge_98pct": res["skills_solo"]["success_rate"] >= 0.98,
+    }
+    del mujoco
+    return res
+
+
+def report(res: dict) -> str:
+    lt, ls, st, ss = res["low_level_team"], res["low_level_solo"], res["skills_team"], res["skills_solo"]
+    rows = [
+        ["raw mj_step, two-robot scene at rest (steps/s)", res["raw_team_idle_steps_per_s"], ""],
+        ["mj_step inside low-level team play (steps/s)", lt["physics_steps_per_s"], ""],
+        ["low-level team env (steps/s)", lt["env_steps_per_s"], f"RTF {lt['rtf']:.0f}x, overhead {100 * lt['overhead']:.1f} %"],
+        ["low-level solo env (steps/s)", ls["env_steps_per_s"], f"RTF {ls['rtf']:.0f}x, overhead {100 * ls['overhead']:.1f} %"],
+        ["skills team env (steps/s)", st["env_steps_per_s"], f"RTF {st['rtf']:.0f}x, overhead {100 * st['overhead']:.1f} %"],
+        ["skills solo env (steps/s)", ss["env_steps_per_s"], f"RTF {ss['rtf']:.0f}x, overhead {100 * ss['overhead']:.1f} %"],
+        ["full solo sort, skills (wall s)", ss["wall_per_sort_s"], f"{ss['sim_per_sort_s']:.1f} sim s"],
+        ["full team sort, skills (wall s)", st["wall_per_sort_s"], f"{st['sim_per_sort_s']:.1f} sim s, {st['collisions']} collisions"],
+        ["team raw-physics RTF (sim s / s in mj_step)", st["raw_physics_rtf"], ""],
+        ["solo success rate", ss["success_rate"], f"over {ss['episodes']} seeds"],
+        ["team success rate", st["success_rate"], f"over {st['episodes']} seeds"],
+        ["render 640x480 (frames/s)", res["render_fps_640x480"] if res["render_fps_640x480"] is not None else "n/a", ""],
+    ]
+    if "pusher_v5" in res:
+        p = res["pusher_v5"]
+        rows += [["Pusher-v5 raw mj_step (steps/s)", p["raw_steps_per_s"], ""],
+                 ["Pusher-v5 env (steps/s)", p["env_steps_per_s"], f"RTF {p['rtf']:.0f}x, overhead {100 * p['overhead']:.1f} %"],
+                 ["Pusher-v5 render (frames/s)", p["render_fps"] if p["render_fps"] is not None else "n/a", ""]]
+    out = table(rows, ["measurement", "value", "notes"])
+    out += "\n\n" + table([[k, v, res["skill_duration_stats"][k]["std"], res["skill_duration_stats"][k]["n"]]
+                           for k, v in res["skill_durations"].items()], ["skill", "mean s", "std s", "n"])
+    out += "\n\ngoals: " + ", ".join(f"{k}={'met' if v else 'MISSED'}" for k, v in res["goals"].items())
+    return out
+
+
+if __name__ == "__main__":
+    settings = parse_settings(Settings)
+    np.random.seed(settings.seed)
+    results = main(settings)
+    print(report(results))
+    path = write_json_atomic(Path(settings.out) / "physics_throughput.json", results)
+    print(f"\nwrote {path}")
