@@ -488,7 +488,8 @@ def main(argv=None) -> dict:
     runs = evaluate(cfg, p, out, key)
     summ = summarise(cfg, p, runs)
     files = plots(out, cfg, p, runs, summ)
-    res = {"settings": dataclasses.asdict(cfg), "versions": versions("matplotlib"), "paper": PAPER,
+    res = {"settings": dataclasses.asdict(cfg), "task_config": task_config(cfg).to_dict(),
+           "versions": versions("matplotlib"), "paper": PAPER,
            "summary": summ, "plan": {k: v for k, v in p.items() if k not in _PLAN_ARRAYS},
            "learned_weights": np.asarray(p["weights"]).tolist(), "runs": runs, "plots": files,
            "wall_seconds": time.perf_counter() - t_all}

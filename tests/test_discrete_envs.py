@@ -163,6 +163,20 @@ def test_random_action_sequences_never_raise(actions, seed):
 _HYP_MODEL = TeamModel(SMALL)
 
 
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 7), min_size=1, max_size=300), st.integers(0, 2**31 - 1))
+def test_random_solo_action_sequences_never_raise(actions, seed):
+    env = BallSortEnv(SMALL)
+    obs, info = env.reset(seed=seed)
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        assert env.observation_space.contains(obs) and np.isfinite(r)
+        m, s = env.model, info["state"]
+        assert m.left[s].sum() + (m.held[s] > 0) + info["sorted_correctly"] + info["sorted_wrongly"] == 4
+        if term or trunc:
+            obs, info = env.reset()
+
+
 def test_locked_arms_allow_only_noop(small_team):
     t = small_team.task
     env = discrete_team_v0.parallel_env(SMALL, model=small_team)

@@ -214,3 +214,16 @@ def test_interaction_states_and_true_model_are_exposed(team):
     close_close = team.context(t.CLOSE, t.CLOSE)
     assert 1 - team.outcome_prob[close_close, NONE] == pytest.approx(0.95)
     assert team.context(t.DROP, t.CLOSE) == -1
+
+
+def test_plain_array_export_matches_the_sparse_model():
+    m = SoloModel(TaskConfig(n_balls=4))
+    arrays = m.as_arrays(dense=True)
+    S, A = m.n_states, m.n_actions
+    assert arrays["P"].shape == (A, S, S) and arrays["R"].shape == (S, A)
+    np.testing.assert_allclose(arrays["P"].sum(axis=2), 1.0)
+    np.testing.assert_array_equal(arrays["P"][m.task.CLOSE], m.P_action(m.task.CLOSE).toarray())
+    np.testing.assert_array_equal(arrays["R"], m.reward())
+    assert arrays["start"][m.start] == 1.0 and arrays["start"].sum() == 1.0
+    with pytest.raises(ValueError, match=r"weights have shape \(2,\), expected \(5,\)"):
+        m.reward([1.0, 2.0])
