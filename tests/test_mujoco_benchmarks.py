@@ -1,0 +1,58 @@
+"""Smoke tests: every MuJoCo benchmark script runs with --quick in a subprocess; the measured
+skill durations load as an ActionDurations."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sortenv.mujoco.calibration import load_measured_durations, write_measured_durations
+from sortenv.task import ActionDurations, TaskConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(module: str, tmp_path: Path, *extra: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", module, "--quick", "--out", str(tmp_path), *extra], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_physics_throughput_quick(tmp_path):
+    out = _run("benchmarks.physics_throughput", tmp_path, "--render-frames", "2")
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "physics_throughput.json").read_text())
+    for key in ("raw_team_idle_steps_per_s", "low_level_team", "skills_team", "skills_solo", "skill_durations", "goals"):
+        assert key in res
+    assert res["versions"]["mujoco"]
+    assert "overhead" in out.stdout and "Pusher-v5" in out.stdout
+
+
+def test_render_demo_quick(tmp_path):
+    out = _run("benchmarks.render_demo", tmp_path)
+    if out.returncode != 0 and ("EGL" in out.stderr or "OSMesa" in out.stderr or "GL" in out.stderr):
+        pytest.skip(f"no headless GL backend: {out.stderr[-500:]}")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert (tmp_path / "solo.gif").stat().st_size > 1000 and (tmp_path / "team.gif").stat().st_size > 1000
+
+
+def test_help_explains_every_setting():
+    out = subprocess.run([sys.executable, "-m", "benchmarks.physics_throughput", "--help"], cwd=ROOT,
+                         capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert out.returncode == 0 and "--episodes" in out.stdout and "Seeds of the scripted solo sort" in out.stdout
+
+
+def test_measured_durations_load_and_configure_the_task(tmp_path):
+    d = load_measured_durations()
+    assert isinstance(d, ActionDurations)
+    assert TaskConfig(durations=d).durations == d
+    p = write_measured_durations(ActionDurations(goto_table=3.0), {}, tmp_path / "d.json")
+    assert load_measured_durations(p).goto_table == 3.0
+    (tmp_path / "bad.json").write_text(json.dumps({"durations": {"fly": 1.0}}))
+    with pytest.raises(ValueError, match="unknown ActionDurations fields"):
+        load_measured_durations(tmp_path / "bad.json")
