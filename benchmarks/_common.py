@@ -92,7 +92,7 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, default=_jsonable)
+            json.dump(data, fh, indent=2, default=jsonable)
             fh.write("\n")
             fh.flush()
             os.fsync(fh.fileno())
@@ -104,7 +104,8 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
     return path
 
 
-def _jsonable(x):
+def jsonable(x):
+    """``json.dump`` default for numpy scalars and arrays and dataclasses."""
     import numpy as np
 
     if isinstance(x, np.generic):

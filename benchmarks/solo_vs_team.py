@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import parse_settings, table, versions, write_json_atomic
+from benchmarks._common import jsonable, parse_settings, table, versions, write_json_atomic
 
 PAPER = {
     "ile": "1.55 +- 1.59",
@@ -208,7 +208,7 @@ def save_plan(path: Path, key: str, p: dict) -> None:
     tmp = path.with_suffix(".npz.tmp")
     with open(tmp, "wb") as fh:
         np.savez(fh, key=np.array(key), format=np.array("ballsort.solo_vs_team.plan/1"),
-                 meta=np.array(json.dumps(meta, default=_json_default)), **{k: np.asarray(p[k]) for k in _PLAN_ARRAYS})
+                 meta=np.array(json.dumps(meta, default=jsonable)), **{k: np.asarray(p[k]) for k in _PLAN_ARRAYS})
     os.replace(tmp, path)
 
 
@@ -224,16 +224,6 @@ def load_plan(path: Path, key: str) -> dict | None:
     except (OSError, KeyError, ValueError):
         return None
     return p
-
-
-def _json_default(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if dataclasses.is_dataclass(x):
-        return dataclasses.asdict(x)
-    return str(x)
 
 
 def read_trials(path: Path, key: str) -> dict[tuple[str, int], dict]:

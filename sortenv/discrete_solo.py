@@ -25,7 +25,21 @@ from sortenv.render import draw_scene, text_scene
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 
-__all__ = ["BallSortEnv", "SamplingTable"]
+__all__ = ["BallSortEnv", "SamplingTable", "start_state"]
+
+
+def start_state(options: dict[str, Any] | None, start: int, n_states: int) -> int:
+    """The state a reset starts from: ``options["state"]`` if given (checked), else ``start``.
+    Unknown options are ignored with a warning (PettingZoo's API test passes some)."""
+    if not options:
+        return start
+    unknown = set(options) - {"state"}
+    if unknown:
+        logger.warn(f"ignoring unknown reset options {sorted(unknown)}; this env reads only 'state'")
+    s = int(options.get("state", start))
+    if not 0 <= s < n_states:
+        raise ValueError(f"options['state']={s} is out of range 0..{n_states - 1}")
+    return s
 
 
 class SamplingTable:
@@ -98,14 +112,7 @@ class BallSortEnv(gym.Env):
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        s = self.model.start
-        if options:
-            unknown = set(options) - {"state"}
-            if unknown:
-                logger.warn(f"ignoring unknown reset options {sorted(unknown)}; this env reads only 'state'")
-            s = int(options.get("state", s))
-            if not 0 <= s < self._S:
-                raise ValueError(f"options['state']={s} is out of range 0..{self._S - 1}")
+        s = start_state(options, self.model.start, self._S)
         self._s = s
         self._steps = 0
         self._time = 0.0

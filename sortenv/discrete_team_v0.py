@@ -25,11 +25,11 @@ from bisect import bisect_right
 from typing import Any
 
 import numpy as np
-from gymnasium import logger, spaces
+from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from sortenv.discrete_solo import SamplingTable
+from sortenv.discrete_solo import SamplingTable, start_state
 from sortenv.render import draw_scene, text_scene
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, TeamModel
@@ -114,14 +114,7 @@ class TeamEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
-        s = self.model.start
-        if options:
-            unknown = set(options) - {"state"}
-            if unknown:
-                logger.warn(f"ignoring unknown reset options {sorted(unknown)}; this env reads only 'state'")
-            s = int(options.get("state", s))
-            if not 0 <= s < self._S:
-                raise ValueError(f"options['state']={s} is out of range 0..{self._S - 1}")
+        s = start_state(options, self.model.start, self._S)
         self._s = s
         self.agents = list(AGENTS)
         self._reset_counters()
