@@ -104,3 +104,31 @@ def test_noisy_team_env_misreads_the_other_robot_only():
     seen = obs["expert"]["task"]
     assert (seen[:3] == truth[:3]).all() and (seen[6:] == truth[6:]).all()
     assert (seen[3:6] != truth[3:6]).all()
+
+
+def test_physics_demonstrations_feed_the_discrete_irl():
+    from solvers.demos import Demonstrations, NoiseModel as DemoNoise
+    from solvers.irl import demo_feature_expectations
+
+    from sortenv.mujoco.demos import record_physics_demonstration
+    from sortenv.mujoco.scripted import sort_policy
+    from sortenv.tabular import SoloModel
+
+    cfg = TaskConfig(n_balls=4)
+    env = BallSortMujocoEnv(cfg)
+
+    class Sorter:
+        def act(self, fields):
+            return sort_policy(env.task, fields)
+
+    demos = record_physics_demonstration(env, Sorter(), seed=0, noise=DemoNoise(p_state=0.2, p_action=0.1))
+    assert isinstance(demos, Demonstrations) and demos.terminated.all()
+    model = SoloModel(cfg)
+    assert demos.n_states == model.n_states
+    # every transition recorded in physics is possible in the discrete model (same rules)
+    path = np.r_[demos.true_states, demos.final_states[-1]]
+    assert path[0] == model.start
+    for t, a in enumerate(demos.true_actions):
+        assert model.P_action(int(a))[path[t], path[t + 1]] > 0, (t, model.codec.decode(int(path[t])), int(a))
+    mu, _ = demo_feature_expectations(model.phi, list(demos.episodes()), 0.99)
+    assert np.isfinite(mu).all()
