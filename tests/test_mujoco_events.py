@@ -107,9 +107,9 @@ def test_noisy_team_env_misreads_the_other_robot_only():
 
 
 def test_physics_demonstrations_feed_the_discrete_irl():
-    from solvers.demos import Demonstrations, NoiseModel as DemoNoise
+    from solvers.demos import Demonstrations
+    from solvers.demos import NoiseModel as DemoNoise
     from solvers.irl import demo_feature_expectations
-
     from sortenv.mujoco.demos import record_physics_demonstration
     from sortenv.mujoco.scripted import sort_policy
     from sortenv.tabular import SoloModel

@@ -20,7 +20,6 @@ def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, 
     """Record ``n_episodes`` of ``agent`` (``agent.act(fields) -> action`` on the ``BallSort-v0``
     observation, i.e. ``obs["task"]``) acting in ``env`` (a skills-mode ``BallSortMujoco-v0``)."""
     from solvers.demos import Demonstrations, NoiseModel
-
     from sortenv.tabular import SoloModel
 
     base = env.unwrapped
