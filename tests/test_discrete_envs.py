@@ -236,3 +236,14 @@ def test_gymnasium_make_in_a_fresh_interpreter_without_importing_sortenv():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.expanduser("~"),
                          check=True)
     assert out.stdout.strip() == "[0, 0, 0, 6, 6] False"
+
+
+@pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
+def test_installed_package_works_outside_the_checkout_with_its_assets():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = ("import gymnasium, sortenv; env = gymnasium.make('BallSortMujoco-v0'); env.reset(seed=0); "
+            "print(sortenv.__file__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.expanduser("~"),
+                         check=True, timeout=300)
+    where = out.stdout.strip().splitlines()[-1]
+    assert not where.startswith(root), f"imported the checkout ({where}), not the installed package"
