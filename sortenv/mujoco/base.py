@@ -6,7 +6,8 @@ the contact events and the per-robot observation and reward.  The leaves
 (:mod:`sortenv.mujoco_team_v0`, :mod:`sortenv.mujoco_solo`) only translate to their APIs.
 
 Time is simulated seconds: one control step is ``frame_skip`` physics steps of
-``model.opt.timestep`` (``dt`` = 0.05 s by default).  A low-level env step is one control step;
+``model.opt.timestep`` = 0.005 s (``dt`` = 0.05 s in low-level mode, 0.1 s for the skill
+controllers by default, :data:`DEFAULT_FRAME_SKIP`).  A low-level env step is one control step;
 a skills env step runs control steps until at least one robot's skill ends.
 
 Low-level action of one robot (``Box``, float64): ``[wheel_left, wheel_right]`` in rad/s
@@ -42,6 +43,9 @@ __all__ = ["MODES", "BallSortSim", "observation_names"]
 log = logging.getLogger("sortenv.mujoco")
 
 MODES = ("low_level", "skills")
+#: physics steps per control step by mode: 0.05 s for low-level control, 0.1 s (10 Hz, a
+#: typical ROS rate) for the skill controllers, whose Python then costs little next to the physics
+DEFAULT_FRAME_SKIP = {"low_level": 10, "skills": 20}
 WHEEL_RADIUS = 0.035
 WHEEL_TRACK = 0.23
 WHEEL_MAX = 15.0
@@ -79,10 +83,12 @@ class BallSortSim:
     """One world, its robots (``roles``) and one episode's bookkeeping."""
 
     def __init__(self, config: TaskConfig | None = None, *, roles: tuple[str, ...], mode: str = "skills",
-                 frame_skip: int = 10, noise: NoiseModel | None = None, render_mode: str | None = None,
+                 frame_skip: int | None = None, noise: NoiseModel | None = None, render_mode: str | None = None,
                  width: int = 640, height: int = 480, camera: str = "perspective"):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is invalid: choose one of {MODES}")
+        if frame_skip is None:
+            frame_skip = DEFAULT_FRAME_SKIP[mode]
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
             raise ValueError(f"frame_skip={frame_skip!r} is invalid: a positive integer")
         if noise is not None and not isinstance(noise, NoiseModel):
