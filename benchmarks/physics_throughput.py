@@ -38,6 +38,8 @@ class Settings:
     """Seeds of the scripted solo sort (success rate, skill durations, solo wall time)."""
     team_episodes: int = 10
     """Seeds of the scripted team sort (team wall time and real-time factor)."""
+    repeats: int = 3
+    """Timing passes of each rate measurement; the fastest (least disturbed by other load) is reported."""
     render_frames: int = 30
     """Frames rendered (640x480, rgb_array) to measure frames per second; 0 skips rendering."""
     pusher: bool = True
@@ -259,20 +261,28 @@ def main(s: Settings) -> dict:
 
     if s.quick:
         s = dataclasses.replace(s, seconds=2.0, episodes=1, team_episodes=1, render_frames=min(s.render_frames, 3),
-                                write_durations=False)
-    res: dict = {"settings": dataclasses.asdict(s), "versions": versions()}
+                                write_durations=False, repeats=1)
+    res: dict = {"settings": dataclasses.asdict(s), "versions": versions(), "loadavg_before": os.getloadavg()}
     team = parallel_env()
     team.reset(seed=s.seed)
     m, d = team.sim.model, team.sim.data
     n_raw = int(s.seconds / m.opt.timestep)
-    res["raw_team_idle_steps_per_s"] = raw_step_rate(m, d, n_raw)
-    res["low_level_team"] = low_level_run(lambda: parallel_env(action_mode="low_level"), s.seconds, s.seed, True)
-    res["low_level_solo"] = low_level_run(lambda: BallSortMujocoEnv(action_mode="low_level"), s.seconds, s.seed, False)
+    reps = max(1, s.repeats)
+
+    def best(fn, key):  # the fastest of `reps` passes: the one least disturbed by other load on the machine
+        runs = [fn() for _ in range(reps)]
+        return max(runs, key=lambda r: r[key])
+
+    res["raw_team_idle_steps_per_s"] = max(raw_step_rate(m, d, n_raw) for _ in range(reps))
+    res["low_level_team"] = best(lambda: low_level_run(lambda: parallel_env(action_mode="low_level"), s.seconds,
+                                                       s.seed, True), "env_steps_per_s")
+    res["low_level_solo"] = best(lambda: low_level_run(lambda: BallSortMujocoEnv(action_mode="low_level"), s.seconds,
+                                                       s.seed, False), "env_steps_per_s")
     seeds = range(s.seed, s.seed + s.episodes)
     solo = skills_solo(seeds)
     samples = solo.pop("skill_samples")
     res["skills_solo"] = solo
-    res["skills_team"] = skills_team(range(s.seed, s.seed + s.team_episodes))
+    res["skills_team"] = best(lambda: skills_team(range(s.seed, s.seed + s.team_episodes)), "rtf")
     by_kind: dict[str, list[float]] = {}
     for k, dur in samples:
         by_kind.setdefault(k, []).append(dur)
@@ -290,7 +300,8 @@ def main(s: Settings) -> dict:
     res["render_fps_640x480"] = render_fps(rteam, s.render_frames)
     rteam.close()
     if s.pusher:
-        res["pusher_v5"] = pusher(s.seconds, s.render_frames, s.seed)
+        res["pusher_v5"] = best(lambda: pusher(s.seconds, s.render_frames, s.seed), "env_steps_per_s")
+    res["loadavg_after"] = os.getloadavg()
     res["mujoco_timestep"] = m.opt.timestep
     res["control_dt"] = team.sim.dt
     res["goals"] = {
@@ -327,7 +338,8 @@ def report(res: dict) -> str:
     out = table(rows, ["measurement", "value", "notes"])
     out += "\n\n" + table([[k, v, res["skill_duration_stats"][k]["std"], res["skill_duration_stats"][k]["n"]]
                            for k, v in res["skill_durations"].items()], ["skill", "mean s", "std s", "n"])
-    out += "\n\ngoals: " + ", ".join(f"{k}={'met' if v else 'MISSED'}" for k, v in res["goals"].items())
+    out += f"\n\nload average before/after: {res['loadavg_before']} / {res['loadavg_after']}"
+    out += "\ngoals: " + ", ".join(f"{k}={'met' if v else 'MISSED'}" for k, v in res["goals"].items())
     return out
 
 

@@ -149,5 +149,8 @@ def parallel_env(**kwargs) -> MujocoTeamEnv:
     return MujocoTeamEnv(**kwargs)
 
 
-#: PettingZoo versioned modules export ``env`` too; this world is parallel only
-env = parallel_env
+def env(**kwargs):
+    """The AEC version (PettingZoo's ``parallel_to_aec`` of :func:`parallel_env`), as versioned modules export."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(MujocoTeamEnv(**kwargs))

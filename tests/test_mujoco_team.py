@@ -22,6 +22,13 @@ def test_versioned_module_exports():
     e = mujoco_team_v0.parallel_env()
     assert e.metadata["name"] == "ballsort_mujoco_team_v0"
     assert e.possible_agents == ["expert", "learner"]
+    aec = mujoco_team_v0.env()
+    aec.reset(seed=0)
+    assert aec.agent_selection == "expert"
+    from sortenv.mujoco.base import observation_names, observation_table
+
+    assert e.observation_space("expert")["observation"].shape == (len(observation_names(e.config, 2)),)
+    assert observation_table().count("\n") == len(observation_names(e.config, 2)) + 1
 
 
 @pytest.mark.parametrize("mode", ["skills", "low_level"])

@@ -38,7 +38,7 @@ from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE
 from sortenv.mujoco.world import build_model
 from sortenv.task import EXTENDED, Task, TaskConfig
 
-__all__ = ["MODES", "BallSortSim", "observation_names"]
+__all__ = ["MODES", "BallSortSim", "observation_names", "observation_table"]
 
 log = logging.getLogger("sortenv.mujoco")
 
@@ -65,6 +65,13 @@ def observation_names(config: TaskConfig, n_robots: int) -> list[str]:
         balls += [f"ball_{i}_x", f"ball_{i}_y", f"ball_{i}_z"] + [f"ball_{i}_is_{c}" for c in config.colors]
     other = ["other_x", "other_y", "other_cos_yaw", "other_sin_yaw"] if n_robots == 2 else []
     return own + balls + other
+
+
+def observation_table(config: TaskConfig | None = None, n_robots: int = 2) -> str:
+    """Markdown table of the observation vector (generated from :func:`observation_names`)."""
+    names = observation_names(config if config is not None else TaskConfig(), n_robots)
+    rows = ["| index | name |", "|---|---|"] + [f"| {i} | `{n}` |" for i, n in enumerate(names)]
+    return "\n".join(rows)
 
 
 def sk_joint_names() -> tuple[str, ...]:
