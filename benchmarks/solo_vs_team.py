@@ -78,14 +78,27 @@ class Settings:
     """Expected cost of a collision in the learner's planning reward; negative means the largest learned weight."""
     replan_every: int = 0
     """Re-plan the best response every N interacting transitions while deployed (0: never)."""
-    out: str = "results/solo_vs_team"
-    """Output folder (results.json, summary.md, plots, trials.jsonl, plan.npz)."""
+    out: str = ""
+    """Output folder (results.json, summary.md, plots, trials.jsonl, plan.npz); default results/solo_vs_team,
+    results/solo_vs_team_mujoco with --sim mujoco."""
     fresh: bool = False
     """Discard finished trials and the plan in --out and start over."""
     progress: bool = True
     """Show a progress bar."""
     quick: bool = False
-    """Tiny settings (4 balls, 10 trials, 100 learning episodes) for a smoke run."""
+    """Tiny settings (4 balls, 10 trials, 100 learning episodes; in MuJoCo 40 episodes) for a smoke run."""
+    sim: str = "discrete"
+    """World: 'discrete' (the tabular envs) or 'mujoco' (physics, planned over the calibrated abstraction)."""
+    sensor_noise: float = 0.0
+    """MuJoCo: probability that the observer misreads each field of the other robot's state, and its action."""
+    physics_episodes: int = 400
+    """MuJoCo: interaction-learning episodes at the table (replaces --learning-episodes there)."""
+    calibration: str = ""
+    """MuJoCo: physics calibration JSON (default: sortenv/data/physics_calibration.json; made if missing)."""
+    workers: int = 0
+    """MuJoCo: worker processes for the physics runs (0: os.cpu_count())."""
+    video: bool = True
+    """MuJoCo: render one team run to team_run.gif (or .mp4 with imageio-ffmpeg)."""
 
     def __post_init__(self):
         if self.trials < 1:
@@ -94,39 +107,55 @@ class Settings:
             raise ValueError(f"--exploration={self.exploration!r} is invalid: allowed 'random' or 'active'")
         if not 0 <= self.demo_noise < 1:
             raise ValueError(f"--demo-noise={self.demo_noise} is invalid: a probability in [0, 1)")
-        if self.learning_episodes < 0 or self.replan_every < 0:
-            raise ValueError("--learning-episodes and --replan-every must be >= 0")
+        if self.learning_episodes < 0 or self.replan_every < 0 or self.physics_episodes < 0:
+            raise ValueError("--learning-episodes, --physics-episodes and --replan-every must be >= 0")
+        if self.sim not in ("discrete", "mujoco"):
+            raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if not 0 <= self.sensor_noise <= 1:
+            raise ValueError(f"--sensor-noise={self.sensor_noise} is invalid: a probability in [0, 1]")
+        if self.sensor_noise and self.sim != "mujoco":
+            raise ValueError("--sensor-noise is a setting of the MuJoCo observer: use it with --sim mujoco")
 
 
-def task_config(cfg: Settings):
-    from sortenv.task import TaskConfig
+_PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "calibration", "workers", "video")
 
-    return TaskConfig(n_balls=cfg.balls, colors=tuple(cfg.colors), success_prob=cfg.success_prob,
-                      interaction_penalty=cfg.interaction_penalty)
+
+def task_config(cfg: Settings, world=None):
+    """The configuration the learner plans with: the world's (MuJoCo: the physics calibration)."""
+    from benchmarks._worlds import DiscreteWorld
+
+    return (world or DiscreteWorld(cfg)).task_config()
 
 
 def settings_key(cfg: Settings) -> str:
-    """Hash of everything that changes results (not --out, --fresh, --progress, --trials)."""
+    """Hash of everything that changes results (not --out, --fresh, --progress, --trials, --workers, --video);
+    a discrete run hashes as before the MuJoCo settings existed."""
     d = dataclasses.asdict(cfg)
-    for k in ("out", "fresh", "progress", "trials"):
+    for k in ("out", "fresh", "progress", "trials", "workers", "video"):
         d.pop(k)
+    if cfg.sim == "discrete":
+        for k in _PHYSICS_ONLY:
+            d.pop(k, None)
+    else:
+        d.pop("learning_episodes")
+        d.pop("success_prob")
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
 # ----------------------------------------------------------------------------- planning
-def plan(cfg: Settings, log=print) -> dict:
-    """Phases 1-4: demonstration, IRL, interaction learning, best response, oracle."""
+def plan(cfg: Settings, log=print, world=None) -> dict:
+    """Phases 1-4 in ``world``: demonstration, IRL, interaction learning, best response, oracle."""
+    from benchmarks._worlds import DiscreteWorld
     from solvers import ba_dec_mdp as bdm
     from solvers.agents import ExpertAgent
-    from solvers.demos import NoiseModel, record_demonstration
+    from solvers.demos import NoiseModel
     from solvers.irl import maxent_irl
     from solvers.metrics import inverse_learning_error, policy_divergence
-    from sortenv.discrete_solo import BallSortEnv
-    from sortenv.discrete_team_v0 import parallel_env
     from sortenv.tabular import SoloModel
     from sortenv.team import TeamModel
 
-    tc = task_config(cfg)
+    world = world or DiscreteWorld(cfg, log)
+    tc = task_config(cfg, world)
     ss = np.random.SeedSequence(cfg.seed)
     seeds = {k: int(s.generate_state(1)[0]) for k, s in zip(("demo", "noise", "learn", "active", "target"),
                                                             ss.spawn(5))}
@@ -138,8 +167,9 @@ def plan(cfg: Settings, log=print) -> dict:
     expert = ExpertAgent(solo)
     # 1. the expert sorts the table once; the learner watches
     noise = NoiseModel(p_state=cfg.demo_noise, p_action=cfg.demo_noise) if cfg.demo_noise else None
-    demo = record_demonstration(BallSortEnv(tc, model=solo), expert, seed=seeds["demo"], n_episodes=1, noise=noise,
-                                rng=np.random.default_rng(seeds["noise"]))
+    t0 = time.perf_counter()
+    demo = world.demonstration(solo, expert, seed=seeds["demo"], noise=noise, rng=np.random.default_rng(seeds["noise"]))
+    timings["demonstration"] = time.perf_counter() - t0
     # 2. MaxEnt IRL
     t0 = time.perf_counter()
     irl = maxent_irl(solo, demo)
@@ -148,45 +178,52 @@ def plan(cfg: Settings, log=print) -> dict:
     div = policy_divergence(solo, irl.policy)
     log(f"IRL: weights {np.round(irl.weights, 3).tolist()} (true {list(tc.weights)}), ILE {ile['ile']:.4g}, "
         f"divergence {100 * div:.2f} %, {timings['irl']:.2f} s")
-    # 3. interaction learning (the truth is read only to draw the curves)
-    env = parallel_env(tc, model=team)
+    # 3. interaction learning (the reference is read only to draw the curves)
+    episodes = cfg.physics_episodes if world.name == "mujoco" else cfg.learning_episodes
+    ref = world.reference_prob(team)
     curves = {}
     learned = {}
     for strategy, key in (("random", "learn"), ("active", "active")):
+        if strategy not in world.strategies:
+            continue
         counts = bdm.InteractionCounts.empty(team.n_contexts)
         t0 = time.perf_counter()
-        out = bdm.learn_interactions(env, counts, episodes=cfg.learning_episodes, strategy=strategy,
-                                     rng=np.random.default_rng(seeds[key]), true_prob=team.outcome_prob)
+        out = world.learn_interactions(team, counts, strategy=strategy, episodes=episodes, seed=seeds[key])
         timings[f"learning_{strategy}"] = time.perf_counter() - t0
         curves[strategy] = out["linf"]
         learned[strategy] = (counts, out)
-        log(f"interaction learning ({strategy}): {cfg.learning_episodes} episodes, {out['interacting']} interacting "
-            f"transitions, L-inf {curves[strategy][-1] if curves[strategy] else float('nan'):.4f}")
-    target_counts = bdm.InteractionCounts.empty(team.n_contexts)
-    rng_t = np.random.default_rng(seeds["target"])
+        log(f"interaction learning ({strategy}): {episodes} episodes, {out['interacting']} interacting "
+            f"transitions, L-inf {curves[strategy][-1] if curves[strategy] else float('nan'):.4f}"
+            + (f", {out['unmodelled']} collisions outside the modelled contexts" if "unmodelled" in out else ""))
     needed = None
-    done_eps = 0
-    while done_eps < cfg.max_active_episodes:
-        batch = min(500, cfg.max_active_episodes - done_eps)
-        out = bdm.learn_interactions(env, target_counts, episodes=batch, strategy="active", rng=rng_t,
-                                     true_prob=team.outcome_prob)
-        hit = np.flatnonzero(np.asarray(out["linf"]) <= cfg.linf_target)
-        if hit.size:
-            needed = done_eps + int(hit[0]) + 1
-            break
-        done_eps += batch
-    log(f"active exploration reaches L-inf <= {cfg.linf_target} after "
-        f"{needed if needed is not None else f'more than {cfg.max_active_episodes}'} episodes")
-    counts = learned[cfg.exploration][0]
+    if "active" in world.strategies:
+        from sortenv.discrete_team_v0 import parallel_env
+
+        env = parallel_env(tc, model=team)
+        target_counts = bdm.InteractionCounts.empty(team.n_contexts)
+        rng_t = np.random.default_rng(seeds["target"])
+        done_eps = 0
+        while done_eps < cfg.max_active_episodes:
+            batch = min(500, cfg.max_active_episodes - done_eps)
+            out = bdm.learn_interactions(env, target_counts, episodes=batch, strategy="active", rng=rng_t,
+                                         true_prob=team.outcome_prob)
+            hit = np.flatnonzero(np.asarray(out["linf"]) <= cfg.linf_target)
+            if hit.size:
+                needed = done_eps + int(hit[0]) + 1
+                break
+            done_eps += batch
+        log(f"active exploration reaches L-inf <= {cfg.linf_target} after "
+            f"{needed if needed is not None else f'more than {cfg.max_active_episodes}'} episodes")
+    counts = learned[cfg.exploration if cfg.exploration in learned else "random"][0]
     # 4. best response to the expert's learned policy, the oracle, the naive teammate
     cc = None if cfg.collision_cost < 0 else cfg.collision_cost
     expert_learned = bdm.expert_joint_policy(team, irl.policy)
     jm = bdm.JointModel(team, irl.weights, collision_cost=cc)
     br = bdm.best_response(jm, expert_learned, counts)
     log(f"best response: {br.summary()}")
-    orc = bdm.oracle(team, collision_cost=cc)
+    orc = bdm.oracle(team, collision_cost=cc)  # MuJoCo: under the calibrated (physics-measured) interaction model
     log(f"oracle: {orc.summary()}")
-    return {
+    p = {
         "weights": irl.weights, "irl_policy": irl.policy, "ile": ile, "divergence": div,
         "irl_history": getattr(irl, "history", None), "demo_steps": int(sum(len(a) for _, a in demo.episodes())),
         "counts": counts.counts, "counts_prior": counts.prior, "curves": curves,
@@ -195,8 +232,19 @@ def plan(cfg: Settings, log=print) -> dict:
         "active_episodes_to_target": needed,
         "br_policy": br.policy, "br_V": br.V, "br_stats": dataclasses.asdict(br) | {"policy": None, "V": None, "Q": None},
         "oracle_policy": orc.policy, "oracle_stats": dataclasses.asdict(orc) | {"policy": None, "V": None, "Q": None},
-        "expert_learned": expert_learned, "timings": timings,
+        "expert_learned": expert_learned, "timings": timings, "world": world.name, "learning_episodes": episodes,
+        "reference_prob": np.asarray(ref).tolist(),
     }
+    if world.name == "mujoco":
+        p["unmodelled_collisions"] = learned["random"][1]["unmodelled"]
+        p["demo_true_states_match"] = float(np.mean(demo.states == demo.true_states))
+        t0 = time.perf_counter()
+        p["discrete_prediction"] = world.discrete_prediction(solo, team, p, orc.policy)
+        timings["discrete_prediction"] = time.perf_counter() - t0
+        d = p["discrete_prediction"]
+        log(f"discrete prediction (calibrated config): oracle {100 * d['oracle_reduction']:.1f} % and best response "
+            f"{100 * d['team_reduction']:.1f} % less time than the expert alone")
+    return p
 
 
 # ----------------------------------------------------------------------------- persistence
@@ -226,7 +274,7 @@ def load_plan(path: Path, key: str) -> dict | None:
     return p
 
 
-def read_trials(path: Path, key: str) -> dict[tuple[str, int], dict]:
+def read_trials(path: Path, key: str, agents=AGENTS) -> dict[tuple[str, int], dict]:
     """Finished trials in ``trials.jsonl`` made with the same settings (a torn last line is dropped)."""
     done = {}
     if not path.exists():
@@ -237,64 +285,38 @@ def read_trials(path: Path, key: str) -> dict[tuple[str, int], dict]:
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue  # an interrupted write
-            if rec.get("key") != key or rec.get("agent") not in AGENTS or not isinstance(rec.get("trial"), int):
+            if rec.get("key") != key or rec.get("agent") not in agents or not isinstance(rec.get("trial"), int):
                 continue
             done[(rec["agent"], rec["trial"])] = rec
     return done
 
 
 # ----------------------------------------------------------------------------- evaluation
-def evaluate(cfg: Settings, p: dict, out: Path, key: str, log=print) -> dict[str, list[dict]]:
-    from solvers import ba_dec_mdp as bdm
-    from solvers.agents import ExpertAgent
-    from solvers.evaluate import run_solo, run_team
-    from sortenv.discrete_solo import BallSortEnv
-    from sortenv.discrete_team_v0 import parallel_env
-    from sortenv.tabular import SoloModel
-    from sortenv.team import TeamModel
+def evaluate(cfg: Settings, p: dict, out: Path, key: str, log=print, world=None) -> dict[str, list[dict]]:
+    """``--trials`` runs of each of the world's agents; finished runs are appended to ``trials.jsonl``."""
+    from benchmarks._worlds import DiscreteWorld
 
-    tc = task_config(cfg)
-    solo = SoloModel(tc)
-    team = TeamModel(tc)
-    expert = ExpertAgent(solo)  # the true expert, in every run
-    naive = ExpertAgent(solo, weights=p["weights"])  # the learner running the learned solo policy
-    if cfg.replan_every:
-        cc = None if cfg.collision_cost < 0 else cfg.collision_cost
-        jm = bdm.JointModel(team, p["weights"], collision_cost=cc)
-        counts = bdm.InteractionCounts(np.asarray(p["counts"], float), float(p["counts_prior"]))
-        initial = bdm.BestResponse(policy=p["br_policy"], V=p["br_V"], Q=np.empty((0, 0)), states=team.n_states,
-                                   nonzeros=0, build_seconds=0.0, solve_seconds=0.0, iterations=0)
-        learner = bdm.ReplanningLearner(jm, p["expert_learned"], counts, initial, replan_every=cfg.replan_every)
-    else:
-        learner = bdm.JointPolicyAgent(team, p["br_policy"], role="learner")
-    runners = {
-        "solo": lambda s: run_solo(solo_env, expert, seed=s),
-        "team": lambda s: run_team(team_env, expert, learner, seed=s),
-        "naive": lambda s: run_team(team_env, expert, naive, seed=s),
-        "oracle": lambda s: run_team(team_env, bdm.JointPolicyAgent(team, p["oracle_policy"], role="expert",
-                                                                    joint_actions=True),
-                                     bdm.JointPolicyAgent(team, p["oracle_policy"], role="learner", joint_actions=True),
-                                     seed=s),
-    }
-    solo_env = BallSortEnv(tc, model=solo)
-    team_env = parallel_env(tc, model=team)
+    world = world or DiscreteWorld(cfg, log)
+    agents = world.agents
     trials_path = out / "trials.jsonl"
-    done = read_trials(trials_path, key)
-    todo = [(a, i) for i in range(cfg.trials) for a in AGENTS if (a, i) not in done]
+    done = read_trials(trials_path, key, agents)
+    todo = [(a, i) for i in range(cfg.trials) for a in agents if (a, i) not in done]
     if done:
         log(f"resuming: {len(done)} finished runs kept, {len(todo)} to go")
     bar = _progress(len(todo), cfg.progress)
     trial_seeds = np.random.SeedSequence([cfg.seed, 1]).generate_state(cfg.trials)
     with open(trials_path, "a") as fh:
-        for agent, i in todo:
-            rec = runners[agent](int(trial_seeds[i])) | {"agent": agent, "trial": i, "key": key}
+        def on_done(agent, i, rec):
+            rec = rec | {"agent": agent, "trial": i, "key": key}
             fh.write(json.dumps(rec) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
             done[(agent, i)] = rec
             bar.update(1)
+
+        world.run_trials(todo, trial_seeds, p, on_done)
     bar.close()
-    return {a: [done[(a, i)] for i in range(cfg.trials)] for a in AGENTS}
+    return {a: [done[(a, i)] for i in range(cfg.trials)] for a in agents}
 
 
 def _progress(total: int, enabled: bool):
@@ -340,17 +362,29 @@ def summarise(cfg: Settings, p: dict, runs: dict[str, list[dict]]) -> dict:
     welch = stats.ttest_ind(ts, tt, equal_var=False) if n > 1 else None
     mw = stats.mannwhitneyu(ts, tt, alternative="greater") if n > 1 else None
     reduction = 1.0 - per["team"]["time_mean"] / per["solo"]["time_mean"]
-    ratio_oracle = per["team"]["time_mean"] / per["oracle"]["time_mean"]
+    ratio_oracle = per["team"]["time_mean"] / per["oracle"]["time_mean"] if "oracle" in per else None
     linf_random = p["curves"]["random"][-1] if p["curves"]["random"] else float("nan")
     per100 = 100.0 / n
-    goals = {
+    if p.get("world") == "mujoco":
+        pred = p["discrete_prediction"]["oracle_reduction"]
+        rel = abs(reduction - pred) / abs(pred) if pred else float("inf")
+        goals = {
+            "team sorts all balls correctly in >= 95 % of runs": (per["team"]["all_sorted_correctly"] >= 0.95 * n,
+                                                                  f"{per['team']['all_sorted_correctly']}/{n}"),
+            "zero major collisions": (per["team"]["major_collisions"] == 0, f"{per['team']['major_collisions']}"),
+            "team time reduction >= 45 %": (reduction >= 0.45, f"{100 * reduction:.1f} %"),
+            "time reduction within 10 % of the discrete oracle's prediction": (
+                rel <= 0.10, f"{100 * reduction:.1f} % vs {100 * pred:.1f} % predicted, {100 * rel:.1f} % apart"),
+        }
+    else:
+        goals = {
         "team sorts all balls correctly in >= 99 % of runs": (per["team"]["all_sorted_correctly"] >= 0.99 * n,
                                                               f"{per['team']['all_sorted_correctly']}/{n}"),
         "zero major collisions": (per["team"]["major_collisions"] == 0, f"{per['team']['major_collisions']}"),
         "team time within 5 % of the oracle's": (ratio_oracle <= 1.05, f"{ratio_oracle:.3f}x"),
         f"L-inf <= {cfg.linf_target} after {cfg.learning_episodes} random episodes": (
             linf_random <= cfg.linf_target, f"{linf_random:.4f}"),
-    }
+        }
     return {
         "agents": per,
         "time_reduction": reduction,
@@ -358,7 +392,7 @@ def summarise(cfg: Settings, p: dict, runs: dict[str, list[dict]]) -> dict:
         "welch_t": None if welch is None else {"statistic": float(welch.statistic), "p_value": float(welch.pvalue)},
         "mann_whitney_solo_slower": None if mw is None else {"statistic": float(mw.statistic), "p_value": float(mw.pvalue)},
         "collisions_per_100_runs": {a: {"minor": per[a]["minor_collisions"] * per100,
-                                        "major": per[a]["major_collisions"] * per100} for a in AGENTS},
+                                        "major": per[a]["major_collisions"] * per100} for a in per},
         "linf_after_learning": {k: (v[-1] if v else None) for k, v in p["curves"].items()},
         "active_episodes_to_target": p["active_episodes_to_target"],
         "goals": {k: {"met": bool(v[0]), "value": v[1]} for k, v in goals.items()},
@@ -375,9 +409,11 @@ def plots(out: Path, cfg: Settings, p: dict, runs: dict, summ: dict) -> list[str
     N = cfg.balls
     fig, ax = plt.subplots(figsize=(7, 3.6))
     width = 0.2
-    for k, a in enumerate(("team", "naive", "oracle", "solo")):
+    shown = [a for a in ("team", "naive", "oracle", "solo") if a in summ["agents"]]
+    width = 0.8 / len(shown)
+    for k, a in enumerate(shown):
         h = summ["agents"][a]["histogram"]
-        ax.bar(np.arange(N + 1) + (k - 1.5) * width, h, width=width, label=a)
+        ax.bar(np.arange(N + 1) + (k - (len(shown) - 1) / 2) * width, h, width=width, label=a)
     ax.set_xlabel("balls sorted correctly in a run")
     ax.set_ylabel("runs")
     ax.set_title(f"Balls sorted correctly per run ({cfg.trials} runs; paper Fig. 4: 86 % sort 10-12)")
@@ -388,9 +424,9 @@ def plots(out: Path, cfg: Settings, p: dict, runs: dict, summ: dict) -> list[str
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    data = [[r["time"] for r in runs[a]] for a in AGENTS]
-    ax.boxplot(data, tick_labels=list(AGENTS))
-    ax.set_ylabel("task time (s)")
+    data = [[r["time"] for r in runs[a]] for a in runs]
+    ax.boxplot(data, tick_labels=list(runs))
+    ax.set_ylabel("task time (simulated s)" if p.get("world") == "mujoco" else "task time (s)")
     pv = summ["welch_t"]["p_value"] if summ["welch_t"] else float("nan")
     ax.set_title(f"Time to sort: team {100 * summ['time_reduction']:.1f} % faster than solo (p = {pv:.2g})")
     fig.tight_layout()
@@ -403,7 +439,7 @@ def plots(out: Path, cfg: Settings, p: dict, runs: dict, summ: dict) -> list[str
         ax.plot(np.arange(1, len(v) + 1), v, label=f"{k} exploration")
     ax.axhline(cfg.linf_target, color="k", ls=":", lw=1, label=f"{cfg.linf_target}")
     ax.set_xlabel("episodes")
-    ax.set_ylabel("L-inf(learned, true)")
+    ax.set_ylabel("L-inf(learned, physics-measured)" if p.get("world") == "mujoco" else "L-inf(learned, true)")
     ax.set_yscale("log")
     ax.set_title("Interaction model learned from counts (paper Fig. 3)")
     ax.legend()
@@ -419,27 +455,31 @@ def markdown(cfg: Settings, p: dict, summ: dict) -> str:
     n = cfg.trials
     rows = [[a, f"{A[a]['time_mean']:.1f} +- {A[a]['time_std']:.1f}", f"{A[a]['all_sorted_correctly']}/{n}",
              f"{A[a]['runs_sorting_most']}/{n}", A[a]["minor_collisions"], A[a]["major_collisions"], A[a]["unfinished"]]
-            for a in AGENTS]
-    lines = [f"# Solo against team: {cfg.balls} balls, {n} runs each", "",
+            for a in A]
+    world = p.get("world", "discrete")
+    unit = "simulated s" if world == "mujoco" else "s"
+    title = "in MuJoCo physics" if world == "mujoco" else "discrete"
+    lines = [f"# Solo against team ({title}): {cfg.balls} balls, {n} runs each", "",
              f"Command: `python -m benchmarks.solo_vs_team {' '.join(sys.argv[1:])}`".rstrip(), "",
-             table(rows, ["agent", "time (s)", f"all {cfg.balls} correct", f"{cfg.balls - 2}-{cfg.balls} correct",
+             table(rows, ["agent", f"time ({unit})", f"all {cfg.balls} correct", f"{cfg.balls - 2}-{cfg.balls} correct",
                           "minor coll.", "major coll.", "unfinished"]), ""]
     pv = summ["welch_t"]["p_value"] if summ["welch_t"] else float("nan")
     needed = summ["active_episodes_to_target"] or f"more than {cfg.max_active_episodes}"
+    ratio = summ["time_ratio_team_to_oracle"]
     lines += [
         f"- Time: the team takes {100 * summ['time_reduction']:.1f} % less time than the expert alone "
-        f"(Welch t-test p = {pv:.3g}; paper: 56.25 % less, p < 0.05); team/oracle time ratio "
-        f"{summ['time_ratio_team_to_oracle']:.3f}.",
+        f"(Welch t-test p = {pv:.3g}; paper: 56.25 % less, p < 0.05)"
+        + (f"; team/oracle time ratio {ratio:.3f}." if ratio is not None else "."),
         f"- IRL from one demonstration ({p['demo_steps']} steps): ILE {p['ile']['ile']:.4g} "
         f"(normalised {100 * p['ile']['ile_normalised']:.3f} %), policy divergence {100 * p['divergence']:.2f} % "
         f"(paper: ILE 1.55 +- 1.59, divergence 1.71 % +- 0.99 %).",
-        f"- Interaction model: L-inf {summ['linf_after_learning']['random']:.4f} after {cfg.learning_episodes} random "
-        f"episodes, {summ['linf_after_learning']['active']:.4f} after as many active ones (paper: about 0.02); "
-        f"active exploration reaches {cfg.linf_target} after "
-        f"{needed} episodes.",
+        _linf_line(cfg, p, summ, needed),
         f"- Best response: {p['br_stats']['states']:,} joint states, {p['br_stats']['nonzeros']:,} non-zeros, "
         f"built in {p['br_stats']['build_seconds']:.2f} s, solved in {p['br_stats']['solve_seconds']:.2f} s.",
-        "", "## Goals", ""]
+        ]
+    if world == "mujoco":
+        lines += _physics_lines(cfg, p, summ)
+    lines += ["", "## Goals", ""]
     for k, v in summ["goals"].items():
         lines.append(f"- {'met' if v['met'] else 'MISSED'}: {k} ({v['value']})")
     missed = [k for k, v in summ["goals"].items() if not v["met"]]
@@ -453,36 +493,88 @@ def markdown(cfg: Settings, p: dict, summ: dict) -> str:
     for k in missed:
         if not k.startswith("L-inf"):
             lines.append(f"- missed: {k}; see results.json for the per-run records")
-    lines += ["", "Plots: `balls_sorted.png`, `task_time.png`, `linf.png`."]
+    plots_ = "`balls_sorted.png`, `task_time.png`, `linf.png`" + (", `team_run.gif`" if world == "mujoco" else "")
+    lines += ["", f"Plots: {plots_}."]
     return "\n".join(lines) + "\n"
 
 
+def _linf_line(cfg: Settings, p: dict, summ: dict, needed) -> str:
+    L = summ["linf_after_learning"]
+    if p.get("world") == "mujoco":
+        return (f"- Interaction model: L-inf {L['random']:.4f} against the physics-measured outcome frequencies after "
+                f"{p['learning_episodes']} random physics episodes at the table ({p['interacting']['random']} interacting "
+                f"transitions; paper: about 0.02 after 1000 episodes against its truth).")
+    return (f"- Interaction model: L-inf {L['random']:.4f} after {cfg.learning_episodes} random "
+            f"episodes, {L['active']:.4f} after as many active ones (paper: about 0.02); "
+            f"active exploration reaches {cfg.linf_target} after {needed} episodes.")
+
+
+def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
+    d = p["discrete_prediction"]
+    cal = p.get("calibration", {})
+    out = [
+        f"- Discrete prediction for the calibrated config ({cfg.trials} runs each, synchronous joint steps): solo "
+        f"{d['solo']['time_mean']:.1f} s, best response {d['team']['time_mean']:.1f} s "
+        f"({100 * d['team_reduction']:.1f} % less), oracle {d['oracle']['time_mean']:.1f} s "
+        f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less.",
+        f"- Calibration: success_prob {cal.get('success_prob', float('nan')):.4f} (pooled over skills), "
+        f"collision_prob from physics trials at the table; file `{cal.get('path', '?')}`.",
+        f"- Collisions in physics interaction learning outside the modelled reaching contexts: "
+        f"{p.get('unmodelled_collisions', 0)}.",
+    ]
+    if cfg.sensor_noise:
+        out.append(f"- Sensor noise {cfg.sensor_noise}: the observer misreads each field of the other robot's state "
+                   f"and its action with this probability; re-planning every {cfg.replan_every} interacting "
+                   f"transitions ({'on' if cfg.replan_every else 'off'}).")
+    return out
+
+
 def main(argv=None) -> dict:
+    from benchmarks._worlds import make_world
+
     cfg = parse_settings(Settings, argv)
     if cfg.quick:
         cfg = dataclasses.replace(cfg, balls=4, trials=min(cfg.trials, 10), learning_episodes=100,
-                                  max_active_episodes=20_000)
+                                  max_active_episodes=20_000, physics_episodes=min(cfg.physics_episodes, 40))
+    if not cfg.out:
+        cfg = dataclasses.replace(cfg, out="results/solo_vs_team" + ("_mujoco" if cfg.sim == "mujoco" else ""))
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    world = make_world(cfg, out)
     key = settings_key(cfg)
     if cfg.fresh:
         for f in ("trials.jsonl", "plan.npz"):
             (out / f).unlink(missing_ok=True)
     t_all = time.perf_counter()
+    tc = task_config(cfg, world)
+    if world.calibration is not None:  # the plan depends on the calibration: it is part of the key
+        key = hashlib.sha256((key + json.dumps(tc.to_dict(), sort_keys=True)).encode()).hexdigest()[:16]
     p = load_plan(out / "plan.npz", key)
     if p is None:
-        p = plan(cfg)
+        p = plan(cfg, world=world)
         save_plan(out / "plan.npz", key, p)
     else:
         print("resuming: the plan (IRL, counts, best response, oracle) is read back from plan.npz")
-    runs = evaluate(cfg, p, out, key)
+    if world.calibration is not None:
+        p["calibration"] = {"path": world.calibration["path"], "success_prob": tc.success_prob,
+                            "created": world.calibration.get("created")}
+    t_eval = time.perf_counter()
+    runs = evaluate(cfg, p, out, key, world=world)
+    eval_seconds = time.perf_counter() - t_eval
     summ = summarise(cfg, p, runs)
     files = plots(out, cfg, p, runs, summ)
-    res = {"settings": dataclasses.asdict(cfg), "task_config": task_config(cfg).to_dict(),
-           "versions": versions("matplotlib"), "paper": PAPER,
+    if world.name == "mujoco" and cfg.video:
+        v = world.video(p, int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]), out / "team_run")
+        if v:
+            files.append(v)
+    wall = time.perf_counter() - t_all
+    if world.name == "mujoco":
+        summ["goals"]["whole run under 15 minutes"] = {"met": wall < 900, "value": f"{wall:.0f} s"}
+    res = {"settings": dataclasses.asdict(cfg), "task_config": tc.to_dict(),
+           "versions": versions("matplotlib", "mujoco"), "paper": PAPER,
            "summary": summ, "plan": {k: v for k, v in p.items() if k not in _PLAN_ARRAYS},
            "learned_weights": np.asarray(p["weights"]).tolist(), "runs": runs, "plots": files,
-           "wall_seconds": time.perf_counter() - t_all}
+           "evaluation_seconds": eval_seconds, "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
     md = markdown(cfg, p, summ)
     tmp = out / "summary.md.tmp"
