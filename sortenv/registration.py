@@ -12,6 +12,7 @@ from sortenv.task import TaskConfig
 ENV_IDS = {
     "BallSort-v0": "sortenv.discrete_solo:BallSortEnv",
     "BallSortMujoco-v0": "sortenv.mujoco_solo:BallSortMujocoEnv",
+    "BallSortTeam-v0": "sortenv.single_agent:BallSortTeamEnv",
 }
 
 
