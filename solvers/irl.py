@@ -32,9 +32,11 @@ actions, Ziebart 2010; smooth, not concave in general)
     zero policy divergence in 12 seeds, the likelihood in all 20;
     ``benchmarks/irl_accuracy.py`` reports both at the defaults.
 
-Both use ``psi = (I - discount P_pi)^{-1} phi_pi`` ``(S, K)``, ``psi[s] = dV_theta[s]/dtheta``:
-one sparse solve with ``K`` right-hand sides reusing the factorisation of the last Newton
-step of the soft solve (or a fixed-point evaluation, for dense-ish dynamics).
+The likelihood uses ``psi = (I - discount P_pi)^{-1} phi_pi`` ``(S, K)``, ``psi[s] =
+dV_theta[s]/dtheta``: one sparse solve with ``K`` right-hand sides reusing the factorisation
+of the last Newton step of the soft solve (or a fixed-point evaluation, for dense-ish
+dynamics).  The dual needs only ``mu_theta = rho0 @ psi``, obtained from the discounted
+visitation ``d = (I - discount P_pi^T)^{-1} rho0`` (one right-hand side).
 
 Regularisation: features that are never demonstrated (the wrong sorts, for a correct
 expert) have ``mu_demo[k] = 0`` while ``mu_theta[k] > 0`` for every finite ``theta``, so
@@ -84,7 +86,9 @@ class IRLResult:
     """Per L-BFGS iteration: ``objective`` (negative regularised dual), ``grad_norm``
     (Euclidean norm of its gradient), ``feature_gap`` (``||mu_demo - mu_theta||``, no
     regulariser), ``weights``; plus ``converged``, ``message``, ``n_evaluations``,
-    ``newton_steps``, ``seconds``."""
+    ``newton_steps``, ``sweeps``, ``seconds`` (whole call), ``seconds_setup`` (building the
+    problem: demo features, sparsity structures), ``seconds_optimiser`` (L-BFGS-B, all
+    objective evaluations)."""
     demo_features: np.ndarray
     """``(K,)`` demonstrated discounted feature expectations ``mu_demo``."""
     expected_features: np.ndarray
@@ -146,10 +150,13 @@ class IRLProblem:
             value iteration and fixed-point evaluation with the span rule), or ``"auto"``
             (direct when the folded policy matrix has at most 12 non-zeros per row, i.e. the
             factorisation stays sparse, as for the sorting models).
+        epsilon: sup-norm accuracy of the soft values and successor features per evaluation
+            (default ``1e-10`` direct, ``1e-8`` iterative).
     """
 
     def __init__(self, P, phi, episodes, *, discount: float, terminal=None, temperature: float = 1.0,
-                 l2: float = 0.0, objective: str = "likelihood", linear: str = "auto", epsilon: float = 1e-10):
+                 l2: float = 0.0, objective: str = "likelihood", linear: str = "auto",
+                 epsilon: float | None = None):
         S, A = mdp.check_mdp(P)
         phi = np.asarray(phi, dtype=float)
         if phi.ndim != 3 or phi.shape[:2] != (S, A):
@@ -182,7 +189,7 @@ class IRLProblem:
         self.temperature = float(temperature)
         self.l2 = float(l2)
         self.objective_kind = objective
-        self.epsilon = float(epsilon)
+        self.epsilon = float(epsilon) if epsilon is not None else None
         self.episodes = episodes
         self.n_episodes = len(episodes)
         self.mu_demo, self.rho0 = demo_feature_expectations(phi, episodes, self.discount)
@@ -199,6 +206,8 @@ class IRLProblem:
         if linear == "auto":
             linear = "direct" if self.folder.n <= 12 * S else "iterative"
         self.linear = linear
+        if self.epsilon is None:  # sup-norm accuracy of V and psi per evaluation
+            self.epsilon = 1e-10 if linear == "direct" else 1e-8
         self._V = np.zeros(S)
         self._psi = None
         self.n_evaluations = 0
@@ -248,18 +257,34 @@ class IRLProblem:
         self._psi = psi
         return psi
 
+    def expected_features(self, pi_t, lu) -> np.ndarray:
+        """``mu_theta = rho0 @ psi`` (K,) through the discounted visitation ``d`` (one solve,
+        not ``K``): ``(I - discount P_pi^T) d = rho0``, ``mu = sum_{s,a} d[s] pi[s, a] phi[s, a]``."""
+        pt = pi_t
+        if self.terminal is not None:
+            pt = pi_t.copy()
+            pt[:, self.terminal] = 0.0
+        if lu is not None:
+            d = lu.solve(self.rho0, trans="T")
+        else:
+            PT = self.folder.fold(pt).T.tocsr()
+            d, n = mdp.visitation_iterative(PT, self.rho0, discount=self.discount, epsilon=self.epsilon)
+            self.sweeps += n
+        return np.einsum("s,as,ask->k", d, pt, self.phi_t)
+
     def objective(self, theta) -> tuple[float, np.ndarray, np.ndarray]:
         """``(f, grad f, mu_theta)``: the minimised objective, its gradient and the soft
         policy's discounted feature expectations from the demos' start distribution."""
         theta = np.asarray(theta, dtype=float)
         self.n_evaluations += 1
         V, pi_t, lu = self.soft_solve(theta)
-        psi = self.successor_features(pi_t, lu)
-        mu = self.rho0 @ psi
         if self.objective_kind == "dual":
+            mu = self.expected_features(pi_t, lu)
             val = theta @ self.mu_demo - self.rho0 @ V
             grad = self.mu_demo - mu
         else:
+            psi = self.successor_features(pi_t, lu)
+            mu = self.rho0 @ psi
             g, tau = self.discount, self.temperature
             q = self.phi_demo @ theta + g * (self.P_demo @ V)
             val = np.sum(q - V[self.demo_states]) / (tau * self.n_episodes)
@@ -326,6 +351,8 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
     prob = IRLProblem(P, phi, episodes, discount=discount, terminal=term, temperature=temperature, l2=l2,
                       objective=objective, linear=linear)
     K = prob.K
+    t_setup = time.perf_counter() - t0
+    t1 = time.perf_counter()
     theta0 = np.zeros(K) if init is None else np.asarray(init, dtype=float)
     if theta0.shape != (K,):
         raise ValueError(f"init has shape {theta0.shape}, expected ({K},)")
@@ -353,7 +380,7 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
     if not np.array_equal(last.get("theta"), theta):
         fun(theta)
     g, mu = last["g"], last["mu"]
-    t_opt = time.perf_counter() - t0
+    t_opt = time.perf_counter() - t1
     V, pi_t, _ = prob.soft_solve(theta)
     reward = np.asarray(phi, dtype=float) @ theta
     if prob.linear == "direct":
@@ -365,7 +392,7 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
         soft_policy[prob.terminal] = 1.0 / prob.A
     hist.update(converged=bool(res.success), message=str(res.message), n_evaluations=prob.n_evaluations,
                 newton_steps=prob.newton_steps, sweeps=prob.sweeps, iterations=int(res.nit),
-                seconds=time.perf_counter() - t0, seconds_optimiser=t_opt, linear=prob.linear,
+                seconds=time.perf_counter() - t0, seconds_setup=t_setup, seconds_optimiser=t_opt, linear=prob.linear,
                 objective_kind=objective, final_grad_norm=float(np.linalg.norm(g)),
                 final_feature_gap=float(np.linalg.norm(prob.mu_demo - mu)))
     return IRLResult(weights=theta, reward=reward, policy=hard.policy, soft_policy=soft_policy, history=hist,

@@ -59,6 +59,7 @@ __all__ = [
     "soft_value_iteration",
     "state_visitation",
     "value_iteration",
+    "visitation_iterative",
 ]
 
 
@@ -355,13 +356,22 @@ def finite_horizon_value_iteration(P, R, *, horizon: int, discount: float = 1.0,
 
 
 # ---------------------------------------------------------------------------- soft (MaxEnt) control
-def _logsumexp_rows(Qt: np.ndarray, temperature: float) -> tuple[np.ndarray, np.ndarray]:
-    """Soft max over axis 0 of ``Qt`` ``(A, S)``: returns ``(V (S,), policy (A, S))``."""
+def _logsumexp_rows(Qt: np.ndarray, temperature: float, policy: bool = True):
+    """Soft max over axis 0 of ``Qt`` ``(A, S)``: returns ``(V (S,), policy (A, S) or None)``."""
     m = Qt.max(axis=0)
-    E = np.exp((Qt - m) / temperature)
+    E = Qt - m
+    if temperature != 1.0:
+        E /= temperature
+    np.exp(E, out=E)
     Z = E.sum(axis=0)
-    V = m + temperature * np.log(Z)
-    return V, E / Z
+    V = np.log(Z)
+    if temperature != 1.0:
+        V *= temperature
+    V += m
+    if not policy:
+        return V, None
+    E /= Z
+    return V, E
 
 
 def soft_value_iteration(P, R, *, discount: float, temperature: float = 1.0, epsilon: float = 1e-8,
@@ -428,13 +438,13 @@ def soft_value_iteration(P, R, *, discount: float, temperature: float = 1.0, eps
                         iterations=it, residual=res)
 
 
-def _soft_backup(P, Rt, V, discount, temperature, term):
-    """Soft Bellman backup in the ``(A, S)`` layout: ``(TV (S,), policy (A, S))``."""
+def _soft_backup(P, Rt, V, discount, temperature, term, policy: bool = True):
+    """Soft Bellman backup in the ``(A, S)`` layout: ``(TV (S,), policy (A, S) or None)``."""
     A, S = Rt.shape
     Qt = (P @ V).reshape(A, S)
     Qt *= discount
     Qt += Rt
-    V_new, pi_t = _logsumexp_rows(Qt, temperature)
+    V_new, pi_t = _logsumexp_rows(Qt, temperature, policy)
     if term is not None:
         V_new[term] = discount * V[term]
     return V_new, pi_t
@@ -448,7 +458,7 @@ def soft_sweeps(P, Rt, V, *, discount, temperature, epsilon, max_iter, terminal=
     k = discount / (1.0 - discount)
     res = np.inf
     for it in range(1, max_iter + 1):
-        TV, _ = _soft_backup(P, Rt, V, discount, temperature, terminal)
+        TV, _ = _soft_backup(P, Rt, V, discount, temperature, terminal, policy=False)
         r = TV - V
         hi, lo = float(r.max()), float(r.min())
         res = hi - lo
@@ -555,13 +565,41 @@ def evaluate_iterative(P_pi, r, *, discount: float, epsilon: float = 1e-10, max_
     thresh = 2.0 * epsilon * (1.0 - discount) / discount
     k = discount / (1.0 - discount)
     for it in range(1, max_iter + 1):
-        TX = r + discount * (P_pi @ X)
+        TX = P_pi @ X
+        TX *= discount
+        TX += r
         D = TX - X
         hi, lo = D.max(axis=0), D.min(axis=0)
         if np.all(hi - lo < thresh):
             return TX + k * 0.5 * (hi + lo), it
         X = TX
     return X, max_iter
+
+
+def visitation_iterative(PT, start, *, discount: float, epsilon: float = 1e-10, max_iter: int = 100_000):
+    """Discounted visitation ``d = sum_t discount^t (P_pi^T)^t start`` by forward propagation.
+
+    ``PT`` is ``P_pi^T`` (CSR; rows may sum to less than one where mass leaves).  After ``k``
+    steps the tail ``sum_{t>k} discount^t x_t`` is replaced by ``x_k discount^{k+1} / (1 -
+    discount)`` (the chain has mixed); iteration stops when the bound on that replacement,
+    ``discount^k / (1 - discount) * ||x_k - x_{k-1}||_1 / (1 - c)`` with ``c`` the observed
+    contraction of successive differences, is below ``epsilon``.  Returns ``(d, steps)``."""
+    x = np.asarray(start, dtype=float).copy()
+    d = x.copy()
+    w = 1.0
+    prev = None
+    tail = discount / (1.0 - discount)
+    for k in range(1, max_iter + 1):
+        x_new = PT @ x
+        w *= discount
+        d += w * x_new
+        delta = float(np.abs(x_new - x).sum())
+        c = min(delta / prev, 0.999) if prev else 0.999
+        if w / (1.0 - discount) * delta / (1.0 - c) < epsilon:
+            d += w * tail * x_new
+            return d, k
+        x, prev = x_new, max(delta, 1e-300)
+    return d, max_iter
 
 
 def state_visitation(P, policy, start, *, discount: float | None = None, horizon: int | None = None) -> np.ndarray:

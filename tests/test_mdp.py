@@ -230,3 +230,14 @@ def test_errors_name_the_shapes(rng):
         mdp.policy_evaluation(P, R, np.zeros(3, dtype=int), discount=0.9)
     with pytest.raises(ValueError, match="method"):
         mdp.policy_evaluation(P, R, np.zeros(4, dtype=int), discount=0.9, method="magic")
+
+
+def test_visitation_iterative_matches_direct(rng):
+    P, _ = random_mdp(rng, 300, 4, k=3)
+    mix = rng.dirichlet(np.ones(4), size=300)
+    start = rng.dirichlet(np.ones(300))
+    direct = mdp.state_visitation(P, mix, start, discount=0.95)
+    PT = mdp.policy_transition(P, mix).T.tocsr()
+    it, steps = mdp.visitation_iterative(PT, start, discount=0.95, epsilon=1e-10)
+    assert steps < 200
+    np.testing.assert_allclose(it, direct, atol=1e-9)
