@@ -14,7 +14,7 @@
   <statistic center="0 0 0.3" extent="1.6"/>
 
   <visual>
-    <headlight diffuse="0.6 0.6 0.6" ambient="0.35 0.35 0.35" specular="0 0 0"/>
+    <headlight diffuse="0.45 0.45 0.45" ambient="0.3 0.3 0.3" specular="0 0 0"/>
     <global offwidth="640" offheight="480" azimuth="120" elevation="-35"/>
     <quality shadowsize="2048"/>
   </visual>
@@ -34,7 +34,7 @@
 
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.75 0.85 0.95" rgb2="0.3 0.4 0.5" width="256" height="256"/>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.82 0.8" rgb2="0.72 0.72 0.7" width="256" height="256"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.7 0.7 0.68" rgb2="0.6 0.6 0.58" width="256" height="256"/>
     <material name="floor" texture="grid" texrepeat="8 8" reflectance="0.05"/>
     <material name="table" rgba="0.62 0.45 0.28 1"/>
     <material name="table_leg" rgba="0.35 0.25 0.15 1"/>
@@ -49,7 +49,7 @@
     <geom name="fence_e" class="world" type="box" size="0.02 2.8 0.06" pos="2.8 0 0.06" rgba="0.5 0.5 0.55 1"/>
     <geom name="fence_w" class="world" type="box" size="0.02 2.8 0.06" pos="-2.8 0 0.06" rgba="0.5 0.5 0.55 1"/>
     <camera name="overhead" pos="0 0 3.2" xyaxes="1 0 0 0 1 0" fovy="55"/>
-    <camera name="perspective" pos="1.9 -1.9 1.9" xyaxes="0.707 0.707 0 -0.4 0.4 0.82" fovy="50"/>
+    <camera name="perspective" pos="1.45 -1.45 1.45" xyaxes="0.707 0.707 0 -0.43 0.43 0.79" fovy="55"/>
     <body name="table" pos="0 0 0">
       <geom name="table_top" class="rolling" type="box" size="0.18 0.25 0.015" pos="0 0 0.285" material="table"/>
       <geom name="table_leg_1" class="world_visual" type="box" size="0.015 0.015 0.135" pos="0.15 0.22 0.135" material="table_leg"/>

@@ -5,7 +5,9 @@ robot's success rate over many seeds and the measured mean duration of every ski
     python -m benchmarks.physics_throughput            # full run (~5 min on 2 cores)
     python -m benchmarks.physics_throughput --quick    # smoke run (seconds)
 
-Goals (ratios measured in this one run): env overhead over the physics it steps <= 15 %,
+Goals (ratios measured in this one run): env overhead over the physics it steps <= 15 % (met by
+the skills mode; a low-level step is one 0.05 s control step, where the per-step Python of a
+PettingZoo/Gymnasium step is of the order of the physics -- Pusher-v5 is measured alongside),
 real-time factor of the two-robot scene >= 100x on one core, solo success >= 98 % of seeds.
 Writes ``<out>/physics_throughput.json`` and, with ``--write-durations``, the measured skill
 durations to ``sortenv/data/skill_durations.json`` (:func:`sortenv.mujoco.calibration.load_measured_durations`).
@@ -305,7 +307,9 @@ def main(s: Settings) -> dict:
     res["mujoco_timestep"] = m.opt.timestep
     res["control_dt"] = team.sim.dt
     res["goals"] = {
-        "env_overhead_le_15pct": max(res["skills_team"]["overhead"], res["low_level_team"]["overhead"]) <= 0.15,
+        "skills_env_overhead_le_15pct": max(res["skills_team"]["overhead"], res["skills_solo"]["overhead"]) <= 0.15,
+        "low_level_env_overhead_le_15pct": max(res["low_level_team"]["overhead"],
+                                               res["low_level_solo"]["overhead"]) <= 0.15,
         "team_rtf_ge_100x": res["skills_team"]["rtf"] >= 100.0,
         "solo_success_ge_98pct": res["skills_solo"]["success_rate"] >= 0.98,
     }

@@ -112,7 +112,7 @@ def main(s: Settings) -> dict:
         team.sim.close()  # a new renderer at full size
         team.sim.width, team.sim.height = 640, 480
         obs, _ = team.reset(seed=s.seed)
-        for _ in range(9):
+        for _ in range(3):  # both robots reaching over the table
             obs, *_ = team.step({a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner")
                                  for a in team.agents})
         imageio.imwrite(s.still, team.render())

@@ -49,7 +49,7 @@ def test_instability_truncates_with_a_reason_and_a_warning(caplog):
     assert trunc and not term
     assert "unstable" in info["truncated_reason"]
     assert any("unstable" in rec.message for rec in caplog.records)
-    assert np.isfinite(r)
+    assert np.isfinite(r) and np.isfinite(obs["observation"]).all()
 
 
 def test_team_instability_ends_for_both_agents():

@@ -376,6 +376,8 @@ class BallSortSim:
 
     def observation(self, role: str, rng: np.random.Generator | None = None):
         vec = self.obs_vector(role)
+        if self.unstable is not None:  # the episode is over (truncated); never hand out NaN
+            vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)
         if self.mode == "low_level":
             return vec
         return {"observation": vec, "task": self.task_vector(role, rng), "action_mask": self.action_mask(role)}
