@@ -117,6 +117,16 @@ class BallSortSim:
         n_obs = len(self.obs_names)
         C, R = self.task.n_colors, len(self.roles)
         self._color_onehot = np.eye(C)[self.phys.ball_color]
+        # per-robot joints are contiguous in qpos/qvel (base x, y, yaw, 4 arm joints, 2 fingers)
+        for r in self.roles:
+            qa, va = self.phys.qadr[r], self.phys.vadr[r]
+            if not (np.array_equal(qa, qa[0] + np.arange(9)) and np.array_equal(va, va[0] + np.arange(9))):
+                raise AssertionError(f"joints of {r!r} are not contiguous in qpos/qvel")  # pragma: no cover
+        self._q0 = {r: int(self.phys.qadr[r][0]) for r in self.roles}
+        self._v0 = {r: int(self.phys.vadr[r][0]) for r in self.roles}
+        self._obs_template = np.zeros(len(self.obs_names))
+        nb, wb = self.phys.n_balls, 3 + C
+        self._obs_template[17:17 + nb * wb].reshape(nb, wb)[:, 3:] = self._color_onehot
         vec = spaces.Box(-np.inf, np.inf, (n_obs,), np.float64)
         t = self.task
         radices = [t.n_locations, 2, t.n_held] * R + [n + 1 for n in t.counts] + ([self.config.lock_steps + 1] if R == 2 else [])
@@ -327,16 +337,25 @@ class BallSortSim:
 
     # --- observation, mask, reward ----------------------------------------------------------
     def obs_vector(self, role: str) -> np.ndarray:
+        """The observation vector of ``role`` (entries named by :func:`observation_names`)."""
         d, p = self.data, self.phys
-        q, v = p.qadr[role], p.vadr[role]
-        x, y, yaw = d.qpos[q[:3]]
-        parts = [[x, y, math.cos(yaw), math.sin(yaw)], d.qvel[v[:3]], d.qpos[q[3:7]], d.qvel[v[3:7]], d.qpos[q[7:9]],
-                 np.hstack([p.ball_pos(), self._color_onehot]).ravel()]
+        q0, v0 = self._q0[role], self._v0[role]
+        out = self._obs_template.copy()
+        yaw = float(d.qpos[q0 + 2])
+        out[0:2] = d.qpos[q0:q0 + 2]
+        out[2], out[3] = math.cos(yaw), math.sin(yaw)
+        out[4:7] = d.qvel[v0:v0 + 3]
+        out[7:11] = d.qpos[q0 + 3:q0 + 7]
+        out[11:15] = d.qvel[v0 + 3:v0 + 7]
+        out[15:17] = d.qpos[q0 + 7:q0 + 9]
+        n, w = p.n_balls, 3 + self.task.n_colors
+        out[17:17 + n * w].reshape(n, w)[:, :3] = p.ball_pos()
         if len(self.roles) == 2:
-            o = self.roles[1 - self.roles.index(role)]
-            ox, oy, oyaw = d.qpos[p.qadr[o][:3]]
-            parts.append([ox, oy, math.cos(oyaw), math.sin(oyaw)])
-        return np.concatenate(parts).astype(np.float64)
+            o0 = self._q0[self.roles[1 - self.roles.index(role)]]
+            oyaw = float(d.qpos[o0 + 2])
+            out[-4:-2] = d.qpos[o0:o0 + 2]
+            out[-2], out[-1] = math.cos(oyaw), math.sin(oyaw)
+        return out
 
     def task_vector(self, role: str, rng: np.random.Generator | None = None) -> np.ndarray:
         """The discrete team (or solo) observation of ``role``: own fields, the other's, left, lock."""
