@@ -256,10 +256,15 @@ class MujocoWorld:
     # ----------------------------------------------------------------- discrete prediction
     def discrete_prediction(self, solo, team, p, orc_policy) -> dict:
         """The discrete env configured by the calibration: the expert alone, the team (same best
-        response) and the oracle, ``--trials`` runs each: the abstraction's prediction."""
+        response) and the oracle, ``--trials`` runs each: the abstraction's prediction.
+
+        The discrete team env is synchronous (a joint step lasts as long as the slower action);
+        ``async_time_mean`` re-times the same runs as if each robot started its next action as soon
+        as its own ended (each robot's intended durations summed, trailing waits dropped, the
+        longer of the two): the time model of the asynchronous physics skills."""
         from solvers import ba_dec_mdp as bdm
         from solvers.agents import ExpertAgent
-        from solvers.evaluate import run_solo, run_team
+        from solvers.evaluate import run_solo
         from sortenv.discrete_solo import BallSortEnv
         from sortenv.discrete_team_v0 import parallel_env
 
@@ -271,15 +276,47 @@ class MujocoWorld:
         oE = bdm.JointPolicyAgent(team, orc_policy, role="expert", joint_actions=True)
         oL = bdm.JointPolicyAgent(team, orc_policy, role="learner", joint_actions=True)
         runs = {"solo": [run_solo(senv, expert, seed=int(s)) for s in seeds],
-                "team": [run_team(tenv, expert, learner, seed=int(s)) for s in seeds],
-                "oracle": [run_team(tenv, oE, oL, seed=int(s)) for s in seeds]}
+                "team": [_timed_team_run(tenv, expert, learner, int(s)) for s in seeds],
+                "oracle": [_timed_team_run(tenv, oE, oL, int(s)) for s in seeds]}
         out = {a: {"time_mean": float(np.mean([r["time"] for r in rs])),
+                   "async_time_mean": float(np.mean([r.get("async_time", r["time"]) for r in rs])),
                    "all_sorted_correctly": int(sum(r["sorted_correctly"] == tc.n_balls for r in rs)),
                    "major_collisions": int(sum(r["collisions_major"] for r in rs)),
                    "minor_collisions": int(sum(r["collisions_minor"] for r in rs))} for a, rs in runs.items()}
-        out["oracle_reduction"] = 1.0 - out["oracle"]["time_mean"] / out["solo"]["time_mean"]
-        out["team_reduction"] = 1.0 - out["team"]["time_mean"] / out["solo"]["time_mean"]
+        solo_t = out["solo"]["time_mean"]
+        out["oracle_reduction"] = 1.0 - out["oracle"]["time_mean"] / solo_t
+        out["team_reduction"] = 1.0 - out["team"]["time_mean"] / solo_t
+        out["oracle_reduction_async"] = 1.0 - out["oracle"]["async_time_mean"] / solo_t
+        out["team_reduction_async"] = 1.0 - out["team"]["async_time_mean"] / solo_t
         return out
+
+
+def _timed_team_run(env, expert, learner, seed: int) -> dict:
+    """:func:`solvers.evaluate.run_team` that also re-times the run asynchronously (see
+    :meth:`MujocoWorld.discrete_prediction`)."""
+    obs, infos = env.reset(seed=seed)
+    dur = env.model.task.durations
+    noop = env.model.task.NOOP
+    seq = {"expert": [], "learner": []}
+    term = False
+    steps = 0
+    while env.agents:
+        actions = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}
+        for a in seq:
+            seq[a].append(actions[a])
+        obs, _, terms, _, infos = env.step(actions)
+        steps += 1
+        term = terms["expert"]
+    busy = []
+    for acts in seq.values():
+        acts = list(acts)
+        while acts and acts[-1] == noop:
+            acts.pop()
+        busy.append(float(sum(dur[x] for x in acts)))
+    i = infos["expert"]
+    return {"sorted_correctly": i["sorted_correctly"], "sorted_wrongly": i["sorted_wrongly"], "time": i["elapsed_time"],
+            "async_time": max(busy), "steps": steps, "collisions_minor": i["collisions_minor"],
+            "collisions_major": i["collisions_major"], "floor": i["balls"]["floor"], "finished": bool(term)}
 
 
 # ---------------------------------------------------------------------------- process pool
@@ -321,7 +358,13 @@ def _physics_trial(task) -> tuple[str, int, dict]:
 
 
 class _Worker:
-    """One process's envs and agents for physics evaluation runs."""
+    """One process's envs and agents for physics evaluation runs.
+
+    Locked arms: after a major collision the discrete model locks both arms for ``lock_steps``
+    steps and then releases them retracted, whatever the robots do.  The MuJoCo world has no such
+    release -- two extended arms in contact stay in contact -- so while the observer reads the arms
+    locked, a free robot with its arm extended retracts (``pickup``): the physical counterpart of
+    the discrete release, applied to both robots alike (counted as ``releases``)."""
 
     def __init__(self, spec: dict, render: bool = False):
         from types import SimpleNamespace
@@ -374,7 +417,12 @@ class _Worker:
         ignored).  A re-planning learner counts an interacting transition where both robots start
         reaching actions at once (its own reading of the joint state, with the sensor noise), with
         the worst collision label the physics reports until both skills end."""
+        from sortenv.mujoco_calibration import project_team_vector
+        from sortenv.task import EXTENDED
+
         env, t, team = self.team_env, self.task, self.team
+        lock = 6 + t.n_colors
+        releases = 0
         obs, infos = env.reset(seed=seed)
         observe = getattr(learner, "observe", None)
         if hasattr(learner, "reset"):
@@ -386,10 +434,15 @@ class _Worker:
         terms = {"expert": False}
         while env.agents:
             free = {a: not infos[a]["busy"] for a in env.agents}
-            acts = {"expert": self.expert.act(obs["expert"]["task"]) if free["expert"] else t.NOOP,
-                    "learner": learner.act(obs["learner"]["task"]) if free["learner"] else t.NOOP}
+            seen = {a: project_team_vector(team, obs[a]["task"]) for a in env.agents}
+            acts = {"expert": self.expert.act(seen["expert"]) if free["expert"] else t.NOOP,
+                    "learner": learner.act(seen["learner"]) if free["learner"] else t.NOOP}
+            for a in env.agents:  # the discrete model's release of locked arms: retract (see the class docstring)
+                if free[a] and seen[a][lock] > 0 and seen[a][1] == EXTENDED:
+                    acts[a] = t.PICKUP
+                    releases += 1
             if observe is not None and pending is None and free["expert"] and free["learner"]:
-                s = learner.joint_state(obs["learner"]["task"])
+                s = learner.joint_state(seen["learner"])
                 if team.interacting(s, acts["expert"], acts["learner"]):
                     pending = [s, dict(acts), "none"]
             obs, _, terms, _, infos = env.step(acts)
@@ -404,4 +457,4 @@ class _Worker:
         return {"sorted_correctly": i["sorted_correctly"], "sorted_wrongly": i["sorted_wrongly"], "time": i["elapsed_time"],
                 "steps": steps, "collisions_minor": i["collisions_minor"], "collisions_major": i["collisions_major"],
                 "floor": i["balls"]["floor"], "finished": bool(terms["expert"]), "robot_contacts": i["robot_contacts"],
-                "replans": int(getattr(learner, "replans", 0)) - replans0}
+                "replans": int(getattr(learner, "replans", 0)) - replans0, "releases": releases}

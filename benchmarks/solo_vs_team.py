@@ -516,7 +516,10 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
         f"- Discrete prediction for the calibrated config ({cfg.trials} runs each, synchronous joint steps): solo "
         f"{d['solo']['time_mean']:.1f} s, best response {d['team']['time_mean']:.1f} s "
         f"({100 * d['team_reduction']:.1f} % less), oracle {d['oracle']['time_mean']:.1f} s "
-        f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less.",
+        f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less. "
+        f"Re-timed asynchronously (each robot starts its next action when its own ends, as the physics skills do): "
+        f"best response {100 * d.get('team_reduction_async', float('nan')):.1f} %, "
+        f"oracle {100 * d.get('oracle_reduction_async', float('nan')):.1f} % less.",
         f"- Calibration: success_prob {cal.get('success_prob', float('nan')):.4f} (pooled over skills), "
         f"collision_prob from physics trials at the table; file `{cal.get('path', '?')}`.",
         f"- Collisions in physics interaction learning outside the modelled reaching contexts: "

@@ -58,6 +58,7 @@ __all__ = [
     "measure_interactions",
     "measure_skills",
     "physics_learning_episodes",
+    "project_team_vector",
     "save_calibration",
     "wilson",
 ]
@@ -494,7 +495,38 @@ class _JointEncoder:
         self.team = TeamModel(config)
 
     def joint(self, task_vector) -> int:
-        return int(self.team.codec.encode(*np.asarray(task_vector, dtype=np.int64).tolist()))
+        return int(self.team.codec.encode(*project_team_vector(self.team, task_vector).tolist()))
+
+
+def project_team_vector(team, task_vector) -> np.ndarray:
+    """The nearest valid joint state of ``team`` to a per-agent team task vector read from physics.
+
+    The observer reads each field on its own, so a reading can be one the discrete model has no
+    state for: ``lock`` set while a major contact lasts although the arms are not both extended
+    with empty hands (the discrete locked configuration), or, with sensor noise, the other robot
+    read as holding a ball the table count already has.  In that order: ``lock`` is cleared, balls
+    left are lowered to what the hands leave, the other robot's hand is read empty."""
+    v = np.asarray(task_vector, dtype=np.int64).copy()
+    enc = team.codec.encode
+    try:
+        enc(*v.tolist())
+        return v
+    except ValueError:
+        pass
+    t = team.task
+    C = t.n_colors
+    v[6 + C] = 0
+    for c in range(C):
+        v[6 + c] = max(0, min(v[6 + c], t.counts[c] - int(v[2] == 1 + c) - int(v[5] == 1 + c)))
+    for fix in (None, 5, 2):
+        if fix is not None:
+            v[fix] = t.NOTHING
+        try:
+            enc(*v.tolist())
+            return v
+        except ValueError:
+            continue
+    raise ValueError(f"task vector {np.asarray(task_vector).tolist()} has no valid joint state near it")
 
 
 _ = dataclasses  # dataclasses is used by readers extending the records

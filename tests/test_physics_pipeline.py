@@ -1,0 +1,100 @@
+"""The paper's experiment in physics: the calibrated abstraction and the end-to-end MuJoCo pipeline."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(args, timeout):
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), PYTHONPATH=str(ROOT))
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "benchmarks.solo_vs_team", *args], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=timeout)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return r, time.perf_counter() - t0
+
+
+def test_physics_pipeline_end_to_end_and_resume(tmp_path):
+    """4 balls: physics demonstration, IRL, physics interaction learning, best response, 10 physics runs
+    of each agent over a process pool, reports and a video -- under 2 minutes; a second call resumes."""
+    out = tmp_path / "phys"
+    r, wall = _run(["--sim", "mujoco", "--quick", "--out", str(out), "--workers", "2", "--no-progress"], timeout=170)
+    assert wall < 120, f"the 4-ball physics pipeline took {wall:.0f} s (budget 120 s)"
+    res = json.loads((out / "results.json").read_text())
+    assert res["plan"]["world"] == "mujoco"
+    runs = res["runs"]
+    assert set(runs) == {"solo", "team", "naive"} and all(len(v) == 10 for v in runs.values())
+    A = res["summary"]["agents"]
+    assert A["solo"]["all_sorted_correctly"] == 10
+    assert A["team"]["all_sorted_correctly"] >= 9
+    assert A["team"]["time_mean"] < A["solo"]["time_mean"]
+    assert res["summary"]["welch_t"]["p_value"] < 0.05
+    # the interaction counts came from physics episodes, the curve is against physics-measured frequencies
+    assert res["plan"]["interacting"]["random"] > 0 and len(res["plan"]["curves"]["random"]) == 40
+    assert "oracle_reduction" in res["plan"]["discrete_prediction"]
+    assert res["task_config"]["success_prob"] < 1.0  # the calibrated config, not the discrete default
+    for f in ("summary.md", "balls_sorted.png", "task_time.png", "linf.png", "plan.npz"):
+        assert (out / f).is_file(), f
+    assert any((out / f"team_run.{e}").is_file() for e in ("gif", "mp4"))
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 30
+    # interrupted and restarted: nothing is re-run, the same figures come out
+    r2, _ = _run(["--sim", "mujoco", "--quick", "--out", str(out), "--no-video", "--no-progress"], timeout=120)
+    assert "read back from plan.npz" in r2.stdout and "0 to go" in r2.stdout
+    res2 = json.loads((out / "results.json").read_text())
+    assert res2["summary"]["agents"]["team"]["time_mean"] == A["team"]["time_mean"]
+
+
+def test_calibrated_success_prob_within_physics_intervals():
+    """Fresh physics rollouts (a seed the calibration never used): the calibrated ``success_prob``
+    lies in their 95 % interval, and so does the success rate of the discrete env configured by it."""
+    from sortenv import mujoco_calibration as mc
+
+    cfg, rec = mc.load_calibration()
+    assert rec["format"] == mc.FORMAT and rec["version"] == mc.VERSION
+    phys = mc.measure_skills(cfg, episodes=3, epsilon=rec["skills"]["settings"]["epsilon"],
+                             seed=12345)
+    lo, hi = phys["pooled"]["ci"]
+    assert lo <= cfg.success_prob <= hi, (cfg.success_prob, phys["pooled"])
+    cmp = mc.compare_discrete(cfg, phys, episodes=100, seed=3)
+    d = cmp["pooled"]["discrete"]["rate"]
+    assert lo <= d <= hi, (d, phys["pooled"])
+    # and the durations the discrete env keeps are the physics means
+    for kind, row in cmp["per_skill"].items():
+        if row["discrete_duration"] is not None and not kind.startswith("goto_bin"):
+            assert row["discrete_duration"]["mean"] == pytest.approx(rec["skills"]["per_skill"][kind]["duration"]["mean"],
+                                                                     abs=1e-3)
+
+
+def test_calibration_file_is_versioned(tmp_path):
+    from sortenv import mujoco_calibration as mc
+
+    _, rec = mc.load_calibration()
+    p = mc.save_calibration(rec | {"version": 99}, tmp_path / "c.json")
+    with pytest.raises(ValueError, match="version"):
+        mc.load_calibration(p)
+    cfg4, _ = mc.load_calibration(n_balls=4)
+    assert cfg4.n_balls == 4
+
+
+def test_physics_interaction_episodes_count_modelled_contexts():
+    from sortenv import mujoco_calibration as mc
+    from sortenv.task import TaskConfig
+    from sortenv.team import OUTCOMES
+
+    out = mc.physics_learning_episodes(TaskConfig(n_balls=3), episodes=4, seed=0)
+    ev = np.asarray(out["events"]).reshape(-1, 3)
+    assert out["interacting"] == len(ev) and out["steps"] >= len(ev)
+    assert np.all((ev[:, 1] >= 0) & (ev[:, 1] < 9)) and np.all((ev[:, 2] >= 0) & (ev[:, 2] < len(OUTCOMES)))
