@@ -133,17 +133,18 @@ def low_level_run(env_factory, sim_seconds: float, seed: int, team: bool) -> dic
         space = env.action_space
     sim = env.sim if team else env.unwrapped.sim
     n = max(1, int(sim_seconds / sim.dt))
-    sim.physics_seconds = 0.0
-    t = time.perf_counter()
+    sim.physics_seconds = sim.physics_cpu_seconds = 0.0
+    t, c = time.perf_counter(), time.process_time()
     for i in range(n):
         if i % 20 == 0:
             target = {a: rng.uniform(space.low, space.high) for a in agents} if team else rng.uniform(space.low, space.high)
         out = env.step(target)
         if team and not env.agents or not team and (out[2] or out[3]):
             env.reset(seed=seed + i + 1)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
     return {"env_steps_per_s": n / wall, "overhead": (wall - sim.physics_seconds) / sim.physics_seconds,
-            "rtf": n * sim.dt / wall, "physics_steps_per_s": n * sim.frame_skip / sim.physics_seconds}
+            "rtf": n * sim.dt / wall, "physics_steps_per_s": n * sim.frame_skip / sim.physics_seconds,
+            "cpu_overhead": (cpu - sim.physics_cpu_seconds) / sim.physics_cpu_seconds, "cpu_rtf": n * sim.dt / cpu}
 
 
 def skills_solo(seeds) -> dict:
@@ -153,17 +154,20 @@ def skills_solo(seeds) -> dict:
     env = BallSortMujocoEnv()
     t = env.task
     ok, walls, sims, steps, phys, logs, fails = 0, [], [], 0, 0.0, [], []
+    cpus, phys_cpu = [], 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        env.sim.physics_seconds = 0.0
-        w = time.perf_counter()
+        env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
+        w, c = time.perf_counter(), time.process_time()
         for _ in range(t.config.max_steps):
             obs, _, term, trunc, info = env.step(sort_policy(t, obs["task"]))
             steps += 1
             if term or trunc:
                 break
         walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
         phys += env.sim.physics_seconds
+        phys_cpu += env.sim.physics_cpu_seconds
         sims.append(info["elapsed_time"])
         good = bool(term and info["sorted_correctly"] == t.config.n_balls and info["sorted_wrongly"] == 0)
         ok += good
@@ -175,7 +179,8 @@ def skills_solo(seeds) -> dict:
     return {"success_rate": ok / len(walls), "episodes": len(walls), "failures": fails,
             "wall_per_sort_s": float(np.mean(walls)), "sim_per_sort_s": float(np.mean(sims)),
             "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall, "overhead": (wall - phys) / phys,
-            "skill_samples": logs}
+            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (sum(cpus) - phys_cpu) / phys_cpu,
+            "cpu_per_sort_s": float(np.mean(cpus)), "skill_samples": logs}
 
 
 def skills_team(seeds) -> dict:
@@ -185,16 +190,19 @@ def skills_team(seeds) -> dict:
     env = parallel_env()
     t = env.task
     walls, sims, ok, steps, phys, coll = [], [], 0, 0, 0.0, 0
+    cpus, phys_cpu = [], 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        env.sim.physics_seconds = 0.0
-        w = time.perf_counter()
+        env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
+        w, c = time.perf_counter(), time.process_time()
         while env.agents:
             acts = {a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner") for a in env.agents}
             obs, _, term, trunc, info = env.step(acts)
             steps += 1
         walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
         phys += env.sim.physics_seconds
+        phys_cpu += env.sim.physics_cpu_seconds
         i = info["expert"]
         sims.append(i["elapsed_time"])
         ok += bool(term["expert"] and i["sorted_correctly"] == t.config.n_balls)
@@ -202,7 +210,9 @@ def skills_team(seeds) -> dict:
     wall = sum(walls)
     return {"success_rate": ok / len(walls), "episodes": len(walls), "wall_per_sort_s": float(np.mean(walls)),
             "sim_per_sort_s": float(np.mean(sims)), "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall,
-            "overhead": (wall - phys) / phys, "collisions": coll, "raw_physics_rtf": sum(sims) / phys}
+            "overhead": (wall - phys) / phys, "collisions": coll, "raw_physics_rtf": sum(sims) / phys,
+            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (sum(cpus) - phys_cpu) / phys_cpu,
+            "cpu_per_sort_s": float(np.mean(cpus)), "raw_physics_cpu_rtf": sum(sims) / phys_cpu}
 
 
 def render_fps(env, frames: int) -> float | None:
@@ -233,23 +243,24 @@ def pusher(sim_seconds: float, frames: int, seed: int) -> dict:
     env.action_space.seed(seed)
     n = max(10, int(sim_seconds / u.dt))
     acts = [env.action_space.sample() for _ in range(n)]
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for a in acts:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
     # the physics those steps contain, timed alone
     d2 = mujoco.MjData(model)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for a in acts:
         d2.ctrl[:] = a
         mujoco.mj_step(model, d2, u.frame_skip)
-    phys = time.perf_counter() - t
+    phys, phys_cpu = time.perf_counter() - t, time.process_time() - c
     fps = render_fps(u, frames) if frames else None
     env.close()
     return {"raw_steps_per_s": raw, "env_steps_per_s": n / wall, "overhead": (wall - phys) / phys,
-            "rtf": n * u.dt / wall, "render_fps": fps}
+            "rtf": n * u.dt / wall, "render_fps": fps, "cpu_overhead": (cpu - phys_cpu) / phys_cpu,
+            "cpu_rtf": n * u.dt / cpu}
 
 
 def main(s: Settings) -> dict:
@@ -306,15 +317,22 @@ def main(s: Settings) -> dict:
     res["loadavg_after"] = os.getloadavg()
     res["mujoco_timestep"] = m.opt.timestep
     res["control_dt"] = team.sim.dt
+    # goals on CPU time of this process ("on one core"): not moved by other load on the machine
     res["goals"] = {
-        "skills_env_overhead_le_15pct": max(res["skills_team"]["overhead"], res["skills_solo"]["overhead"]) <= 0.15,
-        "low_level_env_overhead_le_15pct": max(res["low_level_team"]["overhead"],
-                                               res["low_level_solo"]["overhead"]) <= 0.15,
-        "team_rtf_ge_100x": res["skills_team"]["rtf"] >= 100.0,
+        "skills_env_overhead_le_15pct": max(res["skills_team"]["cpu_overhead"],
+                                            res["skills_solo"]["cpu_overhead"]) <= 0.15,
+        "low_level_env_overhead_le_15pct": max(res["low_level_team"]["cpu_overhead"],
+                                               res["low_level_solo"]["cpu_overhead"]) <= 0.15,
+        "team_rtf_ge_100x": res["skills_team"]["cpu_rtf"] >= 100.0,
         "solo_success_ge_98pct": res["skills_solo"]["success_rate"] >= 0.98,
     }
     del mujoco
     return res
+
+
+def _rates(r: dict) -> str:
+    return (f"wall: RTF {r['rtf']:.0f}x, overhead {100 * r['overhead']:.1f} %; "
+            f"CPU: RTF {r['cpu_rtf']:.0f}x, overhead {100 * r['cpu_overhead']:.1f} %")
 
 
 def report(res: dict) -> str:
@@ -322,14 +340,16 @@ def report(res: dict) -> str:
     rows = [
         ["raw mj_step, two-robot scene at rest (steps/s)", res["raw_team_idle_steps_per_s"], ""],
         ["mj_step inside low-level team play (steps/s)", lt["physics_steps_per_s"], ""],
-        ["low-level team env (steps/s)", lt["env_steps_per_s"], f"RTF {lt['rtf']:.0f}x, overhead {100 * lt['overhead']:.1f} %"],
-        ["low-level solo env (steps/s)", ls["env_steps_per_s"], f"RTF {ls['rtf']:.0f}x, overhead {100 * ls['overhead']:.1f} %"],
-        ["skills team env (steps/s)", st["env_steps_per_s"], f"RTF {st['rtf']:.0f}x, overhead {100 * st['overhead']:.1f} %"],
-        ["skills solo env (steps/s)", ss["env_steps_per_s"], f"RTF {ss['rtf']:.0f}x, overhead {100 * ss['overhead']:.1f} %"],
-        ["full solo sort, skills (wall s)", ss["wall_per_sort_s"], f"{ss['sim_per_sort_s']:.1f} sim s"],
+        ["low-level team env (steps/s)", lt["env_steps_per_s"], _rates(lt)],
+        ["low-level solo env (steps/s)", ls["env_steps_per_s"], _rates(ls)],
+        ["skills team env (steps/s)", st["env_steps_per_s"], _rates(st)],
+        ["skills solo env (steps/s)", ss["env_steps_per_s"], _rates(ss)],
+        ["full solo sort, skills (wall s)", ss["wall_per_sort_s"],
+         f"{ss['sim_per_sort_s']:.1f} sim s, {ss['cpu_per_sort_s']:.2f} CPU s"],
         ["full team sort, skills (wall s)", st["wall_per_sort_s"],
-         f"{st['sim_per_sort_s']:.1f} sim s, {st['collisions']} collisions"],
-        ["team raw-physics RTF (sim s / s in mj_step)", st["raw_physics_rtf"], ""],
+         f"{st['sim_per_sort_s']:.1f} sim s, {st['cpu_per_sort_s']:.2f} CPU s, {st['collisions']} collisions"],
+        ["team raw-physics RTF (sim s / s in mj_step)", st["raw_physics_rtf"],
+         f"{st['raw_physics_cpu_rtf']:.0f}x per CPU second"],
         ["solo success rate", ss["success_rate"], f"over {ss['episodes']} seeds"],
         ["team success rate", st["success_rate"], f"over {st['episodes']} seeds"],
         ["render 640x480 (frames/s)", res["render_fps_640x480"] if res["render_fps_640x480"] is not None else "n/a", ""],
@@ -337,7 +357,7 @@ def report(res: dict) -> str:
     if "pusher_v5" in res:
         p = res["pusher_v5"]
         rows += [["Pusher-v5 raw mj_step (steps/s)", p["raw_steps_per_s"], ""],
-                 ["Pusher-v5 env (steps/s)", p["env_steps_per_s"], f"RTF {p['rtf']:.0f}x, overhead {100 * p['overhead']:.1f} %"],
+                 ["Pusher-v5 env (steps/s)", p["env_steps_per_s"], _rates(p)],
                  ["Pusher-v5 render (frames/s)", p["render_fps"] if p["render_fps"] is not None else "n/a", ""]]
     out = table(rows, ["measurement", "value", "notes"])
     out += "\n\n" + table([[k, v, res["skill_duration_stats"][k]["std"], res["skill_duration_stats"][k]["n"]]

@@ -51,6 +51,7 @@ WHEEL_TRACK = 0.23
 WHEEL_MAX = 15.0
 ARM_SERVO_SPEED = 2.0
 """rad/s: in low-level mode an arm joint's set point moves towards its commanded target at most this fast."""
+_SEVERITY = {"none": 0, "minor": 1, "major": 2}
 LOCK_TIME = 1.0
 """Seconds of continuous robot-robot contact after which the arms count as locked (a major collision)."""
 
@@ -144,8 +145,9 @@ class BallSortSim:
             hi = np.concatenate([[WHEEL_MAX, WHEEL_MAX], sk.ARM_HIGH, [1.0]])
             self.action_space = spaces.Box(lo, hi, dtype=np.float64)
         self._home = self.model.key("home").id
-        #: wall-clock seconds spent inside mj_step (for the overhead benchmark)
+        #: wall-clock and CPU seconds spent inside mj_step (for the overhead benchmark)
         self.physics_seconds = 0.0
+        self.physics_cpu_seconds = 0.0
         self._masks: dict = {}  # action masks by (role, busy, local state): the rules are fixed
         #: called after every control step when set (e.g. to record video frames inside long skills)
         self.tick_callback = None
@@ -181,26 +183,33 @@ class BallSortSim:
         self.unstable: str | None = None
         self._summary = p.contacts()
         self._places = p.ball_places(self._summary)
+        self._lost = bool((self._places == LOST).any())
         self._states = {r: self.observer.local_state(r, self._summary) for r in self.roles}
 
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:
         """Step ``frame_skip`` physics steps, then read the events; returns this tick's collision label."""
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         self.physics_seconds += time.perf_counter() - t0
+        self.physics_cpu_seconds += time.process_time() - c0
         self.time += self.dt
         p = self.phys
         s = p.contacts()
         self._summary = s
-        held = s.held_by >= 0
-        self.last_holder[held] = s.held_by[held]
         label = "none"
+        if s.n_held:
+            held = s.held_by >= 0
+            self.last_holder[held] = s.held_by[held]
+        else:
+            held = None
         # only awake balls can change place: sleeping ones (resting, untouched) are skipped
         places = self._places
         for i in np.flatnonzero(self.data.body_awake[p.ball_body]).tolist():
             place, inside, rest = p.classify_ball(i, s)
             places[i] = place
+            if place == LOST:
+                self._lost = True
             if rest >= 0 and self.in_bin[i] < 0:  # a ball comes to rest in a bin: the reward features
                 self.in_bin[i] = rest
                 c = int(p.ball_color[i])
@@ -215,7 +224,7 @@ class BallSortSim:
         c = self.contact
         if s.robots_touch:
             if not c.on:
-                self.contact = c = _Contact(on=True, held0=tuple(np.flatnonzero(held)))
+                self.contact = c = _Contact(on=True, held0=tuple(np.flatnonzero(held)) if held is not None else ())
                 self.counts["robot_contacts"] += 1
             c.duration += self.dt
             lost = any(s.held_by[i] < 0 and self.in_bin[i] < 0 for i in c.held0)
@@ -234,12 +243,13 @@ class BallSortSim:
                 label = "minor"
             self.contact = _Contact()
         if self.unstable is None:
-            warn = p.warnings()
-            if warn or not p.finite_fast():
-                what = ", ".join(warn) or "non-finite state"
+            # mj_step's own checks (mj_checkPos/Vel/Acc) raise a warning on any NaN/inf or huge value
+            warn = p.warnings() if self.data.warning.number.any() else None
+            if warn:
+                what = ", ".join(warn)
                 self.unstable = (f"simulation unstable at t={self.time:.3f} s: {what}; likely cause: an extreme "
                                  "action or a numerical blow-up; the episode is truncated")
-            elif (places == LOST).any():
+            elif self._lost:
                 gone = np.flatnonzero(places == LOST).tolist()
                 self.unstable = (f"ball conservation violated at t={self.time:.3f} s: balls {gone} left the world; "
                                  "the episode is truncated")
@@ -249,10 +259,16 @@ class BallSortSim:
             self.tick_callback()
         return label
 
+    def _check_finite(self) -> None:
+        """Belt and braces next to MuJoCo's warnings: a non-finite state ends the episode."""
+        if self.unstable is None and not self.phys.finite_fast():
+            self.unstable = (f"simulation unstable at t={self.time:.3f} s: non-finite state; likely cause: an "
+                             "extreme action or a numerical blow-up; the episode is truncated")
+            log.warning(self.unstable)
+
     @staticmethod
     def _worse(a: str, b: str) -> str:
-        order = {"none": 0, "minor": 1, "major": 2}
-        return a if order[a] >= order[b] else b
+        return a if _SEVERITY[a] >= _SEVERITY[b] else b
 
     def done(self) -> bool:
         """Every ball rests in a bin or on the floor (nothing on the table, in a hand or in flight)."""
@@ -294,6 +310,7 @@ class BallSortSim:
             d.ctrl[act[7:9]] = sk.GRIP_CLOSED * a[6]
         label = self._advance(phi)
         self.steps += 1
+        self._check_finite()
         self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
         return phi, label, clipped, self.dt
 
@@ -332,6 +349,7 @@ class BallSortSim:
                 a, ok, t_start = self._started.pop(r)
                 self.skill_log.append((r, a, ok, t_start, self.time - t_start))
         self.steps += 1
+        self._check_finite()
         self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
         return phi, label, started, self.time - t0
 

@@ -44,6 +44,8 @@ class ContactSummary:
     """``table_contact[i]``: ball ``i`` touches the table top."""
     robots_touch: bool
     """A geom of one robot touches a geom of the other."""
+    n_held: int = 0
+    """How many balls are held."""
 
 
 class Physics:
@@ -155,12 +157,16 @@ class Physics:
                     if touch is None:
                         touch = set()
                     touch.add((b, gfinger[other]))
+            n_held = 0
             if touch:
                 for b, f in touch:
                     if f % 2 == 0 and (b, f + 1) in touch:
                         held_by[b] = f // 2
+                        n_held += 1
+            return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
+                                  np.array(table_contact), robots_touch, n_held)
         return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
-                              np.array(table_contact), robots_touch)
+                              np.array(table_contact), robots_touch, 0)
 
     def inside_bin(self, pos: np.ndarray | None = None) -> np.ndarray:
         """Index of the bin whose footprint (inside its walls, below the rim + 0.6 m) holds each ball, or -1."""
