@@ -64,6 +64,8 @@ def versions() -> dict[str, str]:
 
     out = {"python": platform.python_version(), "numpy": numpy.__version__, "scipy": scipy.__version__,
            "platform": platform.platform(), "machine": platform.machine(), "cpus": str(os.cpu_count())}
+    if hasattr(os, "getloadavg"):  # other processes on the machine skew every timing: record them
+        out["load_average_1min"] = f"{os.getloadavg()[0]:.2f}"
     try:
         from importlib.metadata import version
 

@@ -298,7 +298,8 @@ def _print(r: dict) -> None:
                 ["balls x colors", "states", "P nnz", "s per IRL run", "us per VI sweep", "L-BFGS iters",
                  "0-div trials"]))
     print("\n" + goal_lines(r["goals"]))
-    print(f"\nwall time {r['wall_seconds']:.1f} s; results in {os.path.join(r['settings']['out'], 'results.json')}")
+    print(f"\nwall time {r['wall_seconds']:.1f} s; load average at start {r['versions'].get('load_average_1min')} "
+          f"on {r['versions']['cpus']} cpus; results in {os.path.join(r['settings']['out'], 'results.json')}")
 
 
 if __name__ == "__main__":

@@ -396,7 +396,8 @@ def _print(r):
                 ["problem", "objective", "inner solver", "s to converge", "iterations", "evaluations", "ms/iteration",
                  "final gap / ||mu_demo||", "x faster/iter than imitation (0.29 s)"]))
     print("\n" + goal_lines(r["goals"]))
-    print(f"\nwall time {r['wall_seconds']:.1f} s; results in {os.path.join(r['settings']['out'], 'results.json')}")
+    print(f"\nwall time {r['wall_seconds']:.1f} s; load average at start {r['versions'].get('load_average_1min')} "
+          f"on {r['versions']['cpus']} cpus; results in {os.path.join(r['settings']['out'], 'results.json')}")
 
 
 if __name__ == "__main__":

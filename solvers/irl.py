@@ -43,7 +43,7 @@ expert) have ``mu_demo[k] = 0`` while ``mu_theta[k] > 0`` for every finite ``the
 without a penalty their weights can run to ``-inf`` (in practice their gradient vanishes
 once the soft policy stops reaching them, leaving the weight wherever it then is).  The
 default ``l2 = 1e-3`` (a Gaussian prior, ``l2 / 2 * ||theta||^2`` subtracted from the
-objective) keeps every weight finite and the optimum unique; ``bounds`` can box the weights
+objective) keeps every weight finite (and makes the dual strictly concave); ``bounds`` can box the weights
 instead.  The penalty is kept small on purpose: a near-deterministic expert only bounds the
 sort weights from below (relative to the well-determined action penalty), and a strong
 penalty pulls a rarely-seen color's weight under the cost of the actions that sort it
