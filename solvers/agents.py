@@ -10,6 +10,10 @@
   local solo state ``[own location, own arm, own held, left...]``; while the arms are locked
   (``lock > 0``) it returns ``noop`` (any action is ignored then).
 
+A scalar observation is always read as a *solo* state index: the two-robot env's
+``observation="index"`` (a joint state index) is not understood and must not be passed;
+use its ``"fields"`` observation.
+
 In states where the robot's own task is done (table and own hand empty,
 ``model.terminal``) it returns ``noop``: in the two-robot env those states are not
 absorbing and the optimal-policy tie-break there would otherwise drive off.  Elsewhere it
