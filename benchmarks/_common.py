@@ -15,9 +15,9 @@ import inspect
 import json
 import os
 import platform
-import sys
 import tempfile
 import textwrap
+import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -39,13 +39,14 @@ def field_docs(cls) -> dict[str, str]:
 def parse_settings(cls: type[T], argv: list[str] | None = None, description: str | None = None) -> T:
     """Build ``cls`` (a dataclass of settings) from the command line."""
     docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
     parser = argparse.ArgumentParser(description=description or (cls.__doc__ or "").strip(),
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         help_ = docs.get(f.name, "")
-        kind = f.type if isinstance(f.type, type) else eval(f.type, sys.modules[cls.__module__].__dict__)  # noqa: S307
+        kind = hints[f.name]
         if kind is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=help_)
         elif kind in (int, float, str):
@@ -72,15 +73,18 @@ def parse_settings(cls: type[T], argv: list[str] | None = None, description: str
 
 
 def versions(*modules: str) -> dict[str, str]:
-    """Versions of Python, the platform and the named modules (those that import)."""
+    """Versions of Python, the platform and the named modules (those installed), and the load
+    average (other processes on the machine skew every timing: record them)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     out = {"python": platform.python_version(), "platform": platform.platform(),
            "machine": platform.machine(), "cpus": str(os.cpu_count())}
-    import importlib
-
+    if hasattr(os, "getloadavg"):
+        out["load_average_1min"] = f"{os.getloadavg()[0]:.2f}"
     for name in ("numpy", "scipy", "gymnasium", "pettingzoo") + modules:
         try:
-            out[name] = getattr(importlib.import_module(name), "__version__", "?")
-        except Exception:  # noqa: BLE001 - optional module
+            out[name] = version(name)
+        except PackageNotFoundError:
             continue
     return out
 
@@ -128,3 +132,37 @@ def table(rows: list[list[Any]], header: list[str]) -> str:
     lines = ["| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |" for r in cells]
     lines.insert(1, "|" + "|".join("-" * (w + 2) for w in widths) + "|")
     return "\n".join(lines)
+
+
+def save_png_atomic(fig, path) -> Path:
+    """Save a matplotlib figure through a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp.png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def goal(name: str, value: float, target: float, *, higher_is_better: bool, unit: str = "") -> dict:
+    """A goal line: met or missed, and by how much (as a ratio to the target)."""
+    met = value >= target if higher_is_better else value <= target
+    ratio = (value / target) if target else float("inf")
+    return {"goal": name, "value": value, "target": target, "met": bool(met), "ratio_to_target": ratio,
+            "unit": unit, "higher_is_better": higher_is_better}
+
+
+def goal_lines(goals: list[dict]) -> str:
+    out = []
+    for g in goals:
+        cmp = ">=" if g["higher_is_better"] else "<="
+        state = "MET" if g["met"] else "MISSED"
+        extra = "" if g["met"] else f" (value is {g['ratio_to_target']:.3g}x the target)"
+        out.append(f"[{state}] {g['goal']}: {g['value']:.4g}{g['unit']} (goal {cmp} {g['target']:.4g}{g['unit']}){extra}")
+    return "\n".join(out)

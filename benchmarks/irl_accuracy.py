@@ -29,7 +29,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from benchmarks._bench_util_irl import (  # noqa: E402
+from benchmarks._common import (  # noqa: E402
     goal,
     goal_lines,
     parse_settings,
@@ -215,7 +215,7 @@ def main(cfg: Settings) -> dict:
         goal("mean seconds per IRL run (default model; 'well under a second' read as <= 0.5 s)",
              main_sum["seconds_mean"], 0.5, higher_is_better=False, unit=" s"),
     ]
-    result = {"benchmark": "irl_accuracy", "settings": dataclasses.asdict(cfg), "versions": versions(),
+    result = {"benchmark": "irl_accuracy", "settings": dataclasses.asdict(cfg), "versions": versions("mdpsolver"),
               "paper": PAPER, "main": main_sum, "comparison_objective": other, "comparison": comp_sum,
               "weights": weights, "curve": curve, "scaling": scaling, "goals": goals,
               "trials": main_trials, "comparison_trials": comp_trials,

@@ -46,7 +46,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
-from benchmarks._bench_util_irl import (  # noqa: E402
+from benchmarks._common import (  # noqa: E402
     goal,
     goal_lines,
     parse_settings,
@@ -335,7 +335,7 @@ def main(cfg: Settings) -> dict:
     rnd = [r for r in irl if r["problem"].startswith("random") and r["objective"] == "dual"][0]
     goals.append(goal("IRL speed-up per iteration vs imitation's 0.29 s (random 1,024 states, dual)",
                       rnd["speedup_vs_imitation_per_iteration"], 30.0, higher_is_better=True, unit="x"))
-    result = {"benchmark": "solver_speed", "settings": dataclasses.asdict(cfg), "versions": versions(),
+    result = {"benchmark": "solver_speed", "settings": dataclasses.asdict(cfg), "versions": versions("mdpsolver"),
               "solves": rows, "irl": irl, "goals": goals, "imitation_seconds_per_iteration": IMITATION_SECONDS_PER_ITERATION,
               "wall_seconds": time.perf_counter() - t_start}
     out = Path(cfg.out)
