@@ -154,13 +154,16 @@ def skills_solo(seeds) -> dict:
     env = BallSortMujocoEnv()
     t = env.task
     ok, walls, sims, steps, phys, logs, fails = 0, [], [], 0, 0.0, [], []
-    cpus, phys_cpu = [], 0.0
+    cpus, phys_cpu, in_env = [], 0.0, 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
         w, c = time.perf_counter(), time.process_time()
         for _ in range(t.config.max_steps):
-            obs, _, term, trunc, info = env.step(sort_policy(t, obs["task"]))
+            a = sort_policy(t, obs["task"])
+            c1 = time.process_time()
+            obs, _, term, trunc, info = env.step(a)
+            in_env += time.process_time() - c1
             steps += 1
             if term or trunc:
                 break
@@ -179,7 +182,7 @@ def skills_solo(seeds) -> dict:
     return {"success_rate": ok / len(walls), "episodes": len(walls), "failures": fails,
             "wall_per_sort_s": float(np.mean(walls)), "sim_per_sort_s": float(np.mean(sims)),
             "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall, "overhead": (wall - phys) / phys,
-            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (sum(cpus) - phys_cpu) / phys_cpu,
+            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (in_env - phys_cpu) / phys_cpu,
             "cpu_per_sort_s": float(np.mean(cpus)), "skill_samples": logs}
 
 
@@ -190,14 +193,16 @@ def skills_team(seeds) -> dict:
     env = parallel_env()
     t = env.task
     walls, sims, ok, steps, phys, coll = [], [], 0, 0, 0.0, 0
-    cpus, phys_cpu = [], 0.0
+    cpus, phys_cpu, in_env = [], 0.0, 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
         w, c = time.perf_counter(), time.process_time()
         while env.agents:
             acts = {a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner") for a in env.agents}
+            c1 = time.process_time()
             obs, _, term, trunc, info = env.step(acts)
+            in_env += time.process_time() - c1
             steps += 1
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
@@ -211,7 +216,7 @@ def skills_team(seeds) -> dict:
     return {"success_rate": ok / len(walls), "episodes": len(walls), "wall_per_sort_s": float(np.mean(walls)),
             "sim_per_sort_s": float(np.mean(sims)), "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall,
             "overhead": (wall - phys) / phys, "collisions": coll, "raw_physics_rtf": sum(sims) / phys,
-            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (sum(cpus) - phys_cpu) / phys_cpu,
+            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (in_env - phys_cpu) / phys_cpu,
             "cpu_per_sort_s": float(np.mean(cpus)), "raw_physics_cpu_rtf": sum(sims) / phys_cpu}
 
 
@@ -331,6 +336,7 @@ def main(s: Settings) -> dict:
 
 
 def _rates(r: dict) -> str:
+    """Wall figures include the policy; the CPU overhead is that of ``env.step`` alone over its mj_step."""
     return (f"wall: RTF {r['rtf']:.0f}x, overhead {100 * r['overhead']:.1f} %; "
             f"CPU: RTF {r['cpu_rtf']:.0f}x, overhead {100 * r['cpu_overhead']:.1f} %")
 

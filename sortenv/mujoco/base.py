@@ -167,7 +167,7 @@ class BallSortSim:
         mujoco.mj_forward(m, d)
         self.claims.clear()
         for r in self.roles:
-            self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims)
+            self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims, places=self._current_places)
         self.time = 0.0
         self.steps = 0
         #: (role, action, valid, start time, duration in simulated seconds) of every finished skill
@@ -258,6 +258,9 @@ class BallSortSim:
         if self.tick_callback is not None:
             self.tick_callback()
         return label
+
+    def _current_places(self) -> np.ndarray:
+        return self._places
 
     def _check_finite(self) -> None:
         """Belt and braces next to MuJoCo's warnings: a non-finite state ends the episode."""

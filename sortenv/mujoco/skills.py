@@ -100,9 +100,11 @@ class SkillRunner:
     """Runs one robot's skills.  ``claims`` is shared by the robots of one world: the ball each
     robot is reaching for, so that an ``extend`` prefers a ball nobody else is after."""
 
-    def __init__(self, physics: Physics, role: str, task: Task, dt: float, claims: dict[str, int]):
+    def __init__(self, physics: Physics, role: str, task: Task, dt: float, claims: dict[str, int], places=None):
         self.phys, self.role, self.task, self.dt = physics, role, task, dt
         self.claims = claims
+        #: callable giving the current place code of every ball (the env passes its up-to-date array)
+        self.places = places if places is not None else physics.ball_places
         self.k = physics.roles.index(role)
         self.act = physics.act[role]
         if not np.array_equal(self.act, self.act[0] + np.arange(len(self.act))):  # pragma: no cover
@@ -292,7 +294,7 @@ class SkillRunner:
     def _free_ball(self) -> int:
         """Nearest ball on the table to this robot's shoulder, preferring unclaimed ones; -1 if none."""
         phys = self.phys
-        places = phys.ball_places()
+        places = self.places()
         free = np.flatnonzero(places == TABLE)
         if not len(free):
             return -1
@@ -324,7 +326,7 @@ class SkillRunner:
     def _close(self):
         phys = self.phys
         i = self.claims.get(self.role, -1)
-        places = phys.ball_places()
+        places = self.places()
         if i < 0 or places[i] != TABLE:
             i = self._free_ball()
         if i >= 0:
