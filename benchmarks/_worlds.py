@@ -423,6 +423,8 @@ class _Worker:
         env, t, team = self.team_env, self.task, self.team
         lock = 6 + t.n_colors
         releases = 0
+        started = {"expert": "-", "learner": "-"}  # last skill each robot started (for the collision record)
+        contact_at, collisions = None, []
         obs, infos = env.reset(seed=seed)
         observe = getattr(learner, "observe", None)
         if hasattr(learner, "reset"):
@@ -445,8 +447,18 @@ class _Worker:
                 s = learner.joint_state(seen["learner"])
                 if team.interacting(s, acts["expert"], acts["learner"]):
                     pending = [s, dict(acts), "none"]
+            for a in env.agents:
+                if free[a]:
+                    started[a] = f"{t.actions[acts[a]]}{'(arm out)' if seen[a][1] == EXTENDED else ''}"
             obs, _, terms, _, infos = env.step(acts)
             steps += 1
+            if infos["expert"]["robots_in_contact"] and contact_at is None:
+                contact_at = f"expert {started['expert']} / learner {started['learner']}"
+            lab = infos["expert"]["collision"]
+            if lab != "none":
+                collisions.append(f"{lab}: {contact_at or 'expert ' + started['expert'] + ' / learner ' + started['learner']}")
+            if not infos["expert"]["robots_in_contact"]:
+                contact_at = None
             if pending is not None:
                 lab = infos["expert"]["collision"]
                 pending[2] = lab if order[lab] > order[pending[2]] else pending[2]
@@ -457,4 +469,5 @@ class _Worker:
         return {"sorted_correctly": i["sorted_correctly"], "sorted_wrongly": i["sorted_wrongly"], "time": i["elapsed_time"],
                 "steps": steps, "collisions_minor": i["collisions_minor"], "collisions_major": i["collisions_major"],
                 "floor": i["balls"]["floor"], "finished": bool(terms["expert"]), "robot_contacts": i["robot_contacts"],
-                "replans": int(getattr(learner, "replans", 0)) - replans0, "releases": releases}
+                "replans": int(getattr(learner, "replans", 0)) - replans0, "releases": releases,
+                "collision_contexts": collisions}

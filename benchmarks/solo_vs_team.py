@@ -358,6 +358,10 @@ def summarise(cfg: Settings, p: dict, runs: dict[str, list[dict]]) -> dict:
             "unfinished": int(sum(not r["finished"] for r in rs)),
             "histogram": np.bincount(c, minlength=N + 1).tolist(),
         }
+        if any("collision_contexts" in r for r in rs):  # MuJoCo: what each robot had started when they touched
+            from collections import Counter
+
+            per[a]["collision_contexts"] = dict(Counter(x for r in rs for x in r.get("collision_contexts", [])).most_common())
     ts, tt = np.array([r["time"] for r in runs["solo"]]), np.array([r["time"] for r in runs["team"]])
     welch = stats.ttest_ind(ts, tt, equal_var=False) if n > 1 else None
     mw = stats.mannwhitneyu(ts, tt, alternative="greater") if n > 1 else None
@@ -525,6 +529,15 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
         f"- Collisions in physics interaction learning outside the modelled reaching contexts: "
         f"{p.get('unmodelled_collisions', 0)}.",
     ]
+    ctx = summ["agents"]["team"].get("collision_contexts")
+    if ctx:
+        top = "; ".join(f"{k} ({v})" for k, v in list(ctx.items())[:4])
+        out.append(f"- Team collisions by what each robot had started when the arms touched: {top}.")
+    if d.get("oracle_reduction_async") is not None:
+        rel_a = abs(summ["time_reduction"] - d["oracle_reduction_async"]) / abs(d["oracle_reduction_async"])
+        out.append(f"- Against the asynchronously re-timed discrete oracle ({100 * d['oracle_reduction_async']:.1f} %) the "
+                   f"physics reduction is {100 * rel_a:.1f} % apart; against the synchronous one "
+                   f"({100 * d['oracle_reduction']:.1f} %), the goal's reference, see Goals.")
     if cfg.sensor_noise:
         out.append(f"- Sensor noise {cfg.sensor_noise}: the observer misreads each field of the other robot's state "
                    f"and its action with this probability; re-planning every {cfg.replan_every} interacting "
@@ -558,9 +571,12 @@ def main(argv=None) -> dict:
         save_plan(out / "plan.npz", key, p)
     else:
         print("resuming: the plan (IRL, counts, best response, oracle) is read back from plan.npz")
+        p["_loaded"] = True
     if world.calibration is not None:
         p["calibration"] = {"path": world.calibration["path"], "success_prob": tc.success_prob,
                             "created": world.calibration.get("created")}
+    kept = len(read_trials(out / "trials.jsonl", key, world.agents))
+    resumed = kept > 0 or p.pop("_loaded", False)
     t_eval = time.perf_counter()
     runs = evaluate(cfg, p, out, key, world=world)
     eval_seconds = time.perf_counter() - t_eval
@@ -572,7 +588,9 @@ def main(argv=None) -> dict:
             files.append(v)
     wall = time.perf_counter() - t_all
     if world.name == "mujoco":
-        summ["goals"]["whole run under 15 minutes"] = {"met": wall < 900, "value": f"{wall:.0f} s"}
+        summ["goals"]["whole run under 15 minutes"] = {
+            "met": wall < 900, "value": f"{wall:.0f} s" + (f" in this invocation, which resumed {kept} finished runs"
+                                                          if resumed else "")}
     res = {"settings": dataclasses.asdict(cfg), "task_config": tc.to_dict(),
            "versions": versions("matplotlib", "mujoco"), "paper": PAPER,
            "summary": summ, "plan": {k: v for k, v in p.items() if k not in _PLAN_ARRAYS},
