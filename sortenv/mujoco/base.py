@@ -335,13 +335,19 @@ class BallSortSim:
                 phi[k, t.ACTION_PENALTY] += 1.0
         t0 = self.time
         label = "none"
+        runners = [self.runners[r] for r in self.roles]
+        severity = _SEVERITY
         for _ in range(100000):
-            ended = [self.runners[r].tick() for r in self.roles]
-            if any(ended) or self.unstable is not None:
+            ended = False
+            for run in runners:
+                ended |= run.tick()
+            if ended or self.unstable is not None:
                 break
-            label = self._worse(self._advance(phi), label)
-            for r in self.roles:
-                self.runners[r].ticked = False
+            tick_label = self._advance(phi)
+            if severity[tick_label] > severity[label]:
+                label = tick_label
+            for run in runners:
+                run.ticked = False
             if self.time - t0 > 120.0:  # pragma: no cover - every skill has its own timeout
                 break
         for r in self.roles:

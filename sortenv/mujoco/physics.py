@@ -87,6 +87,11 @@ class Physics:
         self._gball, self._grobot = self.geom_ball.tolist(), self.geom_robot.tolist()
         self._gbin, self._gfinger = self.geom_bin.tolist(), self.geom_finger.tolist()
         self._ball_v_idx = (self.ball_vadr[:, None] + np.arange(3)[None, :]).ravel()
+        n = self.n_balls
+        self._no_contacts = ContactSummary(np.full(n, -1), np.full(n, -1), np.zeros(n, bool), np.zeros(n, bool), False, 0)
+        for a in (self._no_contacts.held_by, self._no_contacts.bin_contact, self._no_contacts.floor_contact,
+                  self._no_contacts.table_contact):
+            a.flags.writeable = False
         self.qadr = {r: np.array([m.joint(f"{r}/{j}").qposadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
                      for r in self.roles}
         self.vadr = {r: np.array([m.joint(f"{r}/{j}").dofadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
@@ -123,6 +128,8 @@ class Physics:
     def contacts(self) -> ContactSummary:
         """One pass over ``data.contact`` (a few contacts: resting balls sleep and have none)."""
         d = self.data
+        if not d.ncon:
+            return self._no_contacts
         n = self.n_balls
         held_by = [-1] * n
         bin_contact = [-1] * n

@@ -122,7 +122,8 @@ def _add_bin(spec: mujoco.MjSpec, b: int, color: str) -> None:
     rgba_wall = [0.6 * v for v in rgba[:3]] + [1.0]
     h, t = BIN_WALL_HEIGHT / 2, BIN_WALL / 2
     body.add_geom(name=f"bin_{color}_floor", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.005],
-                  pos=[0, 0, 0.005], rgba=rgba, contype=1, conaffinity=0)
+                  pos=[0, 0, 0.005], rgba=rgba, contype=1, conaffinity=0,
+                  condim=6, friction=[0.8, 0.01, 0.003])  # rolling resistance: balls settle and sleep
     walls = {"n": ([0, hy + t, h], [hx + 2 * t, t, h]), "s": ([0, -hy - t, h], [hx + 2 * t, t, h]),
              "e": ([hx + t, 0, h], [t, hy, h]), "w": ([-hx - t, 0, h], [t, hy, h])}
     for k, (pos, size) in walls.items():
