@@ -576,7 +576,8 @@ def main(argv=None) -> dict:
         p["calibration"] = {"path": world.calibration["path"], "success_prob": tc.success_prob,
                             "created": world.calibration.get("created")}
     kept = len(read_trials(out / "trials.jsonl", key, world.agents))
-    resumed = kept > 0 or p.pop("_loaded", False)
+    loaded = p.pop("_loaded", False)
+    resumed = kept > 0 or loaded
     t_eval = time.perf_counter()
     runs = evaluate(cfg, p, out, key, world=world)
     eval_seconds = time.perf_counter() - t_eval
