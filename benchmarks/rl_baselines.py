@@ -365,13 +365,14 @@ def _steps_text(steps: list, budget: int) -> str:
     return txt if len(hit) == len(steps) else f"{txt} ({len(hit)}/{len(steps)} seeds)"
 
 
-def markdown(cfg: Settings, refs: dict, summ: dict, wall: float) -> str:
+def markdown(cfg: Settings, refs: dict, summ: dict, wall: float, kept: int = 0) -> str:
     n = cfg.final_episodes
     lines = [f"# RL baselines against watching once: {cfg.balls} balls", "",
              f"Command: `python -m benchmarks.rl_baselines {' '.join(sys.argv[1:])}`".rstrip(), "",
              f"{len(cfg.seeds)} seeds x {cfg.budget:,} env steps per run; final evaluation: the reloaded model, "
              f"{n} episodes (deterministic actions) on the seeds the reference agents ran on. "
-             f"Wall time {wall / 60:.1f} min.", ""]
+             f"Wall time of this invocation {wall / 60:.1f} min"
+             f"{f' ({kept} runs kept from an earlier one)' if kept else ''}; training time per run in results.json.", ""]
     for env_id in cfg.envs:
         target = TARGET[env_id]
         rows = []
@@ -436,9 +437,10 @@ def plot(out: Path, cfg: Settings, refs: dict, runs: dict) -> str:
             ax.set_title(f"{env_id}: {label}")
             ax.grid(alpha=0.3)
         axes[i, 0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"Learning from reward against watching once ({cfg.balls} balls; curves: mean over seeds, "
-                 f"band min-max; {cfg.eval_episodes} episodes per point; markers: env steps each reference consumed)")
-    fig.tight_layout()
+    fig.suptitle(f"Learning from reward against watching once ({cfg.balls} balls).\nCurves: mean over seeds, band "
+                 f"min-max, {cfg.eval_episodes} episodes per point; lines: the reference agents on the same "
+                 f"{cfg.eval_episodes} seeds, markers at the env steps each consumed", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(out / "learning_curves.png", dpi=100)
     plt.close(fig)
     return "learning_curves.png"
@@ -462,7 +464,10 @@ def main(argv=None) -> dict:
             f = r["final"]
             print(f"reference {env_id} {name}: {f['time_mean']:.1f} s, {f['correct_mean']:.2f} correct, "
                   f"return {f['return_mean']:.1f}, {r['env_steps']} env steps")
+    n_jobs = len(cfg.envs) * len(cfg.algos) * len(cfg.seeds)
+    kept = sum(read_run(out, cfg, e, a, s) is not None for e in cfg.envs for a in cfg.algos for s in cfg.seeds)
     runs = train_all(cfg, out)
+    assert len(runs) == n_jobs
     summ = summarise(cfg, refs, runs)
     png = plot(out, cfg, refs, runs)
     wall = time.perf_counter() - t_all
@@ -470,7 +475,7 @@ def main(argv=None) -> dict:
            "references": refs, "summary": summ, "targets": TARGET,
            "runs": {run_name(*k): v for k, v in runs.items()}, "plots": [png], "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
-    md = markdown(cfg, refs, summ, wall)
+    md = markdown(cfg, refs, summ, wall, kept)
     tmp = out / "summary.md.tmp"
     tmp.write_text(md)
     os.replace(tmp, out / "summary.md")
