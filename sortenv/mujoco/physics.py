@@ -102,6 +102,8 @@ class Physics:
         self._table_half = np.asarray(layout.table_half) + 0.005
         self._bin_center_t = [tuple(c) for c in layout.bin_center]
         self._bin_half_t = tuple(layout.bin_half)
+        #: a ball centre below the rim inside a bin's walls is held up by that bin (or by balls resting in it)
+        self._rim = layout.bin_wall_height
         self._table_z = layout.table_top + 0.5 * layout.ball_radius
         self.bin_half = np.asarray(layout.bin_half, dtype=float)
 
@@ -225,8 +227,7 @@ class Physics:
         else:
             place = FLOOR
         rest = -1
-        bc = summary.bin_contact[i]
-        if bc >= 0 and bc == inside and not held:
+        if inside >= 0 and not held and (summary.bin_contact[i] == inside or z < self._rim):
             d = int(self.ball_vadr[i])
             if float(v[d]) ** 2 + float(v[d + 1]) ** 2 + float(v[d + 2]) ** 2 < 0.09:
                 rest = inside
@@ -237,13 +238,12 @@ class Physics:
         return np.sqrt(np.einsum("ij,ij->i", v, v))
 
     def ball_in_bin(self, summary: ContactSummary | None = None, inside: np.ndarray | None = None) -> np.ndarray:
-        """Bin index of each ball *resting* in a bin (touching that bin's geoms or, stacked, inside
-        its footprint and touching nothing but other balls, slowly), else -1."""
+        """Bin index of each ball *resting* in a bin: slow, not held, inside the bin's walls and either
+        touching that bin's geoms or below its rim (stacked on balls resting in it), else -1."""
         s = self.contacts() if summary is None else summary
-        if not (s.bin_contact >= 0).any():
-            return s.bin_contact
         inside = self.inside_bin() if inside is None else inside
-        resting = (s.bin_contact >= 0) & (s.bin_contact == inside) & (self.ball_speed() < 0.3)
+        low = self.ball_pos()[:, 2] < self._rim
+        resting = (inside >= 0) & ((s.bin_contact == inside) | low) & (self.ball_speed() < 0.3)
         return np.where(resting & (s.held_by < 0), inside, -1)
 
     def ball_on_floor(self, summary: ContactSummary | None = None) -> np.ndarray:
