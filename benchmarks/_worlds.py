@@ -161,10 +161,13 @@ class MujocoWorld:
 
     # ----------------------------------------------------------------- phases
     def demonstration(self, solo, expert, *, seed: int, noise, rng):
+        from gymnasium.wrappers import TimeLimit
+
         from sortenv.mujoco.demos import record_physics_demonstration
         from sortenv.mujoco_solo import BallSortMujocoEnv
 
-        env = BallSortMujocoEnv(solo.config)
+        # the solo MuJoCo env truncates only on instability: a skill that keeps failing would record forever
+        env = TimeLimit(BallSortMujocoEnv(solo.config), max_episode_steps=solo.config.max_steps)
         return record_physics_demonstration(env, expert, seed=seed, n_episodes=1, noise=noise, rng=rng)
 
     def reference_prob(self, team):
