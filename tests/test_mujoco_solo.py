@@ -68,7 +68,7 @@ def _sort(seed: int, config: TaskConfig | None = None):
     return env, info, term, total
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [0, 1, 2, 5, 7, 9])  # 5, 7, 9: balls stacked in a bin
 def test_scripted_solo_robot_sorts_all_balls(seed):
     env, info, term, total = _sort(seed)
     assert term
