@@ -32,7 +32,7 @@ def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, 
     states, actions, rewards, starts, finals, terms = [], [], [], [0], [], []
     for e in range(n_episodes):
         obs, _ = env.reset(seed=int(seed) if e == 0 else None)
-        while True:
+        for _ in range(base.config.max_steps):  # the bare env class has no TimeLimit; gym.make adds one
             s = enc(*obs["task"].tolist())
             a = int(agent.act(obs["task"]))
             obs, r, terminated, truncated, _ = env.step(a)
@@ -41,6 +41,8 @@ def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, 
             rewards.append(float(r))
             if terminated or truncated:
                 break
+        else:
+            truncated = True
         starts.append(len(states))
         finals.append(enc(*obs["task"].tolist()))
         terms.append(bool(terminated))
