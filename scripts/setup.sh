@@ -7,7 +7,7 @@ if command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
   apt-get install -y -qq --no-install-recommends \
-    libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libopengl0 libgles2 libosmesa6 >/dev/null
+    libegl1 libegl-mesa0 libgbm1 libgl1 libgl1-mesa-dri libopengl0 libgles2 libosmesa6 >/dev/null
 fi
 # torch is pinned here, not in pyproject.toml: 2.13.0 is the CPU build (a plain `torch` pulls CUDA)
 python -m pip install -q torch==2.13.0
