@@ -31,8 +31,10 @@ class Settings:
     """Balls on the table in the skill rollouts (interaction trials draw 1..balls)."""
     episodes: int = 8
     """Solo physics sorts for the skill statistics."""
-    epsilon: float = 0.25
-    """Share of random legal actions in those sorts (failure modes off the expert's path)."""
+    epsilon: float = 0.05
+    """Share of random legal actions in those sorts.  Small: the rates describe the expert's own path, which the
+    benchmark runs; off-path random actions leave balls where a skill fails over and over (repeated, correlated
+    failures of one state that would dominate a pooled rate; 0.25 gives 0.74 against 0.995 here)."""
     trials_per_context: int = 20
     """Targeted two-robot trials per reaching pair."""
     discrete_episodes: int = 200

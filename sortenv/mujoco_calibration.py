@@ -5,8 +5,10 @@ Built only on the public API of the MuJoCo envs (:mod:`sortenv.mujoco_solo`,
 skill log and the collision labels the physics reports.  Nothing here reads the discrete env's
 hidden truth.
 
-* :func:`measure_skills` -- solo skills-mode rollouts (the expert's optimal policy, with a share
-  ``epsilon`` of random legal actions for coverage).  A skill *succeeds* when the observer's next
+* :func:`measure_skills` -- solo skills-mode rollouts (the expert's optimal policy, with a small share
+  ``epsilon`` of random legal actions for coverage: mostly the expert's own path, which is what the
+  benchmark runs; far off it a skill can fail over and over from one state, and those repeated,
+  correlated failures would dominate a pooled rate).  A skill *succeeds* when the observer's next
   state is one the skill's intended effect can produce (:class:`sortenv.tabular.SoloModel` with
   ``success_prob = 1``); otherwise its failure is classified (``no change``, the effect of another
   action, or ``other``).  Durations come from the skill log, per action kind.
@@ -159,7 +161,7 @@ def _summarise_skills(samples: dict) -> dict:
     return {"per_skill": out, "pooled": {"n": n, "success": k, "rate": k / max(n, 1), "ci": [lo, hi]}}
 
 
-def measure_skills(config: TaskConfig, *, episodes: int = 8, epsilon: float = 0.25, seed: int = 0,
+def measure_skills(config: TaskConfig, *, episodes: int = 8, epsilon: float = 0.05, seed: int = 0,
                    policy=None) -> dict:
     """Per-skill success, failure outcomes and durations from solo skills-mode physics rollouts.
 
@@ -384,7 +386,7 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
     return base.replace(**changes)
 
 
-def calibrate(base: TaskConfig | None = None, *, episodes: int = 8, epsilon: float = 0.25, trials_per_context: int = 20,
+def calibrate(base: TaskConfig | None = None, *, episodes: int = 8, epsilon: float = 0.05, trials_per_context: int = 20,
               discrete_episodes: int = 200, seed: int = 0, log=print) -> dict:
     """Measure skills and interactions in physics, build the calibrated config, compare the
     discrete env configured by it with the physics.  Returns the JSON-ready calibration record."""
