@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT", "VERSION", "Demonstrations", "NoiseModel", "record_demonstration"]
+__all__ = ["FORMAT", "VERSION", "Demonstrations", "NoiseModel", "record_demonstration", "record_episodes"]
 
 FORMAT = "ballsort-demonstrations"
 VERSION = 1
@@ -243,23 +243,37 @@ def record_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: N
     stream over all episodes).  Each episode runs until it terminates (the table is sorted)
     or truncates.  Observation noise, if any, is drawn from ``rng`` (default
     ``np.random.default_rng([seed, 1])``, independent of the env's stream)."""
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
-        raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected a positive integer")
     base = env.unwrapped
     model = getattr(base, "model", None)
     if model is None:
         raise ValueError(f"record_demonstration needs BallSort-v0 (an env with .unwrapped.model), got {base!r}")
+    return record_episodes(env, agent.act, lambda obs, info: int(info["state"]), model, seed=seed,
+                           n_episodes=n_episodes, noise=noise, rng=rng)
+
+
+def record_episodes(env, act, state_of, model, *, seed: int, n_episodes: int = 1, noise: NoiseModel | None = None,
+                    rng: np.random.Generator | None = None, max_steps: int | None = None) -> Demonstrations:
+    """The recording loop shared by both worlds: ``act(obs) -> action`` chooses, and
+    ``state_of(obs, info) -> state index`` (of ``model``) reads what the watcher sees.
+
+    An episode ends when the env terminates or truncates, or after ``max_steps`` steps (then
+    it counts as truncated).  Noise is applied as in :func:`record_demonstration`."""
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
+        raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected a positive integer")
     states, actions, rewards, starts, finals, terms = [], [], [], [0], [], []
     for e in range(n_episodes):
         obs, info = env.reset(seed=int(seed) if e == 0 else None)
-        s = int(info["state"])
-        while True:
-            a = int(agent.act(obs))
+        s = state_of(obs, info)
+        terminated = False
+        k = 0
+        while max_steps is None or k < max_steps:
+            a = int(act(obs))
             obs, r, terminated, truncated, info = env.step(a)
             states.append(s)
             actions.append(a)
             rewards.append(float(r))
-            s = int(info["state"])
+            s = state_of(obs, info)
+            k += 1
             if terminated or truncated:
                 break
         starts.append(len(states))
