@@ -89,23 +89,32 @@ def versions(*modules: str) -> dict[str, str]:
     return out
 
 
-def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
+def _atomic(path: str | os.PathLike, write, suffix: str = ".tmp") -> Path:
+    """Write ``path`` by ``write(tmp_path)`` then ``os.replace``: never half-written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, default=jsonable)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
+        write(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
+    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
+    def write(tmp):
+        with open(tmp, "w") as fh:
+            json.dump(data, fh, indent=2, default=jsonable)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    return _atomic(path, write)
 
 
 def jsonable(x):
@@ -136,18 +145,7 @@ def table(rows: list[list[Any]], header: list[str]) -> str:
 
 def save_png_atomic(fig, path) -> Path:
     """Save a matplotlib figure through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp.png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png"), suffix=".tmp.png")
 
 
 def goal(name: str, value: float, target: float, *, higher_is_better: bool, unit: str = "") -> dict:
