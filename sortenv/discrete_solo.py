@@ -153,6 +153,11 @@ class BallSortEnv(gym.Env):
             return text_scene(self.task, robot, left, self._bins, floor)
         return draw_scene(self.task, robot, left, self._bins, floor)
 
+    def action_masks(self) -> np.ndarray:
+        """Boolean mask of the actions whose precondition holds now (sb3-contrib's MaskablePPO
+        calls this; it is ``info["action_mask"]`` as bools)."""
+        return self._mask[self._s].astype(bool)
+
     # ------------------------------------------------------------------ helpers
     @property
     def state_index(self) -> int:

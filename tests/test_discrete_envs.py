@@ -247,3 +247,14 @@ def test_installed_package_works_outside_the_checkout_with_its_assets():
                          check=True, timeout=300)
     where = out.stdout.strip().splitlines()[-1]
     assert not where.startswith(root), f"imported the checkout ({where}), not the installed package"
+
+
+def test_action_masks_method_matches_info():
+    env = BallSortEnv()
+    _, info = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        assert env.action_masks().tolist() == info["action_mask"].astype(bool).tolist()
+        _, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"]))))
+        if term or trunc:
+            _, info = env.reset()
