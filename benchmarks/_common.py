@@ -12,14 +12,14 @@ import argparse
 import ast
 import dataclasses
 import inspect
-import json
 import os
 import platform
-import tempfile
 import textwrap
 import typing
 from pathlib import Path
 from typing import Any, TypeVar
+
+from sortenv._io import atomic_write, jsonable, write_json_atomic  # noqa: F401 - re-exported
 
 T = TypeVar("T")
 
@@ -89,47 +89,6 @@ def versions(*modules: str) -> dict[str, str]:
     return out
 
 
-def _atomic(path: str | os.PathLike, write, suffix: str = ".tmp") -> Path:
-    """Write ``path`` by ``write(tmp_path)`` then ``os.replace``: never half-written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def write_json_atomic(path: str | os.PathLike, data: Any) -> Path:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half-written)."""
-    def write(tmp):
-        with open(tmp, "w") as fh:
-            json.dump(data, fh, indent=2, default=jsonable)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-
-    return _atomic(path, write)
-
-
-def jsonable(x):
-    """``json.dump`` default for numpy scalars and arrays and dataclasses."""
-    import numpy as np
-
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if dataclasses.is_dataclass(x):
-        return dataclasses.asdict(x)
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
-
-
 def table(rows: list[list[Any]], header: list[str]) -> str:
     """A plain Markdown table."""
     def fmt(v):
@@ -145,7 +104,8 @@ def table(rows: list[list[Any]], header: list[str]) -> str:
 
 def save_png_atomic(fig, path) -> Path:
     """Save a matplotlib figure through a temporary file and ``os.replace``."""
-    return _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png"), suffix=".tmp.png")
+    return atomic_write(path, lambda fh: fig.savefig(fh, dpi=110, bbox_inches="tight", format="png"), binary=True,
+                        suffix=".tmp.png")
 
 
 def goal(name: str, value: float, target: float, *, higher_is_better: bool, unit: str = "") -> dict:

@@ -15,19 +15,15 @@ durations to ``sortenv/data/skill_durations.json`` (:func:`sortenv.mujoco.calibr
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
-import inspect
-import json
 import os
-import platform
-import tempfile
-import textwrap
 import time
 from pathlib import Path
 
 import numpy as np
+
+from benchmarks._common import parse_settings, table, write_json_atomic
+from benchmarks._common import versions as _versions
 
 
 @dataclasses.dataclass
@@ -56,58 +52,9 @@ class Settings:
     """Output directory of the JSON results."""
 
 
-# --- small shared plumbing (also used by benchmarks.render_demo) --------------------------
-def field_docs(cls) -> dict[str, str]:
-    body = ast.parse(textwrap.dedent(inspect.getsource(cls))).body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
-
-
-def parse_settings(cls, argv=None):
-    docs = field_docs(cls)
-    p = argparse.ArgumentParser(description=(cls.__doc__ or "").strip(),
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for f in dataclasses.fields(cls):
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(f.default, bool):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=docs.get(f.name))
-        else:
-            p.add_argument(flag, type=type(f.default), default=f.default, help=docs.get(f.name))
-    return cls(**vars(p.parse_args(argv)))
-
-
 def versions() -> dict[str, str]:
-    import gymnasium
-    import mujoco
-    import pettingzoo
-
-    return {"python": platform.python_version(), "numpy": np.__version__, "mujoco": mujoco.__version__,
-            "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
-            "platform": platform.platform(), "cpus": str(os.cpu_count()),
-            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "")}
-
-
-def write_json_atomic(path, data) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(data, fh, indent=2, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
-        fh.write("\n")
-    os.replace(tmp, path)
-    return path
-
-
-def table(rows, header) -> str:
-    cells = [header] + [[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r] for r in rows]
-    w = [max(len(r[i]) for r in cells) for i in range(len(header))]
-    lines = ["| " + " | ".join(c.ljust(x) for c, x in zip(r, w)) + " |" for r in cells]
-    lines.insert(1, "|" + "|".join("-" * (x + 2) for x in w) + "|")
-    return "\n".join(lines)
+    """The shared version record, plus MuJoCo and the GL backend it rendered with."""
+    return _versions("mujoco") | {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "")}
 
 
 # --- measurements -------------------------------------------------------------------------

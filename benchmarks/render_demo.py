@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.physics_throughput import parse_settings, versions, write_json_atomic
+from benchmarks._common import parse_settings, write_json_atomic
+from benchmarks.physics_throughput import versions
 
 
 @dataclasses.dataclass

@@ -32,14 +32,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import parse_settings, table, versions, write_json_atomic
+from benchmarks._common import atomic_write, parse_settings, table, versions, write_json_atomic
 
 SOLO, TEAM = "BallSort-v0", "BallSortTeam-v0"
 
@@ -476,9 +475,7 @@ def main(argv=None) -> dict:
            "runs": {run_name(*k): v for k, v in runs.items()}, "plots": [png], "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
     md = markdown(cfg, refs, summ, wall, kept)
-    tmp = out / "summary.md.tmp"
-    tmp.write_text(md)
-    os.replace(tmp, out / "summary.md")
+    atomic_write(out / "summary.md", lambda fh: fh.write(md))
     print(md)
     print(f"wrote {out / 'results.json'}, {out / 'summary.md'} and {out / png} in {wall:.1f} s")
     return res

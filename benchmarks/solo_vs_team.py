@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import jsonable, parse_settings, table, versions, write_json_atomic
+from benchmarks._common import atomic_write, jsonable, parse_settings, table, versions, write_json_atomic
 
 PAPER = {
     "ile": "1.55 +- 1.59",
@@ -253,11 +253,9 @@ _PLAN_ARRAYS = ("weights", "irl_policy", "counts", "br_policy", "br_V", "oracle_
 
 def save_plan(path: Path, key: str, p: dict) -> None:
     meta = {k: v for k, v in p.items() if k not in _PLAN_ARRAYS}
-    tmp = path.with_suffix(".npz.tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, key=np.array(key), format=np.array("ballsort.solo_vs_team.plan/1"),
-                 meta=np.array(json.dumps(meta, default=jsonable)), **{k: np.asarray(p[k]) for k in _PLAN_ARRAYS})
-    os.replace(tmp, path)
+    atomic_write(path, lambda fh: np.savez(fh, key=np.array(key), format=np.array("ballsort.solo_vs_team.plan/1"),
+                                           meta=np.array(json.dumps(meta, default=jsonable)),
+                                           **{k: np.asarray(p[k]) for k in _PLAN_ARRAYS}), binary=True, suffix=".npz.tmp")
 
 
 def load_plan(path: Path, key: str) -> dict | None:
@@ -599,9 +597,7 @@ def main(argv=None) -> dict:
            "evaluation_seconds": eval_seconds, "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
     md = markdown(cfg, p, summ)
-    tmp = out / "summary.md.tmp"
-    tmp.write_text(md)
-    os.replace(tmp, out / "summary.md")
+    atomic_write(out / "summary.md", lambda fh: fh.write(md))
     print(md)
     print(f"wrote {out / 'results.json'}, {out / 'summary.md'} and {', '.join(files)} in {res['wall_seconds']:.1f} s")
     return res

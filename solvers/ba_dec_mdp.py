@@ -34,14 +34,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 
 from solvers import mdp
+from sortenv._io import atomic_write
 from sortenv.team import MAJOR, MINOR, NONE, OUTCOMES, TeamModel
 
 __all__ = [
@@ -100,18 +99,9 @@ class InteractionCounts:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write a versioned ``.npz`` atomically (temp file + ``os.replace``)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, format=np.array(_FORMAT), version=np.array(_VERSION), counts=self.counts,
-                         prior=np.array(self.prior), outcomes=np.array(OUTCOMES))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_write(path, lambda fh: np.savez(fh, format=np.array(_FORMAT), version=np.array(_VERSION),
+                                               counts=self.counts, prior=np.array(self.prior),
+                                               outcomes=np.array(OUTCOMES)), binary=True, suffix=".npz.tmp")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> InteractionCounts:

@@ -34,12 +34,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+
+from sortenv._io import atomic_write
 
 __all__ = ["FORMAT", "VERSION", "Demonstrations", "NoiseModel", "record_demonstration", "record_episodes"]
 
@@ -156,19 +157,9 @@ class Demonstrations:
     # ------------------------------------------------------------------ files
     def save(self, path) -> None:
         """Write the versioned ``.npz`` atomically (temporary file + ``os.replace``)."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".demos-", suffix=".npz.tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION, dtype=np.int64),
-                         meta=np.array(json.dumps(self.meta(), sort_keys=True)), **self._arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        atomic_write(path, lambda fh: np.savez(fh, format=np.array(FORMAT), version=np.array(VERSION, dtype=np.int64),
+                                               meta=np.array(json.dumps(self.meta(), sort_keys=True)), **self._arrays()),
+                     binary=True, suffix=".npz.tmp")
 
     @classmethod
     def load(cls, path) -> Demonstrations:

@@ -39,13 +39,13 @@ import dataclasses
 import json
 import math
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sortenv._io import write_json_atomic
 from sortenv.task import REACH_KINDS, Task, TaskConfig
 
 __all__ = [
@@ -409,16 +409,7 @@ def calibrate(base: TaskConfig | None = None, *, episodes: int = 8, epsilon: flo
 
 def save_calibration(record: dict, path: str | os.PathLike = CALIBRATION_PATH) -> Path:
     """Write a calibration record as JSON, atomically."""
-    from benchmarks._common import jsonable
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json.tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(record, fh, indent=1, default=jsonable)
-        fh.write("\n")
-    os.replace(tmp, path)
-    return path
+    return write_json_atomic(path, record, indent=1)
 
 
 def load_calibration(path: str | os.PathLike = CALIBRATION_PATH, n_balls: int | None = None) -> tuple[TaskConfig, dict]:

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
+from sortenv._io import write_json_atomic
 from sortenv.task import ActionDurations, TaskConfig
 
 __all__ = ["DURATIONS_PATH", "load_measured_durations", "measure_durations", "write_measured_durations"]
@@ -53,16 +52,9 @@ def measure_durations(seeds: Iterable[int] = range(5), config: TaskConfig | None
 
 def write_measured_durations(durations: ActionDurations, stats: dict | None = None, path: Path | str = DURATIONS_PATH) -> Path:
     """Write ``durations`` (the fields of :class:`ActionDurations`) as JSON, atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     payload = {"durations": durations.as_dict(), "stats": stats or {},
                "note": "mean simulated seconds per skill of the scripted solo sorter in the MuJoCo world"}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
-    return path
+    return write_json_atomic(path, payload, sort_keys=True)
 
 
 def load_measured_durations(path: Path | str = DURATIONS_PATH) -> ActionDurations:
