@@ -3,17 +3,19 @@
 :class:`ExpertAgent` answers ``act(observation) -> action`` for
 
 * ``BallSort-v0`` observations: the ``MultiDiscrete`` fields
-  ``[location, arm, held, left_<color>...]`` (``observation="fields"``) or the flat state
-  index (``observation="index"``);
+  ``[location, arm, held, left_<color>..., transit]`` (``observation="fields"``) or the flat
+  state index (``observation="index"``);
 * the two-robot discrete env's per-agent observation ``[own location, own arm, own held,
-  other location, other arm, other held, left_<color>..., lock]``: the robot acts on its
-  local solo state ``[own location, own arm, own held, left...]``; while the arms are locked
-  (``lock > 0``) it returns ``noop`` (any action is ignored then).
+  other location, other arm, other held, left_<color>..., lock, own transit, other transit]``:
+  the robot acts on its local solo state ``[own location, own arm, own held, left...,
+  own transit]``; while the arms are locked (``lock > 0``) it returns ``noop`` (any action is
+  ignored then).
 
 A scalar observation is always read as a *solo* state index: the two-robot env's
 ``observation="index"`` (a joint state index) is not understood and must not be passed;
 use its ``"fields"`` observation.
 
+En route (``transit > 0``, where every action lets the drive go on) it returns ``noop``.
 In states where the robot's own task is done (table and own hand empty,
 ``model.terminal``) it returns ``noop``: in the two-robot env those states are not
 absorbing and the optimal-policy tie-break there would otherwise drive off.  Elsewhere it
@@ -63,9 +65,9 @@ class ExpertAgent:
         self.values = self.solution.V
         self.noop = self.task.NOOP
         C = self.task.n_colors
-        self._solo_len = 3 + C
-        self._team_len = 7 + C
-        self._act = np.where(model.terminal, self.noop, self.policy).astype(np.int64)
+        self._solo_len = 4 + C
+        self._team_len = 9 + C
+        self._act = np.where(model.terminal | (model.transit > 0), self.noop, self.policy).astype(np.int64)
 
     def state_of(self, observation) -> int | None:
         """Solo state index of an observation, or ``None`` while the arms are locked."""
@@ -80,13 +82,13 @@ class ExpertAgent:
         if obs.size == self._solo_len:
             local = obs
         elif obs.size == self._team_len:
-            if obs[-1] > 0:
+            if obs[6 + C] > 0:
                 return None
-            local = np.concatenate([obs[:3], obs[6:6 + C]])
+            local = np.concatenate([obs[:3], obs[6:6 + C], obs[7 + C:8 + C]])
         else:
             raise ValueError(f"observation {obs.tolist()} has {obs.size} fields: expected a state index, "
-                             f"{self._solo_len} solo fields [location, arm, held, left...] or "
-                             f"{self._team_len} team fields [own 3, other 3, left..., lock]")
+                             f"{self._solo_len} solo fields [location, arm, held, left..., transit] or "
+                             f"{self._team_len} team fields [own 3, other 3, left..., lock, own transit, other transit]")
         return self.model.codec.encode(*local)
 
     def act(self, observation) -> int:

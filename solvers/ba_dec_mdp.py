@@ -123,14 +123,15 @@ class InteractionCounts:
 
 def expert_joint_policy(team: TeamModel, solo_policy: np.ndarray) -> np.ndarray:
     """The expert's policy over joint states: its solo policy on its local view of the
-    state, noop where its own task is done (table and hand empty) or the arms are locked."""
+    state, noop where its own task is done (table and hand empty), the arms are locked or it is
+    en route (where every action lets the drive go on)."""
     solo = team.solo
     solo_policy = np.asarray(solo_policy)
     if solo_policy.shape != (solo.n_states,):
         raise ValueError(f"solo_policy has shape {solo_policy.shape}, expected ({solo.n_states},) over solo states")
     local = team.local[0]
     pi = solo_policy[local].astype(np.int64)
-    pi[solo.terminal[local] | team.locked] = team.task.NOOP
+    pi[solo.terminal[local] | team.locked | (team.transit[0] > 0)] = team.task.NOOP
     return pi
 
 
@@ -400,7 +401,8 @@ class JointPolicyAgent:
         if obs.ndim == 0:
             return int(obs)
         if self.role == "learner":
-            obs = np.concatenate([obs[3:6], obs[0:3], obs[6:]])
+            C = self.team.task.n_colors
+            obs = np.concatenate([obs[3:6], obs[0:3], obs[6:7 + C], obs[8 + C:9 + C], obs[7 + C:8 + C]])
         return int(self.team.codec.encode(*obs))
 
     def act(self, observation) -> int:

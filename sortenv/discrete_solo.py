@@ -1,8 +1,8 @@
 """``BallSort-v0``: one robot sorts the table alone, sampled from the tabular model.
 
 Observation (``observation="fields"``, the default) is ``MultiDiscrete`` over the state
-fields ``[location, arm, held, left_<color>...]`` (see :class:`sortenv.task.Task` for the
-value names); ``observation="index"`` gives the flat state index as ``Discrete(S)``.
+fields ``[location, arm, held, left_<color>..., transit]`` (see :mod:`sortenv.task` for the
+value names; ``transit`` is the steps still to go en route); ``observation="index"`` gives the flat state index as ``Discrete(S)``.
 Actions are ``Discrete(A)`` (eight for two colors).  The reward is ``phi(s, a) @ weights``
 from the configuration.  The episode terminates when the table and the hand are empty and
 truncates after ``config.max_steps`` steps.  ``info`` has ``action_mask`` (int8, 1 where the
@@ -101,7 +101,7 @@ class BallSortEnv(gym.Env):
         self._loc = m.loc.tolist()
         self._held = m.held.tolist()
         self._terminal = m.terminal.tolist()
-        self._dur = self.task.durations.tolist()
+        self._dur = m.step_seconds.tolist()
         self._S, self._A = S, A
         self._s = m.start
         self._steps = 0
@@ -136,7 +136,7 @@ class BallSortEnv(gym.Env):
                     self._wrong += 1
         self._s = s2
         self._steps += 1
-        self._time += self._dur[action]
+        self._time += self._dur[s][action]
         terminated = self._terminal[s2]
         truncated = (not terminated) and self._steps >= self.config.max_steps
         return self._observe(s2), self._R[s][action], terminated, truncated, self._info(s2)

@@ -8,7 +8,8 @@ no interference, a minor collision (both lose the step) or a major one (arms loc
 ``lock_steps`` steps, held balls lost to the floor).
 
 Per-agent observation (``observation="fields"``): ``MultiDiscrete``
-``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock]``;
+``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock,
+own transit, other transit]`` (``transit``: steps still to go en route, see :mod:`sortenv.task`);
 ``observation="index"``: the joint state index, ``Discrete(S)``.  ``state()`` returns the
 joint state fields in the model's order.  Both agents receive the team reward: the sum of
 their individual rewards outside interaction states, the configured flat penalty inside.
@@ -16,7 +17,7 @@ their individual rewards outside interaction states, the configured flat penalty
 (``"none"``, ``"minor"``, ``"major"`` this step), counts ``collisions_minor``,
 ``collisions_major``, ``sorted_correctly``, ``sorted_wrongly``, ``balls`` (how many are on
 the table, in hands, in bins, on the floor: always summing to the number of balls),
-``elapsed_time`` (a joint step lasts as long as the slower robot's action) and ``state``.
+``elapsed_time`` (a joint step lasts as long as the slower robot's step) and ``state``.
 """
 
 from __future__ import annotations
@@ -63,10 +64,10 @@ class TeamEnv(ParallelEnv):
         self.observation_mode = observation
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
-        S, A, _C = m.n_states, m.n_actions, self.task.n_colors
+        S, A, C = m.n_states, m.n_actions, self.task.n_colors
         self._S, self._A = S, A
         tab = m.codec.table.astype(np.int64)
-        swap = np.r_[3:6, 0:3, 6:tab.shape[1]]
+        swap = np.r_[3:6, 0:3, 6:7 + C, 8 + C, 7 + C]
         self._obs_tables = (tab, np.ascontiguousarray(tab[:, swap]))
         if observation == "fields":
             radices = m.codec.radices
@@ -97,7 +98,8 @@ class TeamEnv(ParallelEnv):
         valid[:, m.locked, :] = 0
         valid[:, :, self.task.NOOP] = 1
         self._masks = (valid[0], valid[1])
-        self._dur = self.task.durations.tolist()
+        self._durE = m.step_seconds[0].tolist()
+        self._durL = m.step_seconds[1].tolist()
         self._lock_dur = float(self.config.durations.noop)
         self._penalty = float(self.config.interaction_penalty)
         self.np_random, _ = seeding.np_random(None)
@@ -131,7 +133,7 @@ class TeamEnv(ParallelEnv):
             s2 = self._lock_next[s]
             dt = self._lock_dur
         else:
-            dt = max(self._dur[aE], self._dur[aL])
+            dt = max(self._durE[s][aE], self._durL[s][aL])
             k = s * self._A
             drawn = 0
             if self._reachE[k + aE] and self._reachL[k + aL]:

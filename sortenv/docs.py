@@ -22,7 +22,13 @@ def observation_table(config: TaskConfig | None = None) -> str:
     rows = []
     for i, (name, n) in enumerate(zip(env.model.codec.names, env.observation_space.nvec)):
         v = values.get(name)
-        rows.append((i, f"`{name}`", n, ", ".join(f"{k}={x}" for k, x in enumerate(v)) if v else f"0..{n - 1} balls"))
+        if v:
+            meaning = ", ".join(f"{k}={x}" for k, x in enumerate(v))
+        elif name == "transit":
+            meaning = f"0..{n - 1} steps still to go en route (``drive_steps`` - 1 at most)"
+        else:
+            meaning = f"0..{n - 1} balls"
+        rows.append((i, f"`{name}`", n, meaning))
     return _table(("index", "field", "values", "meaning"), rows)
 
 
@@ -32,7 +38,8 @@ def team_observation_table(config: TaskConfig | None = None) -> str:
 
     m = TeamModel(config)
     own = {"location_E": "own location", "arm_E": "own arm", "held_E": "own held", "location_L": "other's location",
-           "arm_L": "other's arm", "held_L": "other's held", "lock": "steps the arms stay locked"}
+           "arm_L": "other's arm", "held_L": "other's held", "lock": "steps the arms stay locked",
+           "transit_E": "own steps to go en route", "transit_L": "other's steps to go en route"}
     rows = [(i, own.get(n, f"balls left ({n[5:]})"), r) for i, (n, r) in enumerate(zip(m.codec.names, m.codec.radices))]
     return _table(("index", "field", "values"), rows)
 
@@ -51,7 +58,7 @@ def reward_table(config: TaskConfig | None = None) -> str:
     rows = []
     for k, name in enumerate(t.features):
         if name == "ActionPenalty":
-            when = "any action but noop"
+            when = "any action but noop (en route nothing fires)"
         else:
             i, j = divmod(int((t.sort_feature == k).argmax()), t.n_colors)
             when = f"drop a {t.colors[i]} ball while at the {t.colors[j]} bin"

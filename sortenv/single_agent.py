@@ -20,7 +20,8 @@ one agent of any env of the suite::
 (:func:`sortenv.discrete_team_v0.parallel_env`) with the learner's role trained and the true
 expert (:class:`solvers.agents.ExpertAgent`: the optimal solo policy under the true weights)
 acting inside.  Observation: the learner's per-agent ``MultiDiscrete`` observation ``[own
-location, own arm, own held, other location, other arm, other held, left_<color>..., lock]``;
+location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own
+transit, other transit]``;
 action ``Discrete(A)``; reward: the team reward; ``info``: the learner's info of the two-robot
 env (``action_mask``, ``collision``, ``sorted_correctly``, ``elapsed_time``, ``balls`` ...).
 

@@ -1,8 +1,9 @@
 """The single-robot tabular MDP of the sorting task, built once from :mod:`sortenv.task`.
 
-States are ``(location, arm, held, left_<color>...)`` (see :class:`sortenv.task.Task`),
+States are ``(location, arm, held, left_<color>..., transit)`` (see :class:`sortenv.task.Task`),
 numbered by a :class:`~sortenv.codec.StateCodec`; only tuples with
-``left_c + [held == c] <= balls of color c`` exist.
+``left_c + [held == c] <= balls of color c`` exist, and en route (``transit > 0``, only with
+``drive_steps > 1``) the arm is retracted and the location (the destination) is not home.
 
 Arrays, and how they are indexed:
 
@@ -30,49 +31,58 @@ from sortenv.task import EXTENDED, RETRACTED, Task, TaskConfig
 __all__ = ["SoloModel", "local_codec"]
 
 
-def local_codec(task: Task, extra_names=(), extra_radices=()) -> StateCodec:
-    """Codec of one robot's local state (optionally with extra fields appended)."""
-    names = ["location", "arm", "held"] + [f"left_{c}" for c in task.colors]
-    radices = [task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts]
+def local_codec(task: Task) -> StateCodec:
+    """Codec of one robot's local state."""
+    names = ["location", "arm", "held"] + [f"left_{c}" for c in task.colors] + ["transit"]
+    radices = [task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts] + [task.drive_steps]
 
-    def valid(location, arm, held, **left):
+    def valid(location, arm, held, transit, **left):
         ok = np.ones(np.shape(location), dtype=bool)
         for c, col in enumerate(task.colors):
             ok &= left[f"left_{col}"] + (held == 1 + c) <= task.counts[c]
-        return ok
+        return ok & ((transit == 0) | ((arm == RETRACTED) & (location != task.HOME)))
 
     return StateCodec(names, radices, valid)
 
 
-def execute(task: Task, action: int, loc, arm, held, left):
+def execute(task: Task, action: int, loc, arm, held, left, transit=None):
     """Outcomes of *executing* ``action`` from arrays of local-state fields.
 
-    ``left`` is an ``(n, C)`` array of balls left per color.  Returns a list of branches
-    ``(prob, loc', arm', held', left')``, each array of length ``n``; the probabilities of the
-    branches sum to one for every state.  This is the one place where the rules of
-    :mod:`sortenv.task` act on states.
+    ``left`` is an ``(n, C)`` array of balls left per color, ``transit`` the steps still to go
+    en route (default none).  Returns a list of branches ``(prob, loc', arm', held', left',
+    transit')``, each array of length ``n``; the probabilities of the branches sum to one for
+    every state.  This is the one place where the rules of :mod:`sortenv.task` act on states.
+    En route every action lets the drive go on (``transit - 1``), nothing else changes.
     """
+    n = loc.shape[0]
+    transit = np.zeros(n, dtype=np.int64) if transit is None else np.asarray(transit)
+    return [(p, lo, ar, he, le, np.where(transit > 0, transit - 1, tr))
+            for p, lo, ar, he, le, tr in _execute(task, action, loc, arm, held, left, transit)]
+
+
+def _execute(task: Task, action: int, loc, arm, held, left, transit):
     n = loc.shape[0]
     ones = np.ones(n)
     total = left.sum(axis=1)
-    ok = task.valid(action, loc, arm, held, total)
+    ok = task.valid(action, loc, arm, held, total, transit)
+    go = np.where(ok, task.drive_steps - 1, transit)
     if action == task.GOTO_TABLE:
-        return [(ones, np.where(ok, task.TABLE, loc), arm, held, left)]
+        return [(ones, np.where(ok, task.TABLE, loc), arm, held, left, go)]
     if 1 <= action <= task.n_colors:
-        return [(ones, np.where(ok, task.bin_location(action - 1), loc), arm, held, left)]
+        return [(ones, np.where(ok, task.bin_location(action - 1), loc), arm, held, left, go)]
     if action == task.EXTEND:
-        return [(ones, loc, np.where(ok, EXTENDED, arm), held, left)]
+        return [(ones, loc, np.where(ok, EXTENDED, arm), held, left, transit)]
     if action == task.PICKUP:
-        return [(ones, loc, np.where(ok, RETRACTED, arm), held, left)]
+        return [(ones, loc, np.where(ok, RETRACTED, arm), held, left, transit)]
     if action == task.NOOP:
-        return [(ones, loc, arm, held, left)]
+        return [(ones, loc, arm, held, left, transit)]
     if action == task.DROP:
         # into a bin, or back on the table, or (holding away from both) onto the floor
         back = ok & (loc == task.TABLE)
         new_left = left.copy()
         rows = np.flatnonzero(back)
         new_left[rows, held[rows] - 1] += 1
-        return [(ones, loc, arm, np.where(ok, task.NOTHING, held), new_left)]
+        return [(ones, loc, arm, np.where(ok, task.NOTHING, held), new_left, transit)]
     if action == task.CLOSE:
         branches = []
         safe_total = np.where(total > 0, total, 1)
@@ -81,7 +91,7 @@ def execute(task: Task, action: int, loc, arm, held, left):
             new_left = left.copy()
             new_left[ok, c] -= 1
             new_left = np.maximum(new_left, 0)
-            branches.append((p, loc, arm, np.where(ok, 1 + c, held), np.where(ok[:, None], new_left, left)))
+            branches.append((p, loc, arm, np.where(ok, 1 + c, held), np.where(ok[:, None], new_left, left), transit))
         return branches
     raise ValueError(f"action {action!r} is not one of 0..{task.n_actions - 1}")
 
@@ -105,11 +115,15 @@ class SoloModel:
         tab = self.codec.table
         self.loc, self.arm, self.held = tab[:, 0], tab[:, 1], tab[:, 2]
         self.left = np.ascontiguousarray(tab[:, 3:3 + C])
+        self.transit = tab[:, 3 + C]
         total = self.left.sum(axis=1)
         self.terminal = (total == 0) & (self.held == t.NOTHING)
-        self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, *t.counts)
+        self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, *t.counts, 0)
         #: valid[s, a]: the precondition of action a holds in state s
-        self.valid = np.stack([t.valid(a, self.loc, self.arm, self.held, total) for a in range(A)], axis=1)
+        self.valid = np.stack([t.valid(a, self.loc, self.arm, self.held, total, self.transit) for a in range(A)], axis=1)
+        #: seconds of one step of intended action a in state s (en route: a share of the drive)
+        self.step_seconds = np.where((self.transit > 0)[:, None], np.nan_to_num(t.transit_durations[self.loc])[:, None],
+                                     t.step_durations[None, :])
         self.P = self._build_transitions()
         self.phi = self._build_features()
 
@@ -120,8 +134,8 @@ class SoloModel:
         outcomes = []  # per executed action: list of (prob, next state index)
         for e in range(A):
             br = []
-            for p, loc, arm, held, left in execute(t, e, self.loc, self.arm, self.held, self.left):
-                fields = {"location": loc, "arm": arm, "held": held}
+            for p, loc, arm, held, left, tr in execute(t, e, self.loc, self.arm, self.held, self.left, self.transit):
+                fields = {"location": loc, "arm": arm, "held": held, "transit": tr}
                 fields.update({f"left_{c}": left[:, i] for i, c in enumerate(t.colors)})
                 nxt = self.codec.encode_fields(fields)
                 if np.any(nxt[p > 0] < 0):  # pragma: no cover - a rule left the state space
@@ -158,6 +172,7 @@ class SoloModel:
         active = ~self.terminal if self.absorbing else np.ones(S, dtype=bool)
         act = np.ones(A, dtype=bool)
         act[t.NOOP] = False
+        active &= self.transit == 0  # en route nothing is decided: no features
         phi[:, :, t.ACTION_PENALTY] = active[:, None] & act[None, :]
         at_bin = self.loc >= 2
         holding = self.held != t.NOTHING
@@ -206,5 +221,7 @@ class SoloModel:
         t = self.task
         f = self.codec.decode(int(s))
         left = " ".join(f"{c}={f[f'left_{c}']}" for c in t.colors)
-        return (f"{t.locations[f['location']]}, {t.arm_positions[f['arm']]}, "
-                f"holding {t.held_items[f['held']]}, left {left}")
+        where = t.locations[f["location"]]
+        if f["transit"]:
+            where = f"en route to {where} ({f['transit']} steps to go)"
+        return f"{where}, {t.arm_positions[f['arm']]}, holding {t.held_items[f['held']]}, left {left}"

@@ -7,7 +7,18 @@ their preconditions and effects, the reward features, and the validated configur
 the MuJoCo envs all read these definitions; none of them restates a rule.
 
 Semantics of one robot (the paper this suite reproduces, Sec. III-A: "IRL for collaborative planning",
-made Markov): a local state is ``(location, arm, held, balls left on the table per color)``.
+made Markov): a local state is ``(location, arm, held, balls left on the table per color, transit)``.
+
+Time: every action takes one step, except a drive (``goto_table``, ``goto_bin``), which takes
+``drive_steps`` steps: the robot sets off (``location`` becomes the destination, ``transit`` the
+steps still to go) and is *en route* until ``transit`` reaches 0; en route it takes no action
+(whatever it is told, the drive goes on; only ``noop`` is in its action mask) and it is not at
+its destination.  With ``drive_steps = 1`` (the default) ``transit`` is always 0 and every
+action is one step, the paper's abstraction.  A step's length in seconds is the action's
+duration (:class:`ActionDurations`), a drive's split evenly over its steps; in the two-robot
+env both robots step at once and a joint step lasts as long as the longer of the two, so
+splitting the long drives into steps of about an arm action's length is what lets the
+discrete model time two robots working in parallel as the asynchronous physics does.
 
 The rules of each action are in :data:`ACTION_RULES` (precondition -> effect, when executed).
 
@@ -40,15 +51,15 @@ RETRACTED, EXTENDED = 0, 1
 
 #: precondition -> effect of each action kind, when executed (the README's table is made from it)
 ACTION_RULES: dict[str, tuple[str, str]] = {
-    "goto_table": ("arm retracted, not at the table", "location = table"),
-    "goto_bin": ("arm retracted, not at that bin", "location = that bin"),
-    "extend": ("arm retracted", "arm extended (over the balls at the table, or over a bin)"),
+    "goto_table": ("arm retracted, not at the table, not en route", "location = table (after drive_steps steps en route)"),
+    "goto_bin": ("arm retracted, not at that bin, not en route", "location = that bin (after drive_steps steps en route)"),
+    "extend": ("arm retracted, not en route", "arm extended (over the balls at the table, or over a bin)"),
     "close": ("at the table, arm extended, hand empty, a ball left",
               "the gripper closes on a ball whose color is drawn in proportion to the balls left; it leaves the table"),
     "pickup": ("arm extended", "arm retracted, lifting whatever is held"),
-    "drop": ("holding a ball", "hand empty; at a bin the ball lands in it (fires <Color>In<Bin>), "
+    "drop": ("holding a ball, not en route", "hand empty; at a bin the ball lands in it (fires <Color>In<Bin>), "
              "at the table it goes back on it"),
-    "noop": ("always", "nothing changes (never slips)"),
+    "noop": ("always", "nothing changes (never slips); en route, the drive goes on"),
 }
 
 #: Action kinds (the durations are given per kind; ``goto_bin`` covers every bin).
@@ -71,7 +82,8 @@ class ActionDurations:
     physics layer measures its skills' durations and writes them in this form.  In the
     two-robot discrete env both robots decide at once and a joint step lasts as long as the
     slower action, so the default gives every action one 2-second step (the paper's
-    abstraction: one high-level action per decision).
+    abstraction: one high-level action per decision).  A drive of ``TaskConfig.drive_steps``
+    steps lasts its duration in all, each step an even share.
     """
 
     goto_table: float = 2.0
@@ -150,6 +162,9 @@ class TaskConfig:
     """Team env: steps for which the arms stay locked after a major collision."""
     interaction_penalty: float = -1.0
     """Team reward in interaction states (both robots at the table), for any joint action."""
+    drive_steps: int = 1
+    """Steps a drive (``goto_table``, ``goto_bin``) takes; between them the robot is en route
+    (see the module docstring).  1: a drive is one step like every other action."""
 
     def __post_init__(self) -> None:
         colors = tuple(self.colors) if isinstance(self.colors, Sequence) and not isinstance(self.colors, str) else None
@@ -190,6 +205,9 @@ class TaskConfig:
             raise _fail("lock_steps", self.lock_steps, "an integer from 1 to 100")
         if not isinstance(self.interaction_penalty, (int, float)) or not math.isfinite(self.interaction_penalty):
             raise _fail("interaction_penalty", self.interaction_penalty, "a finite number")
+        if not _is_int(self.drive_steps) or not 1 <= self.drive_steps <= 50:
+            raise _fail("drive_steps", self.drive_steps, "an integer from 1 to 50")
+        object.__setattr__(self, "drive_steps", int(self.drive_steps))
         if len(self.counts) != len(colors):  # pragma: no cover - guarded above
             raise AssertionError
 
@@ -316,6 +334,13 @@ class Task:
         self.action_kinds: tuple[str, ...] = ("goto_table",) + ("goto_bin",) * C + (
             "extend", "close", "pickup", "drop", "noop")
         self.durations = np.array([getattr(c.durations, k) for k in self.action_kinds], dtype=float)
+        self.drive_steps = c.drive_steps
+        drive = np.array([k in ("goto_table", "goto_bin") for k in self.action_kinds])
+        #: seconds of the first step of each action from a robot not en route (a drive's share)
+        self.step_durations = np.where(drive, self.durations / self.drive_steps, self.durations)
+        #: seconds of one step en route to each location (``nan`` for home: nobody drives there)
+        self.transit_durations = np.array([np.nan, c.durations.goto_table / self.drive_steps]
+                                          + [c.durations.goto_bin / self.drive_steps] * C)
         #: reach_index[a] -> row in collision_prob, or -1 for actions that cannot collide
         self.reach_index = np.full(self.n_actions, -1, dtype=np.int64)
         for r, k in enumerate(REACH_KINDS):
@@ -338,10 +363,16 @@ class Task:
         return 2 + b
 
     # --- the rules, vectorised over arrays of local-state fields -------------------------
-    def valid(self, action: int, loc, arm, held, left_total):
-        """Whether ``action``'s precondition holds (boolean array over the given fields)."""
-        loc, arm, held, left_total = map(np.asarray, (loc, arm, held, left_total))
+    def valid(self, action: int, loc, arm, held, left_total, transit=0):
+        """Whether ``action``'s precondition holds (boolean array over the given fields).
+        En route (``transit > 0``) only ``noop`` does."""
+        loc, arm, held, left_total, transit = map(np.asarray, (loc, arm, held, left_total, transit))
         a = action
+        if a != self.NOOP and 0 <= a < self.n_actions:
+            return self._valid(a, loc, arm, held, left_total) & (transit == 0)
+        return self._valid(a, loc, arm, held, left_total)
+
+    def _valid(self, a: int, loc, arm, held, left_total):
         if a == self.GOTO_TABLE:
             return (arm == RETRACTED) & (loc != self.TABLE)
         if 1 <= a <= self.n_colors:

@@ -1,14 +1,15 @@
 """The two-robot model of the sorting task: joint states, the shared table, interactions.
 
-A joint state is ``(location_E, arm_E, held_E, location_L, arm_L, held_L, left_<color>..., lock)``
-(``E`` the expert, ``L`` the learner; the table is shared).  One joint step is the two robots'
+A joint state is ``(location_E, arm_E, held_E, location_L, arm_L, held_L, left_<color>..., lock,
+transit_E, transit_L)`` (``E`` the expert, ``L`` the learner; the table is shared; ``transit``
+the steps a robot still has to go en route, see :mod:`sortenv.task`).  One joint step is the two robots'
 individual steps composed in sequence, expert first, then learner on the table the expert left:
 
 * ``E_step``: CSR ``(A * S, S)``, row ``a * S + s``: the joint state after the expert alone
   executes intended action ``a`` from ``s`` by its own single-robot dynamics;
 * ``L_step``: the same for the learner.
 
-Where at most one robot can touch the table (not both at it) this composition is exactly the
+Where at most one robot can touch the table (not both at it, en route counting as not there) this composition is exactly the
 product of the two independent individual models.  Where both robots are at the table
 (*interaction states*, ``interaction[s]``) and both attempt a reaching action
 (:data:`sortenv.task.REACH_KINDS`) whose precondition holds, the transition is *interacting*:
@@ -58,13 +59,16 @@ class TeamModel:
         self.solo = solo
         C = t.n_colors
         names = ["location_E", "arm_E", "held_E", "location_L", "arm_L", "held_L"] + [
-            f"left_{c}" for c in t.colors] + ["lock"]
-        radices = [t.n_locations, 2, t.n_held] * 2 + [n + 1 for n in t.counts] + [self.config.lock_steps + 1]
+            f"left_{c}" for c in t.colors] + ["lock", "transit_E", "transit_L"]
+        radices = [t.n_locations, 2, t.n_held] * 2 + [n + 1 for n in t.counts] + [
+            self.config.lock_steps + 1, t.drive_steps, t.drive_steps]
 
-        def valid(location_E, arm_E, held_E, location_L, arm_L, held_L, lock, **left):
+        def valid(location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
             ok = np.ones(np.shape(lock), dtype=bool)
             for c, col in enumerate(t.colors):
                 ok &= left[f"left_{col}"] + (held_E == 1 + c) + (held_L == 1 + c) <= t.counts[c]
+            for loc, arm, tr in ((location_E, arm_E, transit_E), (location_L, arm_L, transit_L)):
+                ok &= (tr == 0) | ((arm == RETRACTED) & (loc != t.HOME))
             locked_cfg = ((location_E == t.TABLE) & (location_L == t.TABLE) & (arm_E == EXTENDED)
                           & (arm_L == EXTENDED) & (held_E == t.NOTHING) & (held_L == t.NOTHING))
             return ok & ((lock == 0) | locked_cfg)
@@ -77,16 +81,17 @@ class TeamModel:
         self.fields = tab
         self.left = np.ascontiguousarray(tab[:, 6:6 + C])
         self.lock = tab[:, 6 + C]
+        self.transit = np.ascontiguousarray(tab[:, 7 + C:9 + C].T)
         #: solo state index of each robot's local view of the joint state
-        self.local = np.stack([self._solo_index(tab[:, 0], tab[:, 1], tab[:, 2], self.left),
-                               self._solo_index(tab[:, 3], tab[:, 4], tab[:, 5], self.left)])
-        both_at_table = (tab[:, 0] == t.TABLE) & (tab[:, 3] == t.TABLE)
+        self.local = np.stack([self._solo_index(tab[:, 0], tab[:, 1], tab[:, 2], self.left, self.transit[0]),
+                               self._solo_index(tab[:, 3], tab[:, 4], tab[:, 5], self.left, self.transit[1])])
+        both_at_table = (tab[:, 0] == t.TABLE) & (tab[:, 3] == t.TABLE) & (self.transit == 0).all(axis=0)
         #: interaction states S_I: both robots at the table (locked states included)
         self.interaction = both_at_table
         self.locked = self.lock > 0
         held_total = (tab[:, 2] != t.NOTHING).astype(int) + (tab[:, 5] != t.NOTHING)
         self.terminal = (self.left.sum(axis=1) == 0) & (held_total == 0) & (self.lock == 0)
-        self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, t.HOME, RETRACTED, t.NOTHING, *t.counts, 0)
+        self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, t.HOME, RETRACTED, t.NOTHING, *t.counts, 0, 0, 0)
         # deterministic successors of the special outcomes
         f = {n: tab[:, i] for i, n in enumerate(names)}
         lockf = dict(f)
@@ -100,6 +105,8 @@ class TeamModel:
         cd["arm_E"] = np.where(released, RETRACTED, f["arm_E"])
         cd["arm_L"] = np.where(released, RETRACTED, f["arm_L"])
         self.lock_next = np.where(self.locked, self.codec.encode_fields(cd), np.arange(S))
+        #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longer)
+        self.step_seconds = np.stack([solo.step_seconds[self.local[r]] for r in range(2)])
         self.E_step = self._step_matrix(0)
         self.L_step = self._step_matrix(1)
         #: the hidden true interaction model: outcome_prob[context, outcome]
@@ -116,8 +123,8 @@ class TeamModel:
         self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
 
     # ------------------------------------------------------------------ helpers
-    def _solo_index(self, loc, arm, held, left):
-        fields = {"location": loc, "arm": arm, "held": held}
+    def _solo_index(self, loc, arm, held, left, transit):
+        fields = {"location": loc, "arm": arm, "held": held, "transit": transit}
         fields.update({f"left_{c}": left[:, i] for i, c in enumerate(self.task.colors)})
         return self.solo.codec.encode_fields(fields)
 
@@ -133,10 +140,11 @@ class TeamModel:
         for a in range(A):
             P = solo.P[a * Ssolo:(a + 1) * Ssolo][sl[active]].tocoo()
             src = active[P.row]
-            nxt_local = solo.codec.table[P.col]  # location, arm, held, left...
+            nxt_local = solo.codec.table[P.col]  # location, arm, held, left..., transit
             nf = self.fields[src].copy()
             nf[:, own] = nxt_local[:, :3]
             nf[:, 6:6 + C] = nxt_local[:, 3:3 + C]
+            nf[:, 7 + C + r] = nxt_local[:, 3 + C]
             nxt = self.codec.encode_fields({n: nf[:, i] for i, n in enumerate(self.codec.names)})
             if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
                 raise AssertionError(f"{ROLES[r]}'s {self.task.actions[a]} leaves the joint state space")
@@ -176,7 +184,9 @@ class TeamModel:
         left = " ".join(f"{c}={f[f'left_{c}']}" for c in t.colors)
         parts = []
         for r, k in ((0, "E"), (1, "L")):
-            parts.append(f"{ROLES[r]}: {t.locations[f['location_' + k]]}, {t.arm_positions[f['arm_' + k]]}, "
-                         f"holding {t.held_items[f['held_' + k]]}")
+            where = t.locations[f["location_" + k]]
+            if f["transit_" + k]:
+                where = f"en route to {where} ({f['transit_' + k]} steps to go)"
+            parts.append(f"{ROLES[r]}: {where}, {t.arm_positions[f['arm_' + k]]}, holding {t.held_items[f['held_' + k]]}")
         lock = f", arms locked for {f['lock']} steps" if f["lock"] else ""
         return "; ".join(parts) + f"; left {left}{lock}"

@@ -53,7 +53,7 @@ def test_non_interaction_rows_are_the_product_of_the_individual_models(small):
         for kE, pE in zip(rE.indices, rE.data):
             for kL, pL in zip(rL.indices, rL.data):
                 fE, fL = solo.codec.table[kE], solo.codec.table[kL]
-                j = team.codec.encode(*fE[:3], *fL[:3], *(fE[3:3 + C] + fL[3:3 + C] - left), 0)
+                j = team.codec.encode(*fE[:3], *fL[:3], *(fE[3:3 + C] + fL[3:3 + C] - left), 0, fE[3 + C], fL[3 + C])
                 expected[j] += pE * pL
         np.testing.assert_allclose(row, expected, atol=1e-12)
 

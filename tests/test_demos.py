@@ -54,13 +54,13 @@ def test_expert_in_team_env_noop_when_done_or_locked(agent):
             break
     assert info["expert"]["sorted_correctly"] == env.config.n_balls
     C = t.n_colors
-    own_done = np.array([1, 0, 0, 0, 0, 0] + [0] * C + [0])  # at the table, table and own hand empty
+    own_done = np.array([1, 0, 0, 0, 0, 0] + [0] * C + [0, 0, 0])  # at the table, table and own hand empty
     assert agent.act(own_done) == t.NOOP
-    locked = np.array([1, 1, 0, 1, 1, 0] + [3] * C + [2])
+    locked = np.array([1, 1, 0, 1, 1, 0] + [3] * C + [2, 0, 0])
     assert agent.act(locked) == t.NOOP
     unlocked = locked.copy()
-    unlocked[-1] = 0
-    s = agent.model.codec.encode(1, 1, 0, *([3] * C))
+    unlocked[6 + C] = 0
+    s = agent.model.codec.encode(1, 1, 0, *([3] * C), 0)
     assert agent.act(unlocked) == agent.policy[s] == t.CLOSE
     with pytest.raises(ValueError, match="fields"):
         agent.act(np.zeros(4, dtype=int))

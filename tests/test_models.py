@@ -68,7 +68,7 @@ def test_env_samples_success_and_slip_as_configured():
 def test_closing_draws_a_color_in_proportion_to_the_balls_left():
     env = BallSortEnv(TaskConfig(n_balls=8, mix=(1, 3)))
     t, m = env.task, env.model
-    s = m.codec.encode(t.TABLE, EXTENDED, t.NOTHING, 2, 6)
+    s = m.codec.encode(t.TABLE, EXTENDED, t.NOTHING, 2, 6, 0)
     n = 20000
     red = 0
     env.reset(seed=1)
@@ -78,8 +78,8 @@ def test_closing_draws_a_color_in_proportion_to_the_balls_left():
         red += m.held[info["state"]] == 1
     assert _frequency_matches(red, n, 0.9 * 2 / 8)
     row = m.P[t.CLOSE * m.n_states + s].toarray().ravel()
-    assert row[m.codec.encode(t.TABLE, EXTENDED, 1, 1, 6)] == pytest.approx(0.9 * 2 / 8)
-    assert row[m.codec.encode(t.TABLE, EXTENDED, 2, 2, 5)] == pytest.approx(0.9 * 6 / 8)
+    assert row[m.codec.encode(t.TABLE, EXTENDED, 1, 1, 6, 0)] == pytest.approx(0.9 * 2 / 8)
+    assert row[m.codec.encode(t.TABLE, EXTENDED, 2, 2, 5, 0)] == pytest.approx(0.9 * 6 / 8)
 
 
 def _scripted_policy(m: SoloModel) -> np.ndarray:
@@ -175,7 +175,7 @@ def test_non_interacting_joint_steps_are_the_product_of_the_individual_models(te
             for kL, pL in zip(rows[1].indices, rows[1].data):
                 fE, fL = solo.codec.table[kE], solo.codec.table[kL]
                 new_left = left + (fE[3:3 + C] - left) + (fL[3:3 + C] - left)
-                j = team.codec.encode(*fE[:3], *fL[:3], *new_left, 0)
+                j = team.codec.encode(*fE[:3], *fL[:3], *new_left, 0, fE[3 + C], fL[3 + C])
                 expected[j] += pE * pL
         np.testing.assert_allclose(d, expected, atol=1e-12, err_msg=team.describe(s))
 
@@ -186,8 +186,8 @@ def test_team_env_samples_the_model(team):
     t = team.task
     tab = team.codec.table
     # an interacting state: both at the table, both arms extended, hands empty, balls left
-    s_int = team.codec.encode(t.TABLE, EXTENDED, 0, t.TABLE, EXTENDED, 0, 2, 2, 0)
-    s_far = team.codec.encode(t.TABLE, RETRACTED, 0, t.bin_location(1), RETRACTED, 2, 1, 1, 0)
+    s_int = team.codec.encode(t.TABLE, EXTENDED, 0, t.TABLE, EXTENDED, 0, 2, 2, 0, 0, 0)
+    s_far = team.codec.encode(t.TABLE, RETRACTED, 0, t.bin_location(1), RETRACTED, 2, 1, 1, 0, 0, 0)
     cases = [(s_int, t.CLOSE, t.CLOSE), (s_int, t.CLOSE, t.PICKUP), (s_far, t.EXTEND, t.DROP),
              (s_int, t.NOOP, t.DROP)]
     env.reset(seed=5)

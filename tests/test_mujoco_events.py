@@ -67,17 +67,17 @@ def test_observer_reads_the_task_state_from_physics():
     env = BallSortMujocoEnv()
     t = env.task
     obs, _ = env.reset(seed=0)
-    assert obs["task"].tolist() == [t.HOME, 0, t.NOTHING, 6, 6]
+    assert obs["task"].tolist() == [t.HOME, 0, t.NOTHING, 6, 6, 0]
     for a, expect in ((t.GOTO_TABLE, [t.TABLE, 0, 0]), (t.EXTEND, [t.TABLE, 1, 0]), (t.CLOSE, [t.TABLE, 1, None]),
                       (t.PICKUP, [t.TABLE, 0, None])):
         obs, *_ = env.step(a)
         got = obs["task"][:3].tolist()
         assert got[:2] == expect[:2] and (expect[2] is None or got[2] == expect[2])
-    assert obs["task"][2] != t.NOTHING and obs["task"][3:].sum() == 11
+    assert obs["task"][2] != t.NOTHING and obs["task"][3:5].sum() == 11
     # the mask is the task's rule on that state
     mask = obs["action_mask"]
     st = obs["task"]
-    assert mask.tolist() == [int(t.valid(a, st[0], st[1], st[2], st[3:].sum())) for a in range(t.n_actions)]
+    assert mask.tolist() == [int(t.valid(a, st[0], st[1], st[2], st[3:5].sum(), st[5])) for a in range(t.n_actions)]
 
 
 def test_observer_noise_misreads_with_the_given_probability():
@@ -87,7 +87,7 @@ def test_observer_noise_misreads_with_the_given_probability():
     rng = np.random.default_rng(1)
     truth = obsv.local_state("expert")
     always = [obsv.observe("expert", 3, rng=rng, noise=NoiseModel(1.0, 1.0)) for _ in range(50)]
-    assert all((s != truth).all() and a != 3 for s, a in always)
+    assert all((s[:-1] != truth[:-1]).all() and a != 3 for s, a in always)  # transit has one value: nothing to misread
     assert all((s >= 0).all() and (s < obsv.radices).all() and 0 <= a < env.task.n_actions for s, a in always)
     never = [obsv.observe("expert", 3, rng=rng, noise=NoiseModel(0.0, 0.0)) for _ in range(10)]
     assert all((s == truth).all() and a == 3 for s, a in never)

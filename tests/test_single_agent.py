@@ -60,7 +60,7 @@ def test_team_env_spaces_and_info_are_the_learners(small_team, small_expert):
     assert env.observation_space is penv.observation_space("learner")
     assert env.action_space is penv.action_space("learner")
     obs, info = env.reset(seed=3)
-    assert obs.shape == (9,) and env.observation_space.contains(obs)
+    assert obs.shape == (11,) and env.observation_space.contains(obs)
     # the learner's observation: own fields first (the learner is at home, the expert too at the start)
     np.testing.assert_array_equal(obs[6:8], SMALL.counts)
     for key in ("action_mask", "collision", "sorted_correctly", "elapsed_time", "balls", "state"):

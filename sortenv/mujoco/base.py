@@ -130,7 +130,8 @@ class BallSortSim:
         self._obs_template[17:17 + nb * wb].reshape(nb, wb)[:, 3:] = self._color_onehot
         vec = spaces.Box(-np.inf, np.inf, (n_obs,), np.float64)
         t = self.task
-        radices = [t.n_locations, 2, t.n_held] * R + [n + 1 for n in t.counts] + ([self.config.lock_steps + 1] if R == 2 else [])
+        radices = [t.n_locations, 2, t.n_held] * R + [n + 1 for n in t.counts] + (
+            [self.config.lock_steps + 1] if R == 2 else []) + [t.drive_steps] * R
         self.task_radices = np.array(radices, dtype=np.int64)
         if mode == "skills":
             self.observation_space = spaces.Dict({
@@ -184,7 +185,7 @@ class BallSortSim:
         self._summary = p.contacts()
         self._places = p.ball_places(self._summary)
         self._lost = bool((self._places == LOST).any())
-        self._states = {r: self.observer.local_state(r, self._summary) for r in self.roles}
+        self._states = self._read_states()
 
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:
@@ -314,7 +315,7 @@ class BallSortSim:
         label = self._advance(phi)
         self.steps += 1
         self._check_finite()
-        self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
+        self._states = self._read_states(self._places)
         return phi, label, clipped, self.dt
 
     def step_skills(self, actions: dict[str, int]):
@@ -327,7 +328,7 @@ class BallSortSim:
                 continue
             a = t.check_action(actions[r], who=f"robot {r!r}") if r in actions else t.NOOP
             st = self._states[r]
-            ok = bool(t.valid(a, st[0], st[1], st[2], st[3:].sum()))
+            ok = bool(t.valid(a, st[0], st[1], st[2], st[3:3 + t.n_colors].sum(), st[-1]))
             run.start(a, ok, int(st[0]), st[1] == EXTENDED)
             started[r] = a
             self._started[r] = (a, ok, self.time)
@@ -359,8 +360,22 @@ class BallSortSim:
                 self.skill_log.append((r, a, ok, t_start, self.time - t_start))
         self.steps += 1
         self._check_finite()
-        self._states = {r: self.observer.local_state(r, self._summary, self._places) for r in self.roles}
+        self._states = self._read_states(self._places)
         return phi, label, started, self.time - t0
+
+    def _read_states(self, places: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Each robot's discrete state by the observer (a robot driving is en route, see :mod:`.observer`)."""
+        t = self.task
+        out = {}
+        for r in self.roles:
+            run = self.runners[r]
+            drive = None
+            a = run.action if run.busy else None
+            if a is not None and t.action_kinds[a] in ("goto_table", "goto_bin") and self._started.get(r, (a, False))[1]:
+                dest = t.TABLE if a == t.GOTO_TABLE else t.bin_location(a - 1)
+                drive = (dest, run.elapsed / t.durations[a])
+            out[r] = self.observer.local_state(r, self._summary, places, drive)
+        return out
 
     # --- observation, mask, reward ----------------------------------------------------------
     def obs_vector(self, role: str) -> np.ndarray:
@@ -394,7 +409,7 @@ class BallSortSim:
         else:
             other = self._states[self.roles[1 - self.roles.index(role)]]
             lock = min(self.config.lock_steps, 1 if (self.contact.on and self.contact.major) else 0)
-            v = np.concatenate([own[:3], other[:3], own[3:3 + C], [lock]])
+            v = np.concatenate([own[:3], other[:3], own[3:3 + C], [lock], own[-1:], other[-1:]])
             if noisy:  # the robot reads its own state reliably; noise is in what it sees of the other
                 o = self.observer.misread_state(other[:3], self.task_radices[3:6], self.noise, rng)
                 v[3:6] = o
@@ -416,7 +431,7 @@ class BallSortSim:
             else:
                 st = self._states[role]
                 for a in range(t.n_actions):
-                    m[a] = bool(t.valid(a, st[0], st[1], st[2], st[3:].sum()))
+                    m[a] = bool(t.valid(a, st[0], st[1], st[2], st[3:3 + t.n_colors].sum(), st[-1]))
             self._masks[key] = m
         return m.copy()
 

@@ -10,7 +10,11 @@ the paper's sensory-noise failure mode.
 * arm: ``extended`` when the fingertips are more than :data:`EXTENDED_TOL` from the retracted
   carrying pose (in the base frame), else ``retracted``;
 * held: the color of the ball both fingers touch (contacts), else nothing;
-* left per color: balls resting or rolling on the table top and not held.
+* left per color: balls resting or rolling on the table top and not held;
+* transit (with ``drive_steps > 1``): while the robot drives (its drive skill has started and
+  not ended: a watching robot sees it set off and arrive), the location is the destination and
+  ``transit`` the steps of the drive still to go, from the share of the drive's duration gone
+  (``drive_steps - floor(share * drive_steps)``, between 1 and ``drive_steps - 1``); else 0.
 """
 
 from __future__ import annotations
@@ -60,7 +64,8 @@ class Observer:
         self.anchor_xy = {r: np.asarray(physics.layout.anchors[r], dtype=float)[:, :2] for r in physics.roles}
         self._anchors = {r: [tuple(a) for a in self.anchor_xy[r].tolist()] for r in physics.roles}
         self._retract = tuple(RETRACT_TIP.tolist())
-        self.radices = np.array([task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts], dtype=np.int64)
+        self.radices = np.array([task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts]
+                                + [task.drive_steps], dtype=np.int64)
         self._top = self.radices - 1
 
     def location(self, role: str) -> int:
@@ -84,12 +89,22 @@ class Observer:
         on = places == TABLE
         return np.bincount(self.phys.ball_color[on], minlength=self.task.n_colors).astype(np.int64)
 
+    def transit(self, drive: tuple[int, float] | None) -> int:
+        """Steps still to go of a drive to ``drive[0]`` of which the share ``drive[1]`` of its duration is gone."""
+        ds = self.task.drive_steps
+        if drive is None or ds == 1:
+            return 0
+        return int(min(ds - 1, max(1, ds - math.floor(drive[1] * ds))))
+
     def local_state(self, role: str, summary: ContactSummary | None = None,
-                    places: np.ndarray | None = None) -> np.ndarray:
-        """``[location, arm, held, left_<color>...]`` of ``role``, noise-free (clipped to the task's radices);
-        ``places`` (:meth:`Physics.ball_places`) may be passed when already known."""
+                    places: np.ndarray | None = None, drive: tuple[int, float] | None = None) -> np.ndarray:
+        """``[location, arm, held, left_<color>..., transit]`` of ``role``, noise-free (clipped to the
+        task's radices); ``places`` (:meth:`Physics.ball_places`) may be passed when already known;
+        ``drive``: ``(destination, share of the drive's duration gone)`` while ``role`` drives."""
         s = self.phys.contacts() if summary is None else summary
-        out = np.array([self.location(role), self.arm(role), self.held(role, s), *self.left(s, places).tolist()])
+        tr = self.transit(drive)
+        loc = drive[0] if tr else self.location(role)
+        out = np.array([loc, self.arm(role), self.held(role, s), *self.left(s, places).tolist(), tr])
         return np.minimum(out, self._top)
 
     def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: NoiseModel | None,
