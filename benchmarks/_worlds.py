@@ -261,13 +261,12 @@ class MujocoWorld:
         """The discrete env configured by the calibration: the expert alone, the team (same best
         response) and the oracle, ``--trials`` runs each: the abstraction's prediction.
 
-        The discrete team env is synchronous (a joint step lasts as long as the slower action);
-        ``async_time_mean`` re-times the same runs as if each robot started its next action as soon
-        as its own ended (each robot's intended durations summed, trailing waits dropped, the
-        longer of the two): the time model of the asynchronous physics skills."""
+        The calibrated config splits each drive into ``drive_steps`` steps about as long as an arm
+        action (:func:`sortenv.mujoco_calibration.calibrated_config`), so the synchronous joint
+        steps time two robots working at once as the asynchronous physics skills do."""
         from solvers import ba_dec_mdp as bdm
         from solvers.agents import ExpertAgent
-        from solvers.evaluate import run_solo
+        from solvers.evaluate import run_solo, run_team
         from sortenv.discrete_solo import BallSortEnv
         from sortenv.discrete_team_v0 import parallel_env
 
@@ -279,47 +278,17 @@ class MujocoWorld:
         oE = bdm.JointPolicyAgent(team, orc_policy, role="expert", joint_actions=True)
         oL = bdm.JointPolicyAgent(team, orc_policy, role="learner", joint_actions=True)
         runs = {"solo": [run_solo(senv, expert, seed=int(s)) for s in seeds],
-                "team": [_timed_team_run(tenv, expert, learner, int(s)) for s in seeds],
-                "oracle": [_timed_team_run(tenv, oE, oL, int(s)) for s in seeds]}
+                "team": [run_team(tenv, expert, learner, seed=int(s)) for s in seeds],
+                "oracle": [run_team(tenv, oE, oL, seed=int(s)) for s in seeds]}
         out = {a: {"time_mean": float(np.mean([r["time"] for r in rs])),
-                   "async_time_mean": float(np.mean([r.get("async_time", r["time"]) for r in rs])),
                    "all_sorted_correctly": int(sum(r["sorted_correctly"] == tc.n_balls for r in rs)),
                    "major_collisions": int(sum(r["collisions_major"] for r in rs)),
                    "minor_collisions": int(sum(r["collisions_minor"] for r in rs))} for a, rs in runs.items()}
         solo_t = out["solo"]["time_mean"]
         out["oracle_reduction"] = 1.0 - out["oracle"]["time_mean"] / solo_t
         out["team_reduction"] = 1.0 - out["team"]["time_mean"] / solo_t
-        out["oracle_reduction_async"] = 1.0 - out["oracle"]["async_time_mean"] / solo_t
-        out["team_reduction_async"] = 1.0 - out["team"]["async_time_mean"] / solo_t
+        out["drive_steps"] = tc.drive_steps
         return out
-
-
-def _timed_team_run(env, expert, learner, seed: int) -> dict:
-    """:func:`solvers.evaluate.run_team` that also re-times the run asynchronously (see
-    :meth:`MujocoWorld.discrete_prediction`)."""
-    obs, infos = env.reset(seed=seed)
-    dur = env.model.task.durations
-    noop = env.model.task.NOOP
-    seq = {"expert": [], "learner": []}
-    term = False
-    steps = 0
-    while env.agents:
-        actions = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}
-        for a in seq:
-            seq[a].append(actions[a])
-        obs, _, terms, _, infos = env.step(actions)
-        steps += 1
-        term = terms["expert"]
-    busy = []
-    for acts in seq.values():
-        acts = list(acts)
-        while acts and acts[-1] == noop:
-            acts.pop()
-        busy.append(float(sum(dur[x] for x in acts)))
-    i = infos["expert"]
-    return {"sorted_correctly": i["sorted_correctly"], "sorted_wrongly": i["sorted_wrongly"], "time": i["elapsed_time"],
-            "async_time": max(busy), "steps": steps, "collisions_minor": i["collisions_minor"],
-            "collisions_major": i["collisions_major"], "floor": i["balls"]["floor"], "finished": bool(term)}
 
 
 # ---------------------------------------------------------------------------- process pool

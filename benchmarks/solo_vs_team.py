@@ -515,13 +515,11 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
     d = p["discrete_prediction"]
     cal = p.get("calibration", {})
     out = [
-        f"- Discrete prediction for the calibrated config ({cfg.trials} runs each, synchronous joint steps): solo "
+        f"- Discrete prediction for the calibrated config ({cfg.trials} runs each; drives of "
+        f"{d.get('drive_steps', 1)} steps, so joint steps time parallel work): solo "
         f"{d['solo']['time_mean']:.1f} s, best response {d['team']['time_mean']:.1f} s "
         f"({100 * d['team_reduction']:.1f} % less), oracle {d['oracle']['time_mean']:.1f} s "
-        f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less. "
-        f"Re-timed asynchronously (each robot starts its next action when its own ends, as the physics skills do): "
-        f"best response {100 * d.get('team_reduction_async', float('nan')):.1f} %, "
-        f"oracle {100 * d.get('oracle_reduction_async', float('nan')):.1f} % less.",
+        f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less.",
         f"- Calibration: success_prob {cal.get('success_prob', float('nan')):.4f} (pooled over skills), "
         f"collision_prob from physics trials at the table; file `{cal.get('path', '?')}`.",
         f"- Collisions in physics interaction learning outside the modelled reaching contexts: "
@@ -531,11 +529,6 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
     if ctx:
         top = "; ".join(f"{k} ({v})" for k, v in list(ctx.items())[:4])
         out.append(f"- Team collisions by what each robot had started when the arms touched: {top}.")
-    if d.get("oracle_reduction_async") is not None:
-        rel_a = abs(summ["time_reduction"] - d["oracle_reduction_async"]) / abs(d["oracle_reduction_async"])
-        out.append(f"- Against the asynchronously re-timed discrete oracle ({100 * d['oracle_reduction_async']:.1f} %) the "
-                   f"physics reduction is {100 * rel_a:.1f} % apart; against the synchronous one "
-                   f"({100 * d['oracle_reduction']:.1f} %), the goal's reference, see Goals.")
     if cfg.sensor_noise:
         out.append(f"- Sensor noise {cfg.sensor_noise}: the observer misreads each field of the other robot's state "
                    f"and its action with this probability; re-planning every {cfg.replan_every} interacting "

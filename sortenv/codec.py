@@ -14,6 +14,8 @@ import numpy as np
 
 __all__ = ["StateCodec"]
 
+_CHUNK = 1 << 20  # full indices enumerated at a time
+
 
 class StateCodec:
     """Codec for the valid tuples of a mixed-radix state space.
@@ -38,17 +40,22 @@ class StateCodec:
         for i in range(len(self.radices) - 2, -1, -1):
             self.place[i] = self.place[i + 1] * self.radices[i + 1]
         self.n_full = int(np.prod(self.radices))
-        full = np.arange(self.n_full, dtype=np.int64)
-        fields = (full[:, None] // self.place[None, :]) % self.radices[None, :]
-        ok = np.ones(self.n_full, dtype=bool) if valid is None else np.asarray(
-            valid(**{n: fields[:, i] for i, n in enumerate(self.names)}), dtype=bool)
-        self.full_of_state = np.flatnonzero(ok)
+        # the full product is enumerated in chunks: only the valid tuples are kept as fields
+        kept, tables = [], []
+        for lo in range(0, self.n_full, _CHUNK):
+            full = np.arange(lo, min(lo + _CHUNK, self.n_full), dtype=np.int64)
+            fields = (full[:, None] // self.place[None, :]) % self.radices[None, :]
+            ok = np.ones(full.size, dtype=bool) if valid is None else np.asarray(
+                valid(**{n: fields[:, i] for i, n in enumerate(self.names)}), dtype=bool)
+            kept.append(full[ok])
+            tables.append(fields[ok])
+        self.full_of_state = np.concatenate(kept)
         self.n_states = int(self.full_of_state.size)
         #: state index of each full index, -1 for invalid tuples
         self.state_of_full = np.full(self.n_full, -1, dtype=np.int64)
         self.state_of_full[self.full_of_state] = np.arange(self.n_states, dtype=np.int64)
         #: table[s, f] -> value of field f in state s
-        self.table = np.ascontiguousarray(fields[self.full_of_state])
+        self.table = np.ascontiguousarray(np.concatenate(tables))
         self._index = {n: i for i, n in enumerate(self.names)}
 
     def field(self, name: str) -> np.ndarray:

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from sortenv._io import write_json_atomic
-from sortenv.task import REACH_KINDS, Task, TaskConfig
+from sortenv.task import REACH_KINDS, RETRACTED, Task, TaskConfig
 
 __all__ = [
     "CALIBRATION_PATH",
@@ -97,12 +97,13 @@ def mean_ci(x, z: float = 1.96) -> dict[str, float]:
 
 # ----------------------------------------------------------------------------- skill outcomes
 class _Effects:
-    """What each action's intended effect can produce from each solo state (success_prob = 1)."""
+    """What each action's intended effect can produce from each solo state (success_prob = 1), an
+    action taken whole: a drive is one skill, however many steps the discrete model splits it into."""
 
     def __init__(self, config: TaskConfig):
         from sortenv.tabular import SoloModel
 
-        self.model = SoloModel(config.replace(success_prob=1.0), absorbing=False)
+        self.model = SoloModel(config.replace(success_prob=1.0, drive_steps=1), absorbing=False)
         self.task = self.model.task
         self.enc = self.model.codec.encode
         S = self.model.n_states
@@ -216,6 +217,8 @@ def compare_discrete(config: TaskConfig, physics: dict, *, episodes: int = 200, 
 
     def step_fn(a):
         obs, _, term, trunc, _ = env.step(a)
+        while obs[-1] > 0 and not (term or trunc):  # en route: the rest of the drive, as one physics skill
+            obs, _, term, trunc, _ = env.step(task.NOOP)
         return np.asarray(obs), term or trunc, float(task.durations[a])
 
     samples = _rollouts(step_fn, reset_fn, expert.act, task, effects, episodes=episodes, epsilon=eps,
@@ -359,9 +362,10 @@ def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, se
 
 # ----------------------------------------------------------------------------- the config
 def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None) -> TaskConfig:
-    """``base`` with ``success_prob`` = pooled physics success rate, durations = physics means
-    (noop keeps its configured wait), and, from the interaction trials, ``collision_prob`` and
-    ``major_fraction``."""
+    """``base`` with ``success_prob`` = pooled physics success rate, durations = physics means,
+    ``drive_steps`` = a drive's mean duration over an arm action's (rounded), noop = the shortest
+    arm action (rounded to 0.1 s; the physics' noop skill waits what the config says), and, from
+    the interaction trials, ``collision_prob`` and ``major_fraction``."""
     from sortenv.task import ActionDurations
 
     d = base.durations.as_dict()
@@ -373,8 +377,15 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
         bins = [r for kind, r in skills["per_skill"].items() if kind.startswith("goto_bin_") and r["duration"]["n"]]
         tot = sum(r["duration"]["n"] for r in bins)
         d["goto_bin"] = round(sum(r["duration"]["mean"] * r["duration"]["n"] for r in bins) / tot, 3)
+    # time: a drive is split into steps about as long as an arm action, and waiting (noop) lasts
+    # as long as the shortest action, so the discrete joint steps time two robots working at once
+    # as the asynchronous skills do (see sortenv.task)
+    arm = [d[k] for k in ("extend", "close", "pickup", "drop")]
+    drive_steps = max(1, int(round((d["goto_table"] + d["goto_bin"]) / 2 / (sum(arm) / len(arm)))))
+    d["noop"] = round(min(arm), 1) or min(arm)
     p = float(skills["pooled"]["rate"])
-    changes: dict[str, Any] = {"success_prob": min(1.0, max(p, 1e-6)), "durations": ActionDurations(**d)}
+    changes: dict[str, Any] = {"success_prob": min(1.0, max(p, 1e-6)), "durations": ActionDurations(**d),
+                               "drive_steps": drive_steps}
     if interactions is not None:
         c = np.asarray(interactions["counts"], dtype=float)
         n = c.sum(axis=1)
@@ -497,8 +508,10 @@ def project_team_vector(team, task_vector) -> np.ndarray:
     The observer reads each field on its own, so a reading can be one the discrete model has no
     state for: ``lock`` set while a major contact lasts although the arms are not both extended
     with empty hands (the discrete locked configuration), or, with sensor noise, the other robot
-    read as holding a ball the table count already has.  In that order: ``lock`` is cleared, balls
-    left are lowered to what the hands leave, the other robot's hand is read empty."""
+    read as holding a ball the table count already has, or a robot read driving with its arm out
+    (knocked while it drives off).  In that order: ``lock`` is cleared, a driving robot's arm is
+    read retracted, balls left are lowered to what the hands leave, the other robot's hand is read
+    empty."""
     v = np.asarray(task_vector, dtype=np.int64).copy()
     enc = team.codec.encode
     try:
@@ -509,6 +522,11 @@ def project_team_vector(team, task_vector) -> np.ndarray:
     t = team.task
     C = t.n_colors
     v[6 + C] = 0
+    for loc, arm, tr in ((0, 1, 7 + C), (3, 4, 8 + C)):
+        if v[tr] > 0:
+            if v[loc] == t.HOME:
+                v[tr] = 0
+            v[arm] = RETRACTED
     for c in range(C):
         v[6 + c] = max(0, min(v[6 + c], t.counts[c] - int(v[2] == 1 + c) - int(v[5] == 1 + c)))
     for fix in (None, 5, 2):

@@ -13,7 +13,7 @@ from sortenv.task import EXTENDED, RETRACTED, TaskConfig
 from sortenv.team import MAJOR, MINOR, NONE, TeamModel
 
 CONFIGS = [TaskConfig(), TaskConfig(n_balls=7, colors=("red", "green", "blue"), success_prob=0.7),
-           TaskConfig(n_balls=4, success_prob=1.0)]
+           TaskConfig(n_balls=4, success_prob=1.0), TaskConfig(n_balls=5, drive_steps=4, success_prob=0.8)]
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def team():
     return TeamModel(TaskConfig(n_balls=4))
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic", "drives-of-4-steps"])
 @pytest.mark.parametrize("absorbing", [True, False])
 def test_every_solo_row_is_a_distribution(cfg, absorbing):
     m = SoloModel(cfg, absorbing=absorbing)
@@ -30,10 +30,71 @@ def test_every_solo_row_is_a_distribution(cfg, absorbing):
     np.testing.assert_allclose(np.asarray(m.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
 
 
-def test_every_team_row_is_a_distribution(team):
-    for M in (team.E_step, team.L_step):
-        np.testing.assert_allclose(np.asarray(M.sum(axis=1)).ravel(), 1.0, atol=1e-12)
-    np.testing.assert_allclose(team.outcome_prob.sum(axis=1), 1.0)
+@pytest.fixture(scope="module")
+def driving_team():
+    return TeamModel(TaskConfig(n_balls=3, drive_steps=3))
+
+
+def test_every_team_row_is_a_distribution(team, driving_team):
+    for m in (team, driving_team):
+        for M in (m.E_step, m.L_step):
+            np.testing.assert_allclose(np.asarray(M.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+        np.testing.assert_allclose(m.outcome_prob.sum(axis=1), 1.0)
+
+
+def test_a_drive_takes_drive_steps_steps_en_route_and_its_whole_duration():
+    from sortenv.task import ActionDurations
+
+    cfg = TaskConfig(n_balls=2, drive_steps=4, success_prob=1.0, durations=ActionDurations(goto_table=6.0, extend=1.5))
+    env = BallSortEnv(cfg)
+    t, m = env.task, env.model
+    obs, info = env.reset(seed=0)
+    obs, r, *_, info = env.step(t.GOTO_TABLE)
+    assert r == -1.0 and info["elapsed_time"] == pytest.approx(1.5)  # the drive's first quarter, one action
+    for left in (3, 2, 1):
+        assert obs[0] == t.TABLE and obs[-1] == left  # en route to the table, steps to go
+        assert info["action_mask"].tolist() == [int(a == t.NOOP) for a in range(t.n_actions)]
+        obs, r, *_, info = env.step(t.EXTEND)  # ignored en route: the drive goes on, nothing fires
+        assert r == 0.0
+    assert obs[-1] == 0 and obs[1] == RETRACTED and info["elapsed_time"] == pytest.approx(6.0)
+    assert info["action_mask"][t.EXTEND] == 1
+    s = info["state"]
+    assert "en route" not in m.describe(s) and "en route" in m.describe(m.codec.encode(t.TABLE, 0, 0, 1, 1, 2))
+    with pytest.raises(ValueError, match="drive_steps"):
+        TaskConfig(drive_steps=0)
+
+
+def test_solo_time_does_not_depend_on_how_a_drive_is_split():
+    from solvers.agents import ExpertAgent
+    from solvers.evaluate import run_solo
+
+    times = []
+    for ds in (1, 5):
+        cfg = TaskConfig(n_balls=4, drive_steps=ds, success_prob=1.0)
+        env = BallSortEnv(cfg)
+        rec = run_solo(env, ExpertAgent(env.model), seed=3)
+        assert rec["sorted_correctly"] == 4
+        times.append(rec["time"])
+    assert times[0] == pytest.approx(times[1])
+
+
+def test_a_robot_en_route_is_not_at_the_table_and_a_joint_step_lasts_the_longer_step(driving_team):
+    team = driving_team
+    t = team.task
+    tab = team.fields
+    en_route = (team.transit > 0).any(axis=0)
+    assert en_route.any() and not (team.interaction & en_route).any()
+    assert not team.reaching[:, en_route].any()
+    # expert arrived at the table extending, learner still two steps from the table
+    s = team.codec.encode(t.TABLE, RETRACTED, 0, t.TABLE, RETRACTED, 0, 2, 1, 0, 0, 2)
+    assert not team.interaction[s]
+    env = parallel_env(team.config, model=team)
+    env.reset(seed=0, options={"state": int(s)})
+    _, _, _, _, infos = env.step({"expert": t.EXTEND, "learner": t.NOOP})
+    expected = max(t.durations[t.EXTEND], t.durations[t.GOTO_TABLE] / 3)
+    assert infos["expert"]["elapsed_time"] == pytest.approx(expected)
+    nxt = tab[infos["expert"]["state"]]
+    assert nxt[1] == EXTENDED and nxt[-1] == 1 and nxt[-2] == 0
 
 
 def _frequency_matches(count, n, p):

@@ -98,3 +98,22 @@ def test_physics_interaction_episodes_count_modelled_contexts():
     ev = np.asarray(out["events"]).reshape(-1, 3)
     assert out["interacting"] == len(ev) and out["steps"] >= len(ev)
     assert np.all((ev[:, 1] >= 0) & (ev[:, 1] < 9)) and np.all((ev[:, 2] >= 0) & (ev[:, 2] < len(OUTCOMES)))
+
+
+def test_physics_readings_the_model_has_no_state_for_are_projected_to_a_near_one():
+    from sortenv.mujoco_calibration import project_team_vector
+    from sortenv.task import EXTENDED, RETRACTED, TaskConfig
+    from sortenv.team import TeamModel
+
+    team = TeamModel(TaskConfig(n_balls=4, drive_steps=3))
+    t = team.task
+    valid = [t.TABLE, EXTENDED, 0, t.bin_location(1), RETRACTED, 2, 1, 1, 0, 0, 2]
+    assert project_team_vector(team, valid).tolist() == valid
+    # the other robot read driving off with its arm out (knocked while a major contact lasts)
+    knocked = [t.TABLE, EXTENDED, 0, t.bin_location(1), EXTENDED, 2, 1, 1, 1, 0, 2]
+    v = project_team_vector(team, knocked)
+    assert v.tolist() == valid
+    # more balls read on the table than the hands leave
+    v = project_team_vector(team, [t.TABLE, EXTENDED, 1, t.TABLE, RETRACTED, 0, 2, 2, 0, 0, 0])
+    assert v[6:8].tolist() == [1, 2]
+    team.codec.encode(*v.tolist())
