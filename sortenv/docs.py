@@ -25,7 +25,7 @@ def observation_table(config: TaskConfig | None = None) -> str:
         if v:
             meaning = ", ".join(f"{k}={x}" for k, x in enumerate(v))
         elif name == "transit":
-            meaning = f"0..{n - 1} steps still to go en route (``drive_steps`` - 1 at most)"
+            meaning = f"0..{n - 1} steps still to go en route (at most `drive_steps` - 1)"
         else:
             meaning = f"0..{n - 1} balls"
         rows.append((i, f"`{name}`", n, meaning))

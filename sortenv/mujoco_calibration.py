@@ -166,7 +166,7 @@ def measure_skills(config: TaskConfig, *, episodes: int = 8, epsilon: float = 0.
                    policy=None) -> dict:
     """Per-skill success, failure outcomes and durations from solo skills-mode physics rollouts.
 
-    ``policy(fields) -> action`` on ``[location, arm, held, left...]`` (default: the expert's optimal
+    ``policy(fields) -> action`` on ``[location, arm, held, left..., transit]`` (default: the expert's optimal
     policy of ``config``); with probability ``epsilon`` a random legal action is taken instead."""
     from solvers.agents import ExpertAgent
     from sortenv.mujoco_solo import BallSortMujocoEnv

@@ -2,7 +2,7 @@
 
 The same world, skills, observer and events as :mod:`sortenv.mujoco_team_v0`, with only the
 ``"expert"`` robot.  ``action_mode="skills"`` (default): ``Discrete(8)`` high-level actions,
-observation ``Dict(observation=Box, task=MultiDiscrete([location, arm, held, left_<color>...]),
+observation ``Dict(observation=Box, task=MultiDiscrete([location, arm, held, left_<color>..., transit]),
 action_mask=Box(int8))`` -- ``task`` is exactly ``BallSort-v0``'s observation; ``info`` has
 ``action_mask`` as there.  ``action_mode="low_level"``: ``Box(7)`` ``[wheel_left, wheel_right,
 shoulder_yaw, shoulder_pitch, elbow, wrist, gripper]`` (clipped to its bounds, non-finite

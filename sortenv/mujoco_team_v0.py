@@ -13,7 +13,7 @@ prefixes).  ``action_mode`` is chosen at construction:
   still busy has ``info[agent]["busy"]`` true, its action for that step is ignored and its
   ``action_mask`` allows only noop.  Observation: ``Dict(observation=Box, task=MultiDiscrete,
   action_mask=Box(int8))`` where ``task`` is the discrete team env's observation
-  ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock]``
+  ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
   read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
 
 The observation vector is, per agent: own base pose and velocity, arm joint positions and

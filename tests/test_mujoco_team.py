@@ -97,6 +97,29 @@ def test_skills_run_concurrently_and_a_busy_robot_is_reported():
     assert t.GOTO_TABLE in seen
 
 
+def test_a_driving_robot_is_read_en_route_with_the_steps_it_has_to_go():
+    from sortenv.task import ActionDurations, TaskConfig
+    from sortenv.team import TeamModel
+
+    cfg = TaskConfig(n_balls=4, drive_steps=5, durations=ActionDurations(noop=0.5))
+    env = mujoco_team_v0.parallel_env(config=cfg)
+    t = env.task
+    C = t.n_colors
+    team = TeamModel(cfg)
+    obs, info = env.reset(seed=0)
+    obs, _, _, _, info = env.step({"expert": t.GOTO_TABLE, "learner": t.NOOP})
+    seen = []
+    while info["expert"]["busy"]:
+        other = obs["learner"]["task"]  # the learner's reading of the driving expert
+        assert other[3] == t.TABLE and 1 <= other[8 + C] <= 4
+        assert obs["expert"]["task"][7 + C] == other[8 + C]  # the expert's own reading agrees
+        team.codec.encode(*obs["expert"]["task"].tolist())  # a state of the discrete model
+        seen.append(int(other[8 + C]))
+        obs, _, _, _, info = env.step({"expert": t.NOOP, "learner": t.NOOP})
+    assert seen == sorted(seen, reverse=True) and len(set(seen)) >= 3  # counts down as the drive goes on
+    assert obs["learner"]["task"][3] == t.TABLE and obs["learner"]["task"][8 + C] == 0
+
+
 def test_two_robots_reaching_for_the_same_ball_collide_and_it_is_counted():
     env = mujoco_team_v0.parallel_env(config=TaskConfig(n_balls=1))
     t = env.task

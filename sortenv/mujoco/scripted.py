@@ -28,7 +28,7 @@ def sort_policy(task: Task, local_state) -> int:
 
 def team_sort_policy(task: Task, team_obs, *, yield_to_other: bool) -> int:
     """:func:`sort_policy` on the own fields of a team observation ``[own loc, arm, held, other
-    loc, arm, held, left..., lock]``; a robot that yields waits (noop) instead of reaching into
+    loc, arm, held, left..., lock, transits]``; a robot that yields waits (noop) instead of reaching into
     the table while the other robot's arm is out over it, or for the last ball while the other
     robot is at the table with an empty hand."""
     C = task.n_colors
