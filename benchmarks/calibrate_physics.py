@@ -2,7 +2,8 @@
 
 Skills-mode rollouts of the expert (its optimal policy, a share of random legal actions for
 coverage) measure each skill's success rate, its failure outcomes and its duration; targeted
-trials at the table measure the collision outcome of each reaching pair.  From these:
+trials at the table measure the collision outcome of each interaction context (a reaching
+action against a reaching action or an arm held out).  From these:
 a :class:`sortenv.task.TaskConfig` (``success_prob`` pooled over skills, durations, collision
 probabilities, major share), saved as versioned JSON (``--path``, default
 ``sortenv/data/physics_calibration.json``, which ``benchmarks.solo_vs_team --sim mujoco`` reads),
@@ -36,7 +37,7 @@ class Settings:
     benchmark runs; off-path random actions leave balls where a skill fails over and over (repeated, correlated
     failures of one state that would dominate a pooled rate; 0.25 gives 0.74 against 0.995 here)."""
     trials_per_context: int = 20
-    """Targeted two-robot trials per reaching pair."""
+    """Targeted two-robot trials per interaction context."""
     discrete_episodes: int = 200
     """Discrete episodes for the comparison."""
     seed: int = 0
@@ -81,7 +82,8 @@ def report(rec: dict) -> str:
                      "config in physics CI", "physics s [95 % CI]", "discrete s", "physics failures"]), "",
         "A skill whose physics interval excludes the shared `success_prob` is one a single probability cannot "
         "describe: a per-action success probability in TaskConfig would (proposed extension).", "",
-        "## Reaching pairs at the table (physics trials; balls on the table drawn 1..N)", "",
+        "## Interaction contexts at the table (physics trials; balls on the table drawn 1..N; "
+        "hold: an arm left out while the robot waits)", "",
         table(irows, ["expert/learner", "none", "minor", "major", "P(collision)"]), "",
         f"`collision_prob` from these frequencies; `major_fraction` = {cfg['major_fraction']}; "
         f"{inter['discarded']} trials discarded (their set-up already collided).", "",

@@ -187,13 +187,12 @@ class JointModel:
     # ------------------------------------------------------------------ building blocks
     def _joint_block(self, E_rows: sp.csr_matrix, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> sp.csr_matrix:
         """``(S, S)`` transitions of the joint action (aE[s], aL) for every state s."""
-        t, team = self.task, self.team
+        team = self.team
         S = team.n_states
         comp = (E_rows @ self._L_blocks[aL]).tocsr()
-        inter = team.reaching[0, self._ar, aE] & team.reaching[1, :, aL]
-        rows = np.flatnonzero(inter)
-        ctx = t.reach_index[aE[rows]] * len(t.reach_index[t.reach_index >= 0]) + t.reach_index[aL]
-        p = outcome_prob[ctx]
+        ctx = team.contexts(self._ar, aE, aL)
+        rows = np.flatnonzero(ctx >= 0)
+        p = outcome_prob[ctx[rows]]
         scale = np.ones(S)
         scale[rows] = p[:, NONE]
         scale[self._special_rows] = 0.0
@@ -210,12 +209,12 @@ class JointModel:
         return M
 
     def _reward(self, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> np.ndarray:
-        t, team = self.task, self.team
+        team = self.team
         r = np.where(team.interaction, self.penalty, self.R_local[0, self._ar, aE] + self.R_local[1, :, aL])
         if self.collision_cost:
-            rows = np.flatnonzero(team.reaching[0, self._ar, aE] & team.reaching[1, :, aL])
-            ctx = t.reach_index[aE[rows]] * len(t.reach_index[t.reach_index >= 0]) + t.reach_index[aL]
-            r[rows] -= self.collision_cost * (1.0 - outcome_prob[ctx, NONE])
+            ctx = team.contexts(self._ar, aE, aL)
+            rows = np.flatnonzero(ctx >= 0)
+            r[rows] -= self.collision_cost * (1.0 - outcome_prob[ctx[rows], NONE])
         r[team.terminal] = 0.0
         return r
 
@@ -315,9 +314,10 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
     :data:`LEARNING_ACTIONS`.  Every interacting transition adds its observed outcome
     (``info["collision"]``) to ``counts``.  ``strategy="random"`` draws each robot's action
     uniformly among those of :data:`LEARNING_ACTIONS` its action mask allows (a robot does not
-    try to close a gripper that is already closed); ``strategy="active"`` starts each episode where the least-known context can be
-    tried and, at each step, takes the available reaching pair whose outcome probabilities
-    have the largest posterior standard deviation (random actions where none is available).
+    try to close a gripper that is already closed); ``strategy="active"`` starts each episode
+    where the least-known context can be tried and, at each step, takes the allowed pair of
+    learning actions whose context's outcome probabilities have the largest posterior standard
+    deviation (random actions where no pair interacts).
 
     ``true_prob`` (evaluation only) gives the L-infinity curve after every episode.
     Returns ``{"linf": [...], "steps": env steps taken, "interacting": transitions counted}``.
@@ -328,15 +328,16 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
         raise ValueError(f"episodes={episodes} must be >= 0 and horizon={horizon} >= 1")
     team: TeamModel = env.model
     t = team.task
-    n_reach = int((t.reach_index >= 0).sum())
     acts = _learning_action_ids(t)
-    reach_acts = np.flatnonzero(t.reach_index >= 0)
     if interaction_states is None:
         interaction_states = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
-    # which contexts each interaction state offers: avail[s_idx, ctx]
-    rE = team.reaching[0][interaction_states][:, reach_acts]
-    rL = team.reaching[1][interaction_states][:, reach_acts]
-    avail = (rE[:, :, None] & rL[:, None, :]).reshape(len(interaction_states), -1)
+    # which contexts each interaction state offers with allowed learning actions: avail[s_idx, ctx]
+    st = interaction_states
+    allowed = [team.solo.valid[team.local[r][st]][:, acts] for r in range(2)]
+    allowed[0][:, acts == t.NOOP] = allowed[1][:, acts == t.NOOP] = True
+    ctx3 = team.contexts(st[:, None, None], acts[None, :, None], acts[None, None, :])
+    ctx3 = np.where(allowed[0][:, :, None] & allowed[1][:, None, :], ctx3, -1)
+    avail = np.stack([(ctx3 == c).any(axis=(1, 2)) for c in range(team.n_contexts)], axis=1)
     curve, steps, counted = [], 0, 0
     env.reset(seed=int(rng.integers(2**63)))  # the env's own stream, from the caller's rng
     for _ in range(episodes):
@@ -351,11 +352,12 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
         for _h in range(horizon):
             s = infos["expert"]["state"]
             if strategy == "active":
-                ok = team.reaching[0, s, reach_acts][:, None] & team.reaching[1, s, reach_acts][None, :]
-                if ok.any():
-                    unc = np.where(ok.ravel(), counts.std().max(axis=1), -1.0)
-                    c = int(np.argmax(unc))
-                    aE, aL = int(reach_acts[c // n_reach]), int(reach_acts[c % n_reach])
+                ok = (infos["expert"]["action_mask"][acts][:, None] == 1) & (infos["learner"]["action_mask"][acts][None, :] == 1)
+                ctx2 = np.where(ok, team.contexts(s, acts[:, None], acts[None, :]), -1)
+                if (ctx2 >= 0).any():
+                    unc = np.where(ctx2 >= 0, counts.std().max(axis=1)[np.maximum(ctx2, 0)], -1.0)
+                    i, j = np.unravel_index(int(np.argmax(unc)), unc.shape)
+                    aE, aL = int(acts[i]), int(acts[j])
                 else:
                     aE, aL = _random_pair(infos, acts, rng)
             else:
@@ -365,7 +367,7 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
             steps += 1
             outcome = infos["expert"]["collision"]
             if interacting:
-                counts.update(team.context(aE, aL), OUTCOMES.index(outcome))
+                counts.update(team.context(s, aE, aL), OUTCOMES.index(outcome))
                 counted += 1
             if outcome != "none" or not env.agents:
                 break
@@ -442,7 +444,7 @@ class ReplanningLearner(JointPolicyAgent):
         aE, aL = actions["expert"], actions["learner"]
         if not self.team.interacting(s, aE, aL):
             return
-        self.counts.update(self.team.context(aE, aL), OUTCOMES.index(infos["expert"]["collision"]))
+        self.counts.update(self.team.context(s, aE, aL), OUTCOMES.index(infos["expert"]["collision"]))
         self._seen += 1
         if self._seen % self.replan_every == 0:
             br = best_response(self.model, self.expert_policy, self.counts, epsilon=self.epsilon, V0=self._V)

@@ -2,7 +2,8 @@
 
 Observation (``observation="fields"``, the default) is ``MultiDiscrete`` over the state
 fields ``[location, arm, held, left_<color>..., transit]`` (see :mod:`sortenv.task` for the
-value names; ``transit`` is the steps still to go en route); ``observation="index"`` gives the flat state index as ``Discrete(S)``.
+value names; ``transit`` is the steps still to go en route); ``observation="index"`` gives
+the flat state index as ``Discrete(S)``.
 Actions are ``Discrete(A)`` (eight for two colors).  The reward is ``phi(s, a) @ weights``
 from the configuration.  The episode terminates when the table and the hand are empty and
 truncates after ``config.max_steps`` steps.  ``info`` has ``action_mask`` (int8, 1 where the

@@ -5,7 +5,8 @@ sampled from :class:`sortenv.team.TeamModel`'s tables: the expert's individual d
 then the learner's on the table the expert left, except in interacting transitions (both at
 the table attempting reaching actions) where the hidden true interaction model first draws
 no interference, a minor collision (both lose the step) or a major one (arms locked for
-``lock_steps`` steps, held balls lost to the floor).
+``lock_steps`` steps, held balls lost to the floor).  An arm left extended over the table
+(``hold``) is in the way of the other robot's reach too (:mod:`sortenv.team`).
 
 Per-agent observation (``observation="fields"``): ``MultiDiscrete``
 ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock,
@@ -79,11 +80,10 @@ class TeamEnv(ParallelEnv):
         # sampling tables and per-state lookups (Python objects: the scalar step path)
         self._E = SamplingTable(m.E_step)
         self._L = SamplingTable(m.L_step)
-        self._reachE = m.reaching[0].ravel().tolist()
-        self._reachL = m.reaching[1].ravel().tolist()
-        self._reach_index = self.task.reach_index.tolist()
+        # interaction context of every (state, aE, aL), -1 where not interacting: ctx[(s * A + aE) * A + aL]
+        self._ctx = m.contexts(np.arange(S)[:, None, None], np.arange(A)[None, :, None],
+                               np.arange(A)[None, None, :]).ravel().tolist()
         self._outcome_cum = np.cumsum(m.outcome_prob, axis=1).tolist()
-        self._nreach = len(self.task.reach_index[self.task.reach_index >= 0])
         self._interaction = m.interaction.tolist()
         self._locked = m.locked.tolist()
         self._lock_next = m.lock_next.tolist()
@@ -134,10 +134,9 @@ class TeamEnv(ParallelEnv):
             dt = self._lock_dur
         else:
             dt = max(self._durE[s][aE], self._durL[s][aL])
-            k = s * self._A
+            ctx = self._ctx[(s * self._A + aE) * self._A + aL]
             drawn = 0
-            if self._reachE[k + aE] and self._reachL[k + aL]:
-                ctx = self._reach_index[aE] * self._nreach + self._reach_index[aL]
+            if ctx >= 0:
                 drawn = bisect_right(self._outcome_cum[ctx], rand(), 0, 2)
             if drawn == MINOR:
                 s2 = s

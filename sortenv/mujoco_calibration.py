@@ -13,7 +13,7 @@ hidden truth.
   ``success_prob = 1``); otherwise its failure is classified (``no change``, the effect of another
   action, or ``other``).  Durations come from the skill log, per action kind.
 * :func:`measure_interactions` -- targeted two-robot trials at the table: both robots drive to
-  the table, each sets up its precondition alone, then both start the reaching pair of one
+  the table, each sets up its precondition alone, then both start the two actions of one
   context at once; the outcome is the worst collision label the physics reports until both
   skills end (``none`` / ``minor`` / ``major``, the outcomes of :mod:`sortenv.team`).
 * :func:`calibrate` -- both, and the :class:`sortenv.task.TaskConfig` they give: one
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from sortenv._io import write_json_atomic
-from sortenv.task import REACH_KINDS, RETRACTED, Task, TaskConfig
+from sortenv.task import INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
 __all__ = [
     "CALIBRATION_PATH",
@@ -305,11 +305,12 @@ def _to_table(env, seed: int):
 
 
 def _setup(env, obs, infos, role: str, kind: str):
-    """Bring ``role`` alone (the other blinks) to where ``kind`` (a reaching action) is legal:
-    extend -- nothing; close -- extend; pickup -- extend, close (a ball in hand)."""
+    """Bring ``role`` alone (the other blinks) to where ``kind`` (an interaction kind) can be done:
+    extend -- nothing; close -- extend; pickup -- extend, close (a ball in hand); hold -- extend
+    (then the arm stays out while the robot waits)."""
     t = env.task
     other = "learner" if role == "expert" else "expert"
-    seq = {"extend": [], "close": [t.EXTEND], "pickup": [t.EXTEND, t.CLOSE]}[kind]
+    seq = {"extend": [], "close": [t.EXTEND], "pickup": [t.EXTEND, t.CLOSE], "hold": [t.EXTEND]}[kind]
     worst = "none"
     for a in seq:
         if not env.agents:
@@ -320,23 +321,26 @@ def _setup(env, obs, infos, role: str, kind: str):
 
 
 def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, seed: int = 0) -> dict:
-    """Outcome frequencies of each reaching pair at the table, from targeted physics trials.
+    """Outcome frequencies of each interaction context at the table, from targeted physics trials.
 
     Returns ``{"counts": [[none, minor, major] per context], "freq": ..., "contexts": [...],
-    "discarded": trials whose set-up already collided, "wall_seconds"}``; context
-    ``e * 3 + l`` for the expert's ``REACH_KINDS[e]`` against the learner's ``REACH_KINDS[l]``."""
-    from sortenv.team import OUTCOMES
+    "discarded": trials whose set-up already collided, "wall_seconds"}``; context ``e * 4 + l``
+    for the expert doing ``INTERACTION_KINDS[e]`` against the learner's ``INTERACTION_KINDS[l]``
+    (a hold is a ``noop`` with the arm out), every pair but hold/hold."""
+    from sortenv.team import OUTCOMES, TeamModel
 
     tables = _Tables(config)
     t = Task(config)
     rng = np.random.default_rng(seed)
-    K = len(REACH_KINDS)
-    counts = np.zeros((K * K, len(OUTCOMES)))
+    K = len(INTERACTION_KINDS)
+    n_ctx = K * K - 1
+    counts = np.zeros((n_ctx, len(OUTCOMES)))
     discarded = 0
     t0 = time.perf_counter()
-    for ctx in range(K * K):
-        kE, kL = REACH_KINDS[ctx // K], REACH_KINDS[ctx % K]
-        aE, aL = t.actions.index(kE), t.actions.index(kL)
+    act = {k: (t.NOOP if k == "hold" else t.actions.index(k)) for k in INTERACTION_KINDS}
+    for ctx in range(n_ctx):
+        kE, kL = INTERACTION_KINDS[ctx // K], INTERACTION_KINDS[ctx % K]
+        aE, aL = act[kE], act[kL]
         done = 0
         tries = 0
         while done < trials_per_context and tries < 3 * trials_per_context:
@@ -356,7 +360,7 @@ def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, se
     n = counts.sum(axis=1, keepdims=True)
     freq = np.divide(counts, n, out=np.full_like(counts, np.nan), where=n > 0)
     return {"counts": counts.tolist(), "freq": freq.tolist(),
-            "contexts": [f"{REACH_KINDS[c // K]}/{REACH_KINDS[c % K]}" for c in range(K * K)],
+            "contexts": [TeamModel.context_name(c) for c in range(n_ctx)],
             "discarded": discarded, "trials_per_context": trials_per_context, "wall_seconds": time.perf_counter() - t0}
 
 
@@ -390,8 +394,9 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
         c = np.asarray(interactions["counts"], dtype=float)
         n = c.sum(axis=1)
         coll = c[:, 1] + c[:, 2]
-        cp = np.where(n > 0, coll / np.maximum(n, 1), np.asarray(base.collision_prob).ravel())
-        K = len(REACH_KINDS)
+        K = len(INTERACTION_KINDS)
+        prior = np.asarray(base.collision_prob).ravel()[:len(n)]
+        cp = np.append(np.where(n > 0, coll / np.maximum(n, 1), prior), [0.0] * (K * K - len(n)))  # hold/hold: unused
         changes["collision_prob"] = tuple(tuple(float(round(x, 4)) for x in cp[r * K:(r + 1) * K]) for r in range(K))
         changes["major_fraction"] = float(round(c[:, 2].sum() / coll.sum(), 4)) if coll.sum() > 0 else 0.0
     return base.replace(**changes)
@@ -481,7 +486,7 @@ def physics_learning_episodes(config: TaskConfig, *, episodes: int, seed: int, h
             obs, infos, worst, n = joint_step(env, obs, infos, {"expert": aE, "learner": aL})
             steps += 1
             if inter:
-                events.append([ep, enc.team.context(aE, aL), OUTCOMES.index(worst)])
+                events.append([ep, enc.team.context(s, aE, aL), OUTCOMES.index(worst)])
             elif worst != "none":
                 unmodelled += 1
             if worst != "none":

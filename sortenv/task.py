@@ -114,15 +114,21 @@ class ActionDurations:
 
 
 def _default_collision_prob() -> tuple[tuple[float, ...], ...]:
-    # Rows: the expert's reaching action, columns: the learner's; order REACH_KINDS.
-    #            extend close pickup
-    return ((0.10, 0.50, 0.50),  # extend
-            (0.50, 0.95, 0.30),  # close: both reaching for a ball at once collide 95 % of the time
-            (0.50, 0.30, 0.05))  # pickup
+    # Rows: what the expert does, columns: the learner; order INTERACTION_KINDS.
+    #            extend close pickup hold
+    return ((0.10, 0.50, 0.50, 0.30),  # extend
+            (0.50, 0.95, 0.30, 0.30),  # close: both reaching for a ball at once collide 95 % of the time
+            (0.50, 0.30, 0.05, 0.05),  # pickup
+            (0.30, 0.30, 0.05, 0.00))  # hold: an arm left out over the table is in the other's way
 
 
 #: The arm actions that can collide when both robots perform them at the table at once.
 REACH_KINDS: tuple[str, ...] = ("extend", "close", "pickup")
+#: What a robot at the table does in an interaction: one of the reaching actions, or ``hold``
+#: (any other action with its arm extended: the arm stays out over the table, an obstacle to the
+#: other robot's reach).  Two holding robots do not interact.
+INTERACTION_KINDS: tuple[str, ...] = REACH_KINDS + ("hold",)
+HOLD = len(REACH_KINDS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,8 +159,9 @@ class TaskConfig:
     """Step limit of an episode (the env truncates there)."""
     collision_prob: tuple[tuple[float, ...], ...] = dataclasses.field(default_factory=_default_collision_prob)
     """Team env only, hidden truth: probability that the robots' arms collide when both are at
-    the table and perform reaching actions at once; ``collision_prob[e][l]`` for the expert's
-    action ``REACH_KINDS[e]`` against the learner's ``REACH_KINDS[l]``."""
+    the table and one performs a reaching action while the other reaches too or holds its arm
+    out; ``collision_prob[e][l]`` for the expert doing ``INTERACTION_KINDS[e]`` against the
+    learner's ``INTERACTION_KINDS[l]`` (hold against hold never interacts: that entry is unused)."""
     major_fraction: float = 0.2
     """Team env only, hidden truth: share of collisions that are major (arms locked, held
     balls lost to the floor); the rest are minor (both robots lose the step)."""
@@ -191,13 +198,14 @@ class TaskConfig:
             raise _fail("durations", self.durations, "an ActionDurations instance")
         names = feature_names(colors)
         object.__setattr__(self, "weights", _resolve_weights(self.weights, names, len(colors)))
-        n = len(REACH_KINDS)
+        n = len(INTERACTION_KINDS)
         try:
             cp = np.asarray(self.collision_prob, dtype=float)
         except (TypeError, ValueError):
             cp = None
         if cp is None or cp.shape != (n, n) or not np.all((cp >= 0) & (cp <= 1)):
-            raise _fail("collision_prob", self.collision_prob, f"a {n}x{n} table of probabilities in [0, 1] over {REACH_KINDS}")
+            raise _fail("collision_prob", self.collision_prob,
+                        f"a {n}x{n} table of probabilities in [0, 1] over {INTERACTION_KINDS} (expert x learner)")
         object.__setattr__(self, "collision_prob", tuple(tuple(float(x) for x in row) for row in cp))
         if not isinstance(self.major_fraction, (int, float)) or not 0.0 <= self.major_fraction <= 1.0:
             raise _fail("major_fraction", self.major_fraction, "a probability in [0, 1]")
@@ -341,7 +349,7 @@ class Task:
         #: seconds of one step en route to each location (``nan`` for home: nobody drives there)
         self.transit_durations = np.array([np.nan, c.durations.goto_table / self.drive_steps]
                                           + [c.durations.goto_bin / self.drive_steps] * C)
-        #: reach_index[a] -> row in collision_prob, or -1 for actions that cannot collide
+        #: reach_index[a] -> row in collision_prob of a reaching action, or -1 (see INTERACTION_KINDS)
         self.reach_index = np.full(self.n_actions, -1, dtype=np.int64)
         for r, k in enumerate(REACH_KINDS):
             self.reach_index[self.actions.index(k)] = r

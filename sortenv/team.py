@@ -9,17 +9,20 @@ individual steps composed in sequence, expert first, then learner on the table t
   executes intended action ``a`` from ``s`` by its own single-robot dynamics;
 * ``L_step``: the same for the learner.
 
-Where at most one robot can touch the table (not both at it, en route counting as not there) this composition is exactly the
-product of the two independent individual models.  Where both robots are at the table
-(*interaction states*, ``interaction[s]``) and both attempt a reaching action
-(:data:`sortenv.task.REACH_KINDS`) whose precondition holds, the transition is *interacting*:
-its outcome is drawn from the hidden true interaction model ``outcome_prob[context]``
+Where at most one robot can touch the table (not both at it, en route counting as not there)
+this composition is exactly the product of the two independent individual models.  Where both
+robots are at the table (*interaction states*, ``interaction[s]``), each robot's action has a
+*kind* (``kind[r, s, a]``, :data:`sortenv.task.INTERACTION_KINDS`): a reaching action
+(``extend``, ``close``, ``pickup``) whose precondition holds, ``hold`` (any other action taken
+with the arm extended: the arm stays out over the table), or none.  A joint action whose two
+kinds are both set, and not both ``hold``, is *interacting*: its outcome is drawn from the
+hidden true interaction model ``outcome_prob[context]``
 
 * ``NONE``: no interference, the composition above;
 * ``MINOR``: a minor collision, both robots lose the step (the state is unchanged);
 * ``MAJOR``: arms locked for ``lock_steps`` steps, held balls lost to the floor.
 
-``context = reach_index[a_E] * len(REACH_KINDS) + reach_index[a_L]``.  A locked state counts
+``context = kind_E * len(INTERACTION_KINDS) + kind_L``.  A locked state counts
 down deterministically and releases both arms retracted.  Learners must not read
 ``outcome_prob``; it is there for the env and for evaluation.
 """
@@ -31,7 +34,7 @@ import scipy.sparse as sp
 
 from sortenv.codec import StateCodec
 from sortenv.tabular import SoloModel
-from sortenv.task import EXTENDED, REACH_KINDS, RETRACTED, Task, TaskConfig
+from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
 __all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES"]
 
@@ -110,14 +113,21 @@ class TeamModel:
         self.E_step = self._step_matrix(0)
         self.L_step = self._step_matrix(1)
         #: the hidden true interaction model: outcome_prob[context, outcome]
-        cp = self.task.collision_prob.ravel()
+        K = len(INTERACTION_KINDS)
+        self.n_contexts = K * K - 1  # every pair but hold/hold, the last one
+        cp = self.task.collision_prob.ravel()[:self.n_contexts]
         m = self.config.major_fraction
         self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
-        self.n_contexts = len(REACH_KINDS) ** 2
-        #: reaching[r, s, a]: robot r's action a is a reaching action whose precondition holds
-        reach = self.task.reach_index >= 0
-        self.reaching = np.stack([solo.valid[self.local[r]] & reach[None, :] for r in range(2)])
-        self.reaching &= (self.interaction & ~self.locked)[None, :, None]
+        #: kind[r, s, a]: what robot r's action a is in an interaction (index in INTERACTION_KINDS), or -1
+        ri = self.task.reach_index
+        free = self.interaction & ~self.locked & ~self.terminal  # the episode is over in terminal states
+        kinds = []
+        for r in range(2):
+            k = np.where(solo.valid[self.local[r]] & (ri >= 0)[None, :], ri[None, :], -1)
+            k = np.where((k < 0) & (tab[:, 1 + 3 * r] == EXTENDED)[:, None], HOLD, k)
+            k[~free] = -1
+            kinds.append(k)
+        self.kind = np.stack(kinds).astype(np.int8)
         #: true team reward pieces: R_local[r, s, a] under the configured weights
         self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
         self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
@@ -161,16 +171,27 @@ class TeamModel:
         return M
 
     # ------------------------------------------------------------------ queries
-    def context(self, aE: int, aL: int) -> int:
-        """Interaction context index of the joint action, or -1 if it is not a reaching pair."""
-        rE, rL = self.task.reach_index[aE], self.task.reach_index[aL]
-        if rE < 0 or rL < 0:
-            return -1
-        return int(rE * len(REACH_KINDS) + rL)
+    def contexts(self, s, aE, aL) -> np.ndarray:
+        """Interaction context of the joint transitions ``(s, aE, aL)`` (arrays broadcast), -1 where
+        they are not interacting."""
+        kE = self.kind[0, s, aE].astype(np.int64)
+        kL = self.kind[1, s, aL].astype(np.int64)
+        inter = (kE >= 0) & (kL >= 0) & ~((kE == HOLD) & (kL == HOLD))
+        return np.where(inter, kE * len(INTERACTION_KINDS) + kL, -1)
+
+    def context(self, s: int, aE: int, aL: int) -> int:
+        """Interaction context of one joint transition, or -1 if it is not interacting."""
+        return int(self.contexts(s, aE, aL))
 
     def interacting(self, s, aE, aL):
         """Whether the joint transition ``(s, aE, aL)`` is interacting (arrays broadcast)."""
-        return self.reaching[0, s, aE] & self.reaching[1, s, aL]
+        return self.contexts(s, aE, aL) >= 0
+
+    @staticmethod
+    def context_name(ctx: int) -> str:
+        """``"<expert kind>/<learner kind>"`` of a context index."""
+        K = len(INTERACTION_KINDS)
+        return f"{INTERACTION_KINDS[ctx // K]}/{INTERACTION_KINDS[ctx % K]}"
 
     def team_reward(self, s, aE, aL, *, R_local=None, penalty=None):
         """Team reward: the two robots' rewards summed outside S_I, the flat penalty inside."""

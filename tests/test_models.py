@@ -84,7 +84,7 @@ def test_a_robot_en_route_is_not_at_the_table_and_a_joint_step_lasts_the_longer_
     tab = team.fields
     en_route = (team.transit > 0).any(axis=0)
     assert en_route.any() and not (team.interaction & en_route).any()
-    assert not team.reaching[:, en_route].any()
+    assert not (team.kind[:, en_route] >= 0).any()
     # expert arrived at the table extending, learner still two steps from the table
     s = team.codec.encode(t.TABLE, RETRACTED, 0, t.TABLE, RETRACTED, 0, 2, 1, 0, 0, 2)
     assert not team.interaction[s]
@@ -212,7 +212,7 @@ def _joint_distribution(team: TeamModel, s, aE, aL, outcome_prob=None):
     comp = team.L_step[aL * S:(aL + 1) * S].T @ e
     if not team.interacting(s, aE, aL):
         return comp
-    p = (team.outcome_prob if outcome_prob is None else outcome_prob)[team.context(aE, aL)]
+    p = (team.outcome_prob if outcome_prob is None else outcome_prob)[team.context(s, aE, aL)]
     d = p[NONE] * comp
     d[s] += p[MINOR]
     d[team.major_next[s]] += p[MAJOR]
@@ -272,9 +272,20 @@ def test_interaction_states_and_true_model_are_exposed(team):
     assert team.interaction.any() and (~team.interaction).any()
     both = (team.codec.field("location_E") == t.TABLE) & (team.codec.field("location_L") == t.TABLE)
     assert np.array_equal(team.interaction, both)
-    close_close = team.context(t.CLOSE, t.CLOSE)
+    s = team.codec.encode(t.TABLE, EXTENDED, 0, t.TABLE, EXTENDED, 0, 1, 1, 0, 0, 0)
+    close_close = team.context(s, t.CLOSE, t.CLOSE)
+    assert team.context_name(close_close) == "close/close"
     assert 1 - team.outcome_prob[close_close, NONE] == pytest.approx(0.95)
-    assert team.context(t.DROP, t.CLOSE) == -1
+    # an arm left out over the table is in the way: noop with the arm extended is a hold
+    assert team.context_name(team.context(s, t.NOOP, t.CLOSE)) == "hold/close"
+    assert team.context_name(team.context(s, t.CLOSE, t.DROP)) == "close/hold"
+    assert team.context(s, t.NOOP, t.NOOP) == -1  # two holds do not interact
+    far = team.codec.encode(t.TABLE, EXTENDED, 0, t.bin_location(0), RETRACTED, 0, 1, 1, 0, 0, 0)
+    assert team.context(far, t.CLOSE, t.EXTEND) == -1
+    # with the arm retracted a noop is nothing: only reaching and holding interact
+    s2 = team.codec.encode(t.TABLE, RETRACTED, 0, t.TABLE, EXTENDED, 0, 1, 1, 0, 0, 0)
+    assert team.context(s2, t.NOOP, t.CLOSE) == -1 and team.context_name(team.context(s2, t.EXTEND, t.NOOP)) == "extend/hold"
+    assert team.n_contexts == 15 == team.outcome_prob.shape[0]
 
 
 def test_plain_array_export_matches_the_sparse_model():

@@ -97,7 +97,7 @@ def test_physics_interaction_episodes_count_modelled_contexts():
     out = mc.physics_learning_episodes(TaskConfig(n_balls=3), episodes=4, seed=0)
     ev = np.asarray(out["events"]).reshape(-1, 3)
     assert out["interacting"] == len(ev) and out["steps"] >= len(ev)
-    assert np.all((ev[:, 1] >= 0) & (ev[:, 1] < 9)) and np.all((ev[:, 2] >= 0) & (ev[:, 2] < len(OUTCOMES)))
+    assert np.all((ev[:, 1] >= 0) & (ev[:, 1] < 15)) and np.all((ev[:, 2] >= 0) & (ev[:, 2] < len(OUTCOMES)))
 
 
 def test_physics_readings_the_model_has_no_state_for_are_projected_to_a_near_one():

@@ -44,7 +44,7 @@ def test_three_colors_extend_actions_and_features():
     ("weights", (1.0, 2.0), "5 finite numbers"),
     ("weights", {"RedInRed": 1.0}, "missing"),
     ("weights", (np.nan, 0, 0, 0, 0), "finite"),
-    ("collision_prob", ((0.5,),), "3x3"),
+    ("collision_prob", ((0.5,),), "4x4"),
     ("major_fraction", 2.0, "[0, 1]"),
     ("lock_steps", 0, "1 to 100"),
 ])
