@@ -58,6 +58,20 @@ def test_non_interaction_rows_are_the_product_of_the_individual_models(small):
         np.testing.assert_allclose(row, expected, atol=1e-12)
 
 
+def test_every_row_of_the_planning_mdps_is_a_distribution(small):
+    """Best-response and oracle MDPs, terminal and locked states included, with drives of two steps too."""
+    team, _, _, piE = small
+    jm = bdm.JointModel(team, team.task.weights)
+    counts = bdm.InteractionCounts(np.array([[3, 1, 1]] * team.n_contexts, float))
+    for P, _ in (jm.best_response_mdp(piE, counts.mean()), jm.joint_mdp(team.outcome_prob)):
+        np.testing.assert_allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    cfg = TaskConfig(n_balls=2, drive_steps=2)
+    team2 = TeamModel(cfg)
+    pi2 = bdm.expert_joint_policy(team2, ExpertAgent(SoloModel(cfg)).policy)
+    P, _ = bdm.JointModel(team2, team2.task.weights).best_response_mdp(pi2, team2.outcome_prob)
+    np.testing.assert_allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+
+
 def test_learner_never_reads_the_hidden_truth(small):
     team, _, _, piE = small
     hidden = team.outcome_prob
