@@ -4,7 +4,7 @@ Skills-mode rollouts of the expert (its optimal policy, a share of random legal 
 coverage) measure each skill's success rate, its failure outcomes and its duration; targeted
 trials at the table measure the collision outcome of each interaction context (a reaching
 action against a reaching action or an arm held out).  From these:
-a :class:`sortenv.task.TaskConfig` (``success_prob`` pooled over skills, durations, collision
+a :class:`sortenv.task.TaskConfig` (``success_prob`` per action kind, durations, collision
 probabilities, major share), saved as versioned JSON (``--path``, default
 ``sortenv/data/physics_calibration.json``, which ``benchmarks.solo_vs_team --sim mujoco`` reads),
 and a report comparing, per skill, success rate and duration in physics and in the discrete env
@@ -72,16 +72,16 @@ def report(rec: dict) -> str:
     lines = [
         "# Physics calibration of the discrete abstraction", "",
         f"Command: `python -m benchmarks.calibrate_physics {' '.join(sys.argv[1:])}`".rstrip(), "",
-        f"Calibrated `success_prob` = **{cfg['success_prob']:.4f}**: the pooled success rate of all skills "
-        f"({P['physics']['success']}/{P['physics']['n']}, 95 % CI [{P['physics']['ci'][0]:.4f}, {P['physics']['ci'][1]:.4f}]), "
-        "the maximum-likelihood value of TaskConfig's one shared success probability. The discrete env configured "
-        f"by it succeeds {P['discrete']['success']}/{P['discrete']['n']} "
-        f"([{P['discrete']['ci'][0]:.4f}, {P['discrete']['ci'][1]:.4f}]).", "",
+        "Calibrated `success_prob`, per action kind (its physics success rate, the maximum-likelihood value): "
+        + ", ".join(f"{k} **{v:.4f}**" for k, v in cfg["success_prob"].items())
+        + f". Pooled over skills: physics {P['physics']['success']}/{P['physics']['n']} "
+        f"(95 % CI [{P['physics']['ci'][0]:.4f}, {P['physics']['ci'][1]:.4f}]), the discrete env configured by it "
+        f"{P['discrete']['success']}/{P['discrete']['n']} ([{P['discrete']['ci'][0]:.4f}, {P['discrete']['ci'][1]:.4f}]).", "",
         "## Per skill: physics against the calibrated discrete env", "",
         table(rows, ["skill", "n", "physics success [95 % CI]", "discrete success [95 % CI]",
                      "config in physics CI", "physics s [95 % CI]", "discrete s", "physics failures"]), "",
-        "A skill whose physics interval excludes the shared `success_prob` is one a single probability cannot "
-        "describe: a per-action success probability in TaskConfig would (proposed extension).", "",
+        "Where physics fails a skill, it fails by doing nothing (the column on the right); the discrete model's "
+        "failure is the paper's slip (another action, uniformly), so the rates agree, the failure modes do not.", "",
         "## Interaction contexts at the table (physics trials; balls on the table drawn 1..N; "
         "hold: an arm left out while the robot waits)", "",
         table(irows, ["expert/learner", "none", "minor", "major", "P(collision)"]), "",

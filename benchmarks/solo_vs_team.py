@@ -511,6 +511,14 @@ def _linf_line(cfg: Settings, p: dict, summ: dict, needed) -> str:
             f"active exploration reaches {cfg.linf_target} after {needed} episodes.")
 
 
+def _success_text(p) -> str:
+    if isinstance(p, (int, float)):
+        return f"{p:.4f}"
+    if isinstance(p, (list, tuple, dict)):
+        return "per action kind " + ", ".join(f"{k} {float(v):.3f}" for k, v in dict(p).items())
+    return "?"
+
+
 def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
     d = p["discrete_prediction"]
     cal = p.get("calibration", {})
@@ -520,9 +528,9 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
         f"{d['solo']['time_mean']:.1f} s, best response {d['team']['time_mean']:.1f} s "
         f"({100 * d['team_reduction']:.1f} % less), oracle {d['oracle']['time_mean']:.1f} s "
         f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less.",
-        f"- Calibration: success_prob {cal.get('success_prob', float('nan')):.4f} (pooled over skills), "
+        f"- Calibration: success_prob {_success_text(cal.get('success_prob'))}, "
         f"collision_prob from physics trials at the table; file `{cal.get('path', '?')}`.",
-        f"- Collisions in physics interaction learning outside the modelled reaching contexts: "
+        f"- Collisions in physics interaction learning outside the modelled interaction contexts: "
         f"{p.get('unmodelled_collisions', 0)}.",
     ]
     ctx = summ["agents"]["team"].get("collision_contexts")
@@ -564,7 +572,7 @@ def main(argv=None) -> dict:
         print("resuming: the plan (IRL, counts, best response, oracle) is read back from plan.npz")
         p["_loaded"] = True
     if world.calibration is not None:
-        p["calibration"] = {"path": world.calibration["path"], "success_prob": tc.success_prob,
+        p["calibration"] = {"path": world.calibration["path"], "success_prob": tc.to_dict()["success_prob"],
                             "created": world.calibration.get("created")}
     kept = len(read_trials(out / "trials.jsonl", key, world.agents))
     loaded = p.pop("_loaded", False)

@@ -16,10 +16,10 @@ hidden truth.
   the table, each sets up its precondition alone, then both start the two actions of one
   context at once; the outcome is the worst collision label the physics reports until both
   skills end (``none`` / ``minor`` / ``major``, the outcomes of :mod:`sortenv.team`).
-* :func:`calibrate` -- both, and the :class:`sortenv.task.TaskConfig` they give: one
-  ``success_prob`` (the pooled success rate of all skills: the maximum-likelihood value of the
-  shared parameter; the per-skill rates are reported next to it), the mean duration per action
-  kind, ``collision_prob`` per context and ``major_fraction`` pooled.  :func:`save_calibration` /
+* :func:`calibrate` -- both, and the :class:`sortenv.task.TaskConfig` they give: a success
+  probability per action kind (its physics success rate, the maximum-likelihood value), the mean
+  duration per action kind (drives split into ``drive_steps`` steps about as long as an arm
+  action), ``collision_prob`` per context and ``major_fraction`` pooled.  :func:`save_calibration` /
   :func:`load_calibration` store it as versioned JSON (``format``, ``version``).
 * :func:`compare_discrete` -- the same rollouts in ``BallSort-v0`` configured by the calibration:
   per skill, success rate and duration in both worlds with confidence intervals.
@@ -227,12 +227,13 @@ def compare_discrete(config: TaskConfig, physics: dict, *, episodes: int = 200, 
     rows = {}
     for kind, ph in physics["per_skill"].items():
         d = disc["per_skill"].get(kind)
+        p = config.success_of(task.action_kinds[task.actions.index(kind)])
         rows[kind] = {
             "physics_rate": ph["rate"], "physics_ci": ph["ci"], "physics_n": ph["n"],
             "discrete_rate": None if d is None else d["rate"], "discrete_ci": None if d is None else d["ci"],
             "discrete_n": 0 if d is None else d["n"],
-            "config_success_prob": config.success_prob,
-            "config_in_physics_ci": ph["ci"][0] - 1e-12 <= config.success_prob <= ph["ci"][1] + 1e-12,
+            "config_success_prob": p,
+            "config_in_physics_ci": ph["ci"][0] - 1e-12 <= p <= ph["ci"][1] + 1e-12,
             "physics_duration": ph["duration"], "discrete_duration": None if d is None else d["duration"],
         }
     return {"per_skill": rows, "pooled": {"physics": physics["pooled"], "discrete": disc["pooled"]},
@@ -365,8 +366,29 @@ def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, se
 
 
 # ----------------------------------------------------------------------------- the config
+def success_by_kind(base: TaskConfig, skills: dict) -> dict[str, float]:
+    """Each action kind's physics success rate (the maximum-likelihood value; the bins' drives
+    pooled into ``goto_bin``; a kind never tried gets the pooled rate of all skills)."""
+    t = Task(base)
+    k_n: dict[str, list[int]] = {}
+    for name, rec in skills["per_skill"].items():
+        kind = t.action_kinds[t.actions.index(name)]
+        acc = k_n.setdefault(kind, [0, 0])
+        acc[0] += rec["success"]
+        acc[1] += rec["n"]
+    pooled = float(skills["pooled"]["rate"]) if skills["pooled"]["n"] else 1.0
+    out = {}
+    for kind in dict.fromkeys(t.action_kinds):
+        if kind == "noop":
+            continue
+        k, n = k_n.get(kind, [0, 0])
+        out[kind] = min(1.0, max(k / n if n else pooled, 1e-6))
+    return out
+
+
 def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None) -> TaskConfig:
-    """``base`` with ``success_prob`` = pooled physics success rate, durations = physics means,
+    """``base`` with ``success_prob`` = each action kind's physics success rate
+    (:func:`success_by_kind`), durations = physics means,
     ``drive_steps`` = a drive's mean duration over an arm action's (rounded), noop = the shortest
     arm action (rounded to 0.1 s; the physics' noop skill waits what the config says), and, from
     the interaction trials, ``collision_prob`` and ``major_fraction``."""
@@ -387,8 +409,7 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
     arm = [d[k] for k in ("extend", "close", "pickup", "drop")]
     drive_steps = max(1, int(round((d["goto_table"] + d["goto_bin"]) / 2 / (sum(arm) / len(arm)))))
     d["noop"] = round(min(arm), 1) or min(arm)
-    p = float(skills["pooled"]["rate"])
-    changes: dict[str, Any] = {"success_prob": min(1.0, max(p, 1e-6)), "durations": ActionDurations(**d),
+    changes: dict[str, Any] = {"success_prob": success_by_kind(base, skills), "durations": ActionDurations(**d),
                                "drive_steps": drive_steps}
     if interactions is not None:
         c = np.asarray(interactions["counts"], dtype=float)
@@ -418,8 +439,8 @@ def calibrate(base: TaskConfig | None = None, *, episodes: int = 8, epsilon: flo
     cmp = compare_discrete(cfg, skills, episodes=discrete_episodes, seed=seed + 2)
     return {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), "base_config": base.to_dict(),
             "skills": skills, "interactions": inter, "comparison": cmp,
-            "summary_choice": "success_prob is the pooled success rate over all skills (the maximum-likelihood value "
-                              "of TaskConfig's one shared success probability); per-skill rates are in 'skills'",
+            "summary_choice": "success_prob holds each action kind's physics success rate (maximum likelihood; "
+                              "the pooled rate of all skills for a kind never tried)",
             "wall_seconds": time.perf_counter() - t0, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 

@@ -24,7 +24,8 @@ The rules of each action are in :data:`ACTION_RULES` (precondition -> effect, wh
 
 An action whose precondition fails changes nothing (it still takes its time and counts as
 an action).  An action other than ``noop`` is executed as intended with probability
-``success_prob``; otherwise one of the other actions is executed instead, uniformly (the
+``success_prob`` (one for every action, or one per action kind); otherwise one of the other
+actions is executed instead, uniformly (the
 paper's slip model).  ``noop`` never slips: a robot that does nothing stays put.
 The task is done when the table and the hand are both empty.
 """
@@ -145,8 +146,11 @@ class TaskConfig:
     mix: tuple[float, ...] | None = None
     """Share of each color (same order as ``colors``); ``None`` means equal shares.
     Counts are split by largest remainder, so 12 balls at equal shares are 6 red, 6 green."""
-    success_prob: float = 0.9
-    """Probability that an action other than noop is executed as intended."""
+    success_prob: float | Mapping[str, float] = 0.9
+    """Probability that an action other than noop is executed as intended: one for every action,
+    or a mapping from each action kind but noop (``goto_table``, ``goto_bin``, ``extend``,
+    ``close``, ``pickup``, ``drop``) to its own (kept as a tuple of ``(kind, probability)``
+    pairs; :meth:`success_of` reads either form)."""
     weights: tuple[float, ...] | Mapping[str, float] | None = None
     """The expert's true reward weights, one per feature (see :attr:`Task.features`), or a
     mapping from feature name to weight; ``None`` gives +10 for each correct sort, -10 for
@@ -188,8 +192,7 @@ class TaskConfig:
             if mix is None or len(mix) != len(colors) or not all(math.isfinite(m) and m >= 0 for m in mix) or sum(mix) <= 0:
                 raise _fail("mix", self.mix, f"{len(colors)} non-negative shares (one per color) with a positive sum")
             object.__setattr__(self, "mix", mix)
-        if not isinstance(self.success_prob, (int, float)) or not 0.0 < self.success_prob <= 1.0:
-            raise _fail("success_prob", self.success_prob, "a probability in (0, 1]")
+        object.__setattr__(self, "success_prob", _resolve_success(self.success_prob))
         if not isinstance(self.discount, (int, float)) or not 0.0 < self.discount < 1.0:
             raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
         if not _is_int(self.max_steps) or self.max_steps < 1:
@@ -219,6 +222,15 @@ class TaskConfig:
         if len(self.counts) != len(colors):  # pragma: no cover - guarded above
             raise AssertionError
 
+    def success_of(self, kind: str) -> float:
+        """Success probability of action kind ``kind`` (noop: 1, it never slips)."""
+        if kind == "noop":
+            return 1.0
+        if kind not in ACTION_KINDS:
+            raise ValueError(f"unknown action kind {kind!r}; allowed: {list(ACTION_KINDS)}")
+        p = self.success_prob
+        return float(p) if isinstance(p, float) else dict(p)[kind]
+
     @property
     def counts(self) -> tuple[int, ...]:
         """Balls of each color at the start (largest-remainder split of ``n_balls`` by ``mix``)."""
@@ -240,6 +252,8 @@ class TaskConfig:
         d["durations"] = self.durations.as_dict()
         d["weights"] = dict(zip(feature_names(self.colors), self.weights))
         d["collision_prob"] = [list(r) for r in self.collision_prob]
+        if not isinstance(self.success_prob, float):
+            d["success_prob"] = dict(self.success_prob)
         return d
 
     @classmethod
@@ -263,6 +277,24 @@ class TaskConfig:
         if "collision_prob" in kw and isinstance(kw["collision_prob"], list):
             kw["collision_prob"] = tuple(tuple(r) for r in kw["collision_prob"])
         return cls(**kw)
+
+
+_SLIP_KINDS = tuple(k for k in ACTION_KINDS if k != "noop")
+
+
+def _resolve_success(p: Any) -> float | tuple[tuple[str, float], ...]:
+    def ok(x) -> bool:
+        return isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) and 0.0 < x <= 1.0
+
+    pairs = isinstance(p, (tuple, list)) and all(isinstance(x, (tuple, list)) and len(x) == 2 for x in p)
+    if isinstance(p, Mapping) or (pairs and p):
+        m = dict(p)
+        if set(m) != set(_SLIP_KINDS) or not all(ok(v) for v in m.values()):
+            raise _fail("success_prob", p, f"a probability in (0, 1], or one for each action kind {list(_SLIP_KINDS)}")
+        return tuple((k, float(m[k])) for k in _SLIP_KINDS)
+    if not ok(p):
+        raise _fail("success_prob", p, f"a probability in (0, 1], or one for each action kind {list(_SLIP_KINDS)}")
+    return float(p)
 
 
 def feature_names(colors: Sequence[str]) -> tuple[str, ...]:
@@ -356,9 +388,11 @@ class Task:
         self.collision_prob = np.asarray(c.collision_prob, dtype=float)
         #: intended -> executed action probabilities, ``slip[a, e]``
         A = self.n_actions
-        p = c.success_prob
-        slip = np.full((A, A), (1.0 - p) / (A - 1))
-        np.fill_diagonal(slip, p)
+        #: success probability of each action (noop: 1)
+        self.success = np.array([c.success_of(k) for k in self.action_kinds])
+        p = self.success[:, None]
+        slip = np.broadcast_to((1.0 - p) / (A - 1), (A, A)).copy()
+        np.fill_diagonal(slip, self.success)
         slip[self.NOOP] = 0.0
         slip[self.NOOP, self.NOOP] = 1.0
         self.slip = slip

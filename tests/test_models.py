@@ -13,7 +13,9 @@ from sortenv.task import EXTENDED, RETRACTED, TaskConfig
 from sortenv.team import MAJOR, MINOR, NONE, TeamModel
 
 CONFIGS = [TaskConfig(), TaskConfig(n_balls=7, colors=("red", "green", "blue"), success_prob=0.7),
-           TaskConfig(n_balls=4, success_prob=1.0), TaskConfig(n_balls=5, drive_steps=4, success_prob=0.8)]
+           TaskConfig(n_balls=4, success_prob=1.0), TaskConfig(n_balls=5, drive_steps=4, success_prob=0.8),
+           TaskConfig(n_balls=5, success_prob={"goto_table": 1.0, "goto_bin": 0.7, "extend": 0.95, "close": 1.0,
+                                               "pickup": 0.9, "drop": 1.0})]
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +23,7 @@ def team():
     return TeamModel(TaskConfig(n_balls=4))
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic", "drives-of-4-steps"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic", "drives-of-4-steps", "per-kind-success"])
 @pytest.mark.parametrize("absorbing", [True, False])
 def test_every_solo_row_is_a_distribution(cfg, absorbing):
     m = SoloModel(cfg, absorbing=absorbing)

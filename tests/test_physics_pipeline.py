@@ -45,7 +45,7 @@ def test_physics_pipeline_end_to_end_and_resume(tmp_path):
     # the interaction counts came from physics episodes, the curve is against physics-measured frequencies
     assert res["plan"]["interacting"]["random"] > 0 and len(res["plan"]["curves"]["random"]) == 40
     assert "oracle_reduction" in res["plan"]["discrete_prediction"]
-    assert res["task_config"]["success_prob"] < 1.0  # the calibrated config, not the discrete default
+    assert isinstance(res["task_config"]["success_prob"], dict)  # the calibrated config, not the discrete default
     for f in ("summary.md", "balls_sorted.png", "task_time.png", "linf.png", "plan.npz"):
         assert (out / f).is_file(), f
     assert any((out / f"team_run.{e}").is_file() for e in ("gif", "mp4"))
@@ -58,17 +58,20 @@ def test_physics_pipeline_end_to_end_and_resume(tmp_path):
 
 
 def test_calibrated_success_prob_within_physics_intervals():
-    """Fresh physics rollouts (a seed the calibration never used): the calibrated ``success_prob``
-    lies in their 95 % interval, and so does the success rate of the discrete env configured by it."""
+    """Fresh physics rollouts (a seed the calibration never used): each skill's calibrated success
+    probability lies in its 95 % interval, and the pooled success rate of the discrete env
+    configured by the calibration lies in the pooled physics interval."""
     from sortenv import mujoco_calibration as mc
 
     cfg, rec = mc.load_calibration()
     assert rec["format"] == mc.FORMAT and rec["version"] == mc.VERSION
     phys = mc.measure_skills(cfg, episodes=3, epsilon=rec["skills"]["settings"]["epsilon"],
                              seed=12345)
-    lo, hi = phys["pooled"]["ci"]
-    assert lo <= cfg.success_prob <= hi, (cfg.success_prob, phys["pooled"])
     cmp = mc.compare_discrete(cfg, phys, episodes=100, seed=3)
+    for kind, row in cmp["per_skill"].items():
+        assert row["config_in_physics_ci"], (kind, row["config_success_prob"], row["physics_ci"])
+    assert len(cmp["per_skill"]) >= 6
+    lo, hi = phys["pooled"]["ci"]
     d = cmp["pooled"]["discrete"]["rate"]
     assert lo <= d <= hi, (d, phys["pooled"])
     # and the durations the discrete env keeps are the physics means

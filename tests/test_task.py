@@ -85,3 +85,21 @@ def test_check_action_rejects_with_allowed_list(bad):
 def test_check_action_accepts_numpy_ints():
     assert Task().check_action(np.int64(3)) == 3
     assert Task().check_action(np.array(4)) == 4
+
+
+def test_success_probability_per_action_kind():
+    from sortenv.task import Task
+
+    per = {"goto_table": 1.0, "goto_bin": 0.8, "extend": 0.97, "close": 1.0, "pickup": 0.9, "drop": 1.0}
+    cfg = TaskConfig(success_prob=per)
+    assert dict(cfg.success_prob) == per and cfg.success_of("extend") == 0.97 and cfg.success_of("noop") == 1.0
+    assert TaskConfig.from_dict(cfg.to_dict()) == cfg and cfg.to_dict()["success_prob"] == per
+    t = Task(cfg)
+    np.testing.assert_allclose(t.slip.sum(axis=1), 1.0)
+    for a, kind in enumerate(t.action_kinds):
+        assert t.slip[a, a] == pytest.approx(cfg.success_of(kind))
+    assert t.slip[t.goto_bin(1), t.EXTEND] == pytest.approx(0.2 / (t.n_actions - 1))
+    with pytest.raises(ValueError, match="one for each action kind"):
+        TaskConfig(success_prob={"extend": 0.9})
+    with pytest.raises(ValueError, match="success_prob"):
+        TaskConfig(success_prob=dict(per, drop=0.0))
