@@ -91,8 +91,8 @@ class Settings:
     """World: 'discrete' (the tabular envs) or 'mujoco' (physics, planned over the calibrated abstraction)."""
     sensor_noise: float = 0.0
     """MuJoCo: probability that the observer misreads each field of the other robot's state, and its action."""
-    physics_episodes: int = 400
-    """MuJoCo: interaction-learning episodes at the table (replaces --learning-episodes there)."""
+    physics_episodes: int = 1000
+    """MuJoCo: interaction-learning episodes at the table, the paper's 1,000 (replaces --learning-episodes there)."""
     calibration: str = ""
     """MuJoCo: physics calibration JSON (default: sortenv/data/physics_calibration.json; made if missing)."""
     workers: int = 0
