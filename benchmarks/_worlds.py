@@ -143,13 +143,13 @@ class MujocoWorld:
                     from sortenv.task import TaskConfig
 
                     base = TaskConfig(n_balls=self.cfg.balls, colors=tuple(self.cfg.colors),
-                                      interaction_penalty=self.cfg.interaction_penalty)
+                                      interaction_penalty=self.cfg.physics_interaction_penalty)
                     q = self.cfg.quick
                     rec = mc.calibrate(base, episodes=2 if q else 8, trials_per_context=4 if q else 20,
                                        discrete_episodes=50 if q else 200, seed=self.cfg.seed, log=self.log)
                     mc.save_calibration(rec, path)
             tc, rec = mc.load_calibration(path, n_balls=self.cfg.balls)
-            self._tc = tc.replace(interaction_penalty=self.cfg.interaction_penalty)
+            self._tc = tc.replace(interaction_penalty=self.cfg.physics_interaction_penalty)
             self.calibration = rec | {"path": str(path)}
         return self._tc
 

@@ -91,6 +91,10 @@ class Settings:
     """World: 'discrete' (the tabular envs) or 'mujoco' (physics, planned over the calibrated abstraction)."""
     sensor_noise: float = 0.0
     """MuJoCo: probability that the observer misreads each field of the other robot's state, and its action."""
+    physics_interaction_penalty: float = -2.0
+    """MuJoCo: the flat team reward per step in interaction states (replaces --interaction-penalty
+    there); -2, not the discrete -1: in physics -1 left the best response lingering at the table
+    (about 41 % saved), -2 and -3 about 50 % (README, "The whole method in physics")."""
     physics_episodes: int = 1000
     """MuJoCo: interaction-learning episodes at the table, the paper's 1,000 (replaces --learning-episodes there)."""
     calibration: str = ""
@@ -117,7 +121,8 @@ class Settings:
             raise ValueError("--sensor-noise is a setting of the MuJoCo observer: use it with --sim mujoco")
 
 
-_PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "calibration", "workers", "video")
+_PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "calibration", "workers",
+                 "video")
 
 
 def task_config(cfg: Settings, world=None):

@@ -46,7 +46,11 @@ from typing import Any
 import numpy as np
 
 from sortenv._io import write_json_atomic
-from sortenv.task import INTERACTION_KINDS, RETRACTED, Task, TaskConfig
+from sortenv.task import HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
+
+#: the contexts the physics trials measure, in :class:`sortenv.team.TeamModel`'s order with
+#: ``hold_interactions``: every (expert kind, learner kind) pair but hold/hold
+_PAIRS = [(e, l) for e in range(len(INTERACTION_KINDS)) for l in range(len(INTERACTION_KINDS)) if not e == l == HOLD]
 
 __all__ = [
     "CALIBRATION_PATH",
@@ -328,19 +332,18 @@ def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, se
     "discarded": trials whose set-up already collided, "wall_seconds"}``; context ``e * 4 + l``
     for the expert doing ``INTERACTION_KINDS[e]`` against the learner's ``INTERACTION_KINDS[l]``
     (a hold is a ``noop`` with the arm out), every pair but hold/hold."""
-    from sortenv.team import OUTCOMES, TeamModel
+    from sortenv.team import OUTCOMES
 
     tables = _Tables(config)
     t = Task(config)
     rng = np.random.default_rng(seed)
-    K = len(INTERACTION_KINDS)
-    n_ctx = K * K - 1
+    n_ctx = len(_PAIRS)
     counts = np.zeros((n_ctx, len(OUTCOMES)))
     discarded = 0
     t0 = time.perf_counter()
     act = {k: (t.NOOP if k == "hold" else t.actions.index(k)) for k in INTERACTION_KINDS}
     for ctx in range(n_ctx):
-        kE, kL = INTERACTION_KINDS[ctx // K], INTERACTION_KINDS[ctx % K]
+        kE, kL = (INTERACTION_KINDS[k] for k in _PAIRS[ctx])
         aE, aL = act[kE], act[kL]
         done = 0
         tries = 0
@@ -361,7 +364,7 @@ def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, se
     n = counts.sum(axis=1, keepdims=True)
     freq = np.divide(counts, n, out=np.full_like(counts, np.nan), where=n > 0)
     return {"counts": counts.tolist(), "freq": freq.tolist(),
-            "contexts": [TeamModel.context_name(c) for c in range(n_ctx)],
+            "contexts": [f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}" for e, l in _PAIRS],
             "discarded": discarded, "trials_per_context": trials_per_context, "wall_seconds": time.perf_counter() - t0}
 
 
@@ -415,10 +418,12 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
         c = np.asarray(interactions["counts"], dtype=float)
         n = c.sum(axis=1)
         coll = c[:, 1] + c[:, 2]
-        K = len(INTERACTION_KINDS)
-        prior = np.asarray(base.collision_prob).ravel()[:len(n)]
-        cp = np.append(np.where(n > 0, coll / np.maximum(n, 1), prior), [0.0] * (K * K - len(n)))  # hold/hold: unused
-        changes["collision_prob"] = tuple(tuple(float(round(x, 4)) for x in cp[r * K:(r + 1) * K]) for r in range(K))
+        cp = np.array(base.collision_prob, dtype=float)  # hold/hold (never interacting) keeps the base value
+        for (e, l), ni, ci in zip(_PAIRS, n, coll):
+            if ni > 0:
+                cp[e, l] = round(float(ci / ni), 4)
+        changes["collision_prob"] = tuple(tuple(float(x) for x in row) for row in cp)
+        changes["hold_interactions"] = True  # physics measures a held arm as an obstacle
         changes["major_fraction"] = float(round(c[:, 2].sum() / coll.sum(), 4)) if coll.sum() > 0 else 0.0
     return base.replace(**changes)
 

@@ -165,7 +165,8 @@ class TaskConfig:
     """Team env only, hidden truth: probability that the robots' arms collide when both are at
     the table and one performs a reaching action while the other reaches too or holds its arm
     out; ``collision_prob[e][l]`` for the expert doing ``INTERACTION_KINDS[e]`` against the
-    learner's ``INTERACTION_KINDS[l]`` (hold against hold never interacts: that entry is unused)."""
+    learner's ``INTERACTION_KINDS[l]`` (the hold row and column are used only with
+    ``hold_interactions``; hold against hold never interacts)."""
     major_fraction: float = 0.2
     """Team env only, hidden truth: share of collisions that are major (arms locked, held
     balls lost to the floor); the rest are minor (both robots lose the step)."""
@@ -173,6 +174,11 @@ class TaskConfig:
     """Team env: steps for which the arms stay locked after a major collision."""
     interaction_penalty: float = -1.0
     """Team reward in interaction states (both robots at the table), for any joint action."""
+    hold_interactions: bool = False
+    """Team env: whether an arm left extended over the table (``hold``) is in the way of the other
+    robot's reach.  ``False``: only reaching pairs interact, the paper's model (9 contexts);
+    ``True``: reaching against a held arm interacts too (15 contexts; the physics calibration
+    turns it on: in MuJoCo a held arm is an obstacle)."""
     drive_steps: int = 1
     """Steps a drive (``goto_table``, ``goto_bin``) takes; between them the robot is en route
     (see the module docstring).  1: a drive is one step like every other action."""
@@ -216,6 +222,9 @@ class TaskConfig:
             raise _fail("lock_steps", self.lock_steps, "an integer from 1 to 100")
         if not isinstance(self.interaction_penalty, (int, float)) or not math.isfinite(self.interaction_penalty):
             raise _fail("interaction_penalty", self.interaction_penalty, "a finite number")
+        if not isinstance(self.hold_interactions, (bool, np.bool_)):
+            raise _fail("hold_interactions", self.hold_interactions, "True or False")
+        object.__setattr__(self, "hold_interactions", bool(self.hold_interactions))
         if not _is_int(self.drive_steps) or not 1 <= self.drive_steps <= 50:
             raise _fail("drive_steps", self.drive_steps, "an integer from 1 to 50")
         object.__setattr__(self, "drive_steps", int(self.drive_steps))

@@ -114,8 +114,15 @@ class TeamModel:
         self.L_step = self._step_matrix(1)
         #: the hidden true interaction model: outcome_prob[context, outcome]
         K = len(INTERACTION_KINDS)
-        self.n_contexts = K * K - 1  # every pair but hold/hold, the last one
-        cp = self.task.collision_prob.ravel()[:self.n_contexts]
+        kinds_used = K if self.config.hold_interactions else HOLD
+        #: the interacting pairs (expert kind, learner kind), in context order: every pair of the
+        #: kinds in use but hold/hold
+        self.context_pairs = [(e, l) for e in range(kinds_used) for l in range(kinds_used) if not e == l == HOLD]
+        self.n_contexts = len(self.context_pairs)
+        self._ctx_of = np.full((K + 1, K + 1), -1, dtype=np.int64)  # row/column K: no kind (-1)
+        for i, (e, l) in enumerate(self.context_pairs):
+            self._ctx_of[e, l] = i
+        cp = np.array([self.task.collision_prob[e, l] for e, l in self.context_pairs])
         m = self.config.major_fraction
         self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
         #: kind[r, s, a]: what robot r's action a is in an interaction (index in INTERACTION_KINDS), or -1
@@ -124,7 +131,8 @@ class TeamModel:
         kinds = []
         for r in range(2):
             k = np.where(solo.valid[self.local[r]] & (ri >= 0)[None, :], ri[None, :], -1)
-            k = np.where((k < 0) & (tab[:, 1 + 3 * r] == EXTENDED)[:, None], HOLD, k)
+            if self.config.hold_interactions:
+                k = np.where((k < 0) & (tab[:, 1 + 3 * r] == EXTENDED)[:, None], HOLD, k)
             k[~free] = -1
             kinds.append(k)
         self.kind = np.stack(kinds).astype(np.int8)
@@ -174,10 +182,7 @@ class TeamModel:
     def contexts(self, s, aE, aL) -> np.ndarray:
         """Interaction context of the joint transitions ``(s, aE, aL)`` (arrays broadcast), -1 where
         they are not interacting."""
-        kE = self.kind[0, s, aE].astype(np.int64)
-        kL = self.kind[1, s, aL].astype(np.int64)
-        inter = (kE >= 0) & (kL >= 0) & ~((kE == HOLD) & (kL == HOLD))
-        return np.where(inter, kE * len(INTERACTION_KINDS) + kL, -1)
+        return self._ctx_of[self.kind[0, s, aE], self.kind[1, s, aL]]
 
     def context(self, s: int, aE: int, aL: int) -> int:
         """Interaction context of one joint transition, or -1 if it is not interacting."""
@@ -187,11 +192,10 @@ class TeamModel:
         """Whether the joint transition ``(s, aE, aL)`` is interacting (arrays broadcast)."""
         return self.contexts(s, aE, aL) >= 0
 
-    @staticmethod
-    def context_name(ctx: int) -> str:
+    def context_name(self, ctx: int) -> str:
         """``"<expert kind>/<learner kind>"`` of a context index."""
-        K = len(INTERACTION_KINDS)
-        return f"{INTERACTION_KINDS[ctx // K]}/{INTERACTION_KINDS[ctx % K]}"
+        e, l = self.context_pairs[ctx]
+        return f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}"
 
     def team_reward(self, s, aE, aL, *, R_local=None, penalty=None):
         """Team reward: the two robots' rewards summed outside S_I, the flat penalty inside."""

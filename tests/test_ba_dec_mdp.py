@@ -65,7 +65,7 @@ def test_every_row_of_the_planning_mdps_is_a_distribution(small):
     counts = bdm.InteractionCounts(np.array([[3, 1, 1]] * team.n_contexts, float))
     for P, _ in (jm.best_response_mdp(piE, counts.mean()), jm.joint_mdp(team.outcome_prob)):
         np.testing.assert_allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
-    cfg = TaskConfig(n_balls=2, drive_steps=2)
+    cfg = TaskConfig(n_balls=2, drive_steps=2, hold_interactions=True)
     team2 = TeamModel(cfg)
     pi2 = bdm.expert_joint_policy(team2, ExpertAgent(SoloModel(cfg)).policy)
     P, _ = bdm.JointModel(team2, team2.task.weights).best_response_mdp(pi2, team2.outcome_prob)

@@ -278,16 +278,22 @@ def test_interaction_states_and_true_model_are_exposed(team):
     close_close = team.context(s, t.CLOSE, t.CLOSE)
     assert team.context_name(close_close) == "close/close"
     assert 1 - team.outcome_prob[close_close, NONE] == pytest.approx(0.95)
-    # an arm left out over the table is in the way: noop with the arm extended is a hold
-    assert team.context_name(team.context(s, t.NOOP, t.CLOSE)) == "hold/close"
-    assert team.context_name(team.context(s, t.CLOSE, t.DROP)) == "close/hold"
-    assert team.context(s, t.NOOP, t.NOOP) == -1  # two holds do not interact
+    # the paper's model: reaching pairs only
+    assert team.context(s, t.NOOP, t.CLOSE) == -1 and team.n_contexts == 9 == team.outcome_prob.shape[0]
     far = team.codec.encode(t.TABLE, EXTENDED, 0, t.bin_location(0), RETRACTED, 0, 1, 1, 0, 0, 0)
     assert team.context(far, t.CLOSE, t.EXTEND) == -1
+    # with hold interactions an arm left out over the table is in the way: noop with the arm extended is a hold
+    held = TeamModel(team.config.replace(hold_interactions=True))
+    assert held.context_name(held.context(s, t.NOOP, t.CLOSE)) == "hold/close"
+    assert held.context_name(held.context(s, t.CLOSE, t.DROP)) == "close/hold"
+    assert held.context(s, t.NOOP, t.NOOP) == -1  # two holds do not interact
+    assert 1 - held.outcome_prob[held.context(s, t.NOOP, t.CLOSE), NONE] == pytest.approx(t.collision_prob[3, 1])
     # with the arm retracted a noop is nothing: only reaching and holding interact
     s2 = team.codec.encode(t.TABLE, RETRACTED, 0, t.TABLE, EXTENDED, 0, 1, 1, 0, 0, 0)
-    assert team.context(s2, t.NOOP, t.CLOSE) == -1 and team.context_name(team.context(s2, t.EXTEND, t.NOOP)) == "extend/hold"
-    assert team.n_contexts == 15 == team.outcome_prob.shape[0]
+    assert held.context(s2, t.NOOP, t.CLOSE) == -1
+    assert held.context_name(held.context(s2, t.EXTEND, t.NOOP)) == "extend/hold"
+    assert held.n_contexts == 15 == held.outcome_prob.shape[0]
+    assert [held.context_name(c) for c in range(9)][:3] == ["extend/extend", "extend/close", "extend/pickup"]
 
 
 def test_plain_array_export_matches_the_sparse_model():
