@@ -23,7 +23,8 @@ def team():
     return TeamModel(TaskConfig(n_balls=4))
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic", "drives-of-4-steps", "per-kind-success"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "three-colors", "deterministic", "drives-of-4-steps",
+                                              "per-kind-success"])
 @pytest.mark.parametrize("absorbing", [True, False])
 def test_every_solo_row_is_a_distribution(cfg, absorbing):
     m = SoloModel(cfg, absorbing=absorbing)
