@@ -235,7 +235,7 @@ def test_gymnasium_make_in_a_fresh_interpreter_without_importing_sortenv():
             "print(obs.tolist(), 'mujoco' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.expanduser("~"),
                          check=True)
-    assert out.stdout.strip() == "[0, 0, 0, 6, 6] False"
+    assert out.stdout.strip() == "[0, 0, 0, 6, 6, 0] False"
 
 
 @pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
