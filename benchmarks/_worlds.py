@@ -330,13 +330,9 @@ def _physics_trial(task) -> tuple[str, int, dict]:
 
 
 class _Worker:
-    """One process's envs and agents for physics evaluation runs.
-
-    Locked arms: after a major collision the discrete model locks both arms for ``lock_steps``
-    steps and then releases them retracted, whatever the robots do.  The MuJoCo world has no such
-    release -- two extended arms in contact stay in contact -- so while the observer reads the arms
-    locked, a free robot with its arm extended retracts (``pickup``): the physical counterpart of
-    the discrete release, applied to both robots alike (counted as ``releases``)."""
+    """One process's envs and agents for physics evaluation runs (after a major collision the
+    MuJoCo env itself makes both robots let go and retract, as the discrete model releases its
+    locked arms)."""
 
     def __init__(self, spec: dict, render: bool = False):
         from types import SimpleNamespace
@@ -393,8 +389,6 @@ class _Worker:
         from sortenv.task import EXTENDED
 
         env, t, team = self.team_env, self.task, self.team
-        lock = 6 + t.n_colors
-        releases = 0
         started = {"expert": "-", "learner": "-"}  # last skill each robot started (for the collision record)
         contact_at, collisions = None, []
         obs, infos = env.reset(seed=seed)
@@ -411,10 +405,6 @@ class _Worker:
             seen = {a: project_team_vector(team, obs[a]["task"]) for a in env.agents}
             acts = {"expert": self.expert.act(seen["expert"]) if free["expert"] else t.NOOP,
                     "learner": learner.act(seen["learner"]) if free["learner"] else t.NOOP}
-            for a in env.agents:  # the discrete model's release of locked arms: retract (see the class docstring)
-                if free[a] and seen[a][lock] > 0 and seen[a][1] == EXTENDED:
-                    acts[a] = t.PICKUP
-                    releases += 1
             if observe is not None and pending is None and free["expert"] and free["learner"]:
                 s = learner.joint_state(seen["learner"])
                 if team.interacting(s, acts["expert"], acts["learner"]):
@@ -441,5 +431,5 @@ class _Worker:
         return {"sorted_correctly": i["sorted_correctly"], "sorted_wrongly": i["sorted_wrongly"], "time": i["elapsed_time"],
                 "steps": steps, "collisions_minor": i["collisions_minor"], "collisions_major": i["collisions_major"],
                 "floor": i["balls"]["floor"], "finished": bool(terms["expert"]), "robot_contacts": i["robot_contacts"],
-                "replans": int(getattr(learner, "replans", 0)) - replans0, "releases": releases,
+                "replans": int(getattr(learner, "replans", 0)) - replans0,
                 "collision_contexts": collisions}

@@ -130,16 +130,45 @@ def test_two_robots_reaching_for_the_same_ball_collide_and_it_is_counted():
         while info["expert"]["busy"] or info["learner"]["busy"]:
             # repeating the action waits: its precondition now fails, so it ends at once as a no-op
             obs, _, _, _, info = env.step(both(a))
-    assert env.sim.claims == {"expert": 0, "learner": 0}
-    contact = False
-    for _ in range(6):
-        obs, _, _, _, info = env.step(both(t.CLOSE))
-        contact |= info["expert"]["robots_in_contact"]
-        if info["expert"]["collisions_minor"] + info["expert"]["collisions_major"]:
-            break
+    if info["expert"]["collisions_minor"] + info["expert"]["collisions_major"] == 0:  # not yet while extending
+        assert env.sim.claims == {"expert": 0, "learner": 0}
+        for _ in range(6):
+            obs, _, _, _, info = env.step(both(t.CLOSE))
+            if info["expert"]["collisions_minor"] + info["expert"]["collisions_major"]:
+                break
     assert info["expert"]["robot_contacts"] >= 1
     assert info["expert"]["collisions_minor"] + info["expert"]["collisions_major"] >= 1
     assert info["learner"]["collisions_minor"] == info["expert"]["collisions_minor"]
+
+
+def test_after_a_major_collision_both_robots_let_go_and_retract():
+    """The protective stop: the skills running are abandoned, both grippers open, both arms
+    retract (the discrete model's locked arms come free retracted, held balls lost)."""
+    from sortenv.task import RETRACTED
+
+    env = mujoco_team_v0.parallel_env(config=TaskConfig(n_balls=1))
+    t = env.task
+    majors = 0
+    for seed in range(4):
+        obs, info = env.reset(seed=seed)
+        both = lambda a: {r: a for r in env.agents}  # noqa: E731
+        obs, _, _, _, info = env.step(both(t.GOTO_TABLE))
+        while info["expert"]["busy"] or info["learner"]["busy"]:
+            obs, _, _, _, info = env.step(both(t.NOOP))
+        obs, _, _, _, info = env.step(both(t.EXTEND))  # both reach for the one ball
+        while info["expert"]["collisions_major"] == 0 and (info["expert"]["busy"] or info["learner"]["busy"]):
+            obs, _, _, _, info = env.step(both(t.NOOP))
+        if info["expert"]["collisions_major"] == 0:
+            continue
+        majors += 1
+        assert info["expert"]["busy"] or info["learner"]["busy"]  # releasing: what they are told is ignored
+        while info["expert"]["busy"] or info["learner"]["busy"]:
+            obs, _, _, _, info = env.step(both(t.CLOSE))
+        for r in env.agents:
+            assert obs[r]["task"][1] == RETRACTED and obs[r]["task"][2] == t.NOTHING, obs[r]["task"]
+        assert not info["expert"]["robots_in_contact"]
+        assert sum(info["expert"]["balls"].values()) == 1  # the ball is still somewhere
+    assert majors >= 1
 
 
 def test_team_task_observation_matches_the_discrete_team_env():

@@ -345,6 +345,11 @@ class BallSortSim:
             if ended or self.unstable is not None:
                 break
             tick_label = self._advance(phi)
+            if tick_label == "major":  # protective stop: both robots let go and retract
+                for r, run in zip(self.roles, runners):
+                    if not run.busy:
+                        self._started[r] = (t.PICKUP, True, self.time)
+                    run.release()
             if severity[tick_label] > severity[label]:
                 label = tick_label
             for run in runners:

@@ -15,6 +15,10 @@ current physics state and yields; the skill ends when the generator returns.  Th
   with the arm extended, open in place;
 * ``noop``: wait ``durations.noop`` seconds.
 
+After a major collision the env makes both robots release (:meth:`SkillRunner.release`): the
+skill running is abandoned, the gripper opens and the arm retracts, the physical counterpart of
+the discrete model's locked arms that come free retracted.
+
 A skill whose precondition fails (:meth:`sortenv.task.Task.valid` on the observer's state)
 ends after one control step as a no-op.  Physics decides the outcome: a closing gripper that
 misses holds nothing, two arms reaching for the same ball collide.
@@ -173,6 +177,19 @@ class SkillRunner:
         else:
             gen = self._wait(t.durations[t.NOOP])
         self._gen = gen
+
+    def release(self) -> None:
+        """Protective stop after a major collision: whatever skill runs is abandoned; the gripper
+        opens (a held ball is let go) and the arm moves back to its retracted pose.  The robot is
+        busy until it is retracted; the release counts as a ``pickup`` (the arm retracts)."""
+        self.claims.pop(self.role, None)
+        self.action, self.elapsed = self.task.PICKUP, 0.0
+        self.finished_action = None
+        self._gen = self._release()
+
+    def _release(self):
+        yield from self._grip_to(GRIP_OPEN, min_time=0.2, max_time=0.5)
+        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
 
     def tick(self) -> bool:
         """Advance the skill by one control step (at most once until :attr:`ticked` is cleared,
