@@ -13,16 +13,19 @@ Where at most one robot can touch the table (not both at it, en route counting a
 this composition is exactly the product of the two independent individual models.  Where both
 robots are at the table (*interaction states*, ``interaction[s]``), each robot's action has a
 *kind* (``kind[r, s, a]``, :data:`sortenv.task.INTERACTION_KINDS`): a reaching action
-(``extend``, ``close``, ``pickup``) whose precondition holds, ``hold`` (any other action taken
-with the arm extended: the arm stays out over the table), or none.  A joint action whose two
-kinds are both set, and not both ``hold``, is *interacting*: its outcome is drawn from the
-hidden true interaction model ``outcome_prob[context]``
+(``extend``, ``close``, ``pickup``) whose precondition holds, ``hold`` (only with
+``TaskConfig.hold_interactions``: any other action taken with the arm extended, the arm stays
+out over the table), or none.  A joint action whose two kinds are both set, and not both
+``hold``, is *interacting*: its outcome is drawn from the hidden true interaction model
+``outcome_prob[context]``
 
 * ``NONE``: no interference, the composition above;
 * ``MINOR``: a minor collision, both robots lose the step (the state is unchanged);
 * ``MAJOR``: arms locked for ``lock_steps`` steps, held balls lost to the floor.
 
-``context = kind_E * len(INTERACTION_KINDS) + kind_L``.  A locked state counts
+``context`` numbers the interacting pairs of kinds (``context_pairs``, ``context_name``), expert
+kind first, in :data:`~sortenv.task.INTERACTION_KINDS` order: 9 reaching pairs, or with holds
+every pair but hold/hold (15).  A locked state counts
 down deterministically and releases both arms retracted.  Learners must not read
 ``outcome_prob``; it is there for the env and for evaluation.
 """
