@@ -166,7 +166,8 @@ class TaskConfig:
     the table and one performs a reaching action while the other reaches too or holds its arm
     out; ``collision_prob[e][l]`` for the expert doing ``INTERACTION_KINDS[e]`` against the
     learner's ``INTERACTION_KINDS[l]`` (the hold row and column are used only with
-    ``hold_interactions``; hold against hold never interacts)."""
+    ``hold_interactions``; hold against hold never interacts).  A 3x3 table over
+    ``REACH_KINDS`` is accepted too: the holds then take their defaults."""
     major_fraction: float = 0.2
     """Team env only, hidden truth: share of collisions that are major (arms locked, held
     balls lost to the floor); the rest are minor (both robots lose the step)."""
@@ -212,9 +213,14 @@ class TaskConfig:
             cp = np.asarray(self.collision_prob, dtype=float)
         except (TypeError, ValueError):
             cp = None
+        if cp is not None and cp.shape == (HOLD, HOLD):  # reaching pairs only: holds take the defaults
+            full = np.asarray(_default_collision_prob())
+            full[:HOLD, :HOLD] = cp
+            cp = full
         if cp is None or cp.shape != (n, n) or not np.all((cp >= 0) & (cp <= 1)):
             raise _fail("collision_prob", self.collision_prob,
-                        f"a {n}x{n} table of probabilities in [0, 1] over {INTERACTION_KINDS} (expert x learner)")
+                        f"a {n}x{n} table of probabilities in [0, 1] over {INTERACTION_KINDS} (expert x learner), "
+                        f"or {HOLD}x{HOLD} over {REACH_KINDS} (the holds then take their defaults)")
         object.__setattr__(self, "collision_prob", tuple(tuple(float(x) for x in row) for row in cp))
         if not isinstance(self.major_fraction, (int, float)) or not 0.0 <= self.major_fraction <= 1.0:
             raise _fail("major_fraction", self.major_fraction, "a probability in [0, 1]")

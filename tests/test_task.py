@@ -45,6 +45,7 @@ def test_three_colors_extend_actions_and_features():
     ("weights", {"RedInRed": 1.0}, "missing"),
     ("weights", (np.nan, 0, 0, 0, 0), "finite"),
     ("collision_prob", ((0.5,),), "4x4"),
+    ("collision_prob", ((0.5, 0.5), (0.5, 0.5)), "3x3"),
     ("major_fraction", 2.0, "[0, 1]"),
     ("lock_steps", 0, "1 to 100"),
 ])
@@ -103,3 +104,11 @@ def test_success_probability_per_action_kind():
         TaskConfig(success_prob={"extend": 0.9})
     with pytest.raises(ValueError, match="success_prob"):
         TaskConfig(success_prob=dict(per, drop=0.0))
+
+
+def test_a_table_of_reaching_pairs_keeps_the_default_holds():
+    reach = ((0.1, 0.2, 0.3), (0.4, 0.5, 0.6), (0.7, 0.8, 0.9))
+    cp = np.asarray(TaskConfig(collision_prob=reach).collision_prob)
+    assert cp.shape == (4, 4)
+    np.testing.assert_allclose(cp[:3, :3], reach)
+    np.testing.assert_allclose(cp[3], np.asarray(TaskConfig().collision_prob)[3])
