@@ -9,8 +9,9 @@
 * ``learn_interactions(team, strategy, episodes, seed)``: interaction counts from episodes at
   the table, and the L-infinity curve against the world's reference frequencies (discrete: the
   hidden truth, for the curve only; MuJoCo: the physics-measured frequencies of the calibration);
-* ``agents``: the evaluated agents (MuJoCo has no oracle run: its discrete prediction is
-  computed in the plan instead);
+* ``agents``: the evaluated agents (MuJoCo's oracle run is the oracle's joint policy, planned on
+  the calibrated abstraction, driving both robots in physics; its discrete prediction is
+  computed in the plan);
 * ``run_trials(todo, seeds, plan, on_done)``: evaluation runs, each calling ``on_done(agent,
   trial, record)`` as it ends (MuJoCo: a process pool, one task per trial, each worker building
   its own envs from the settings).
@@ -122,7 +123,7 @@ def build_learner(cfg, team, p):
 # ============================================================================ MuJoCo
 class MujocoWorld:
     name = "mujoco"
-    agents = ("solo", "team", "naive")
+    agents = ("solo", "team", "naive", "oracle")
     strategies = ("random",)
 
     def __init__(self, cfg, out: Path, log=print):
@@ -313,7 +314,8 @@ def _learning_chunk(args) -> dict:
 def _spec(cfg, tc, p) -> dict:
     """What a worker needs to rebuild the agents: plain settings and arrays, never envs."""
     return {"settings": dataclasses.asdict(cfg), "config": tc.to_dict(),
-            "plan": {k: p[k] for k in ("weights", "br_policy", "br_V", "counts", "counts_prior", "expert_learned")}}
+            "plan": {k: p[k] for k in ("weights", "br_policy", "br_V", "counts", "counts_prior", "expert_learned",
+                                       "oracle_policy")}}
 
 
 _WORKER: dict[str, Any] = {}
@@ -354,6 +356,11 @@ class _Worker:
         self.expert = ExpertAgent(solo)
         self.naive = ExpertAgent(solo, weights=p["weights"])
         self.learner = build_learner(s, self.team, p)
+        from solvers.ba_dec_mdp import JointPolicyAgent
+
+        orc = p["oracle_policy"]
+        self.oracle = (JointPolicyAgent(self.team, orc, role="expert", joint_actions=True),
+                       JointPolicyAgent(self.team, orc, role="learner", joint_actions=True))
         noise = NoiseModel(state_error=s.sensor_noise, action_error=s.sensor_noise) if s.sensor_noise > 0 else None
         kw = {"render_mode": "rgb_array", "width": 320, "height": 240} if render else {}
         self.team_env = parallel_env(config=tc, noise=noise, **kw)
@@ -363,6 +370,8 @@ class _Worker:
         t0 = time.perf_counter()
         if agent == "solo":
             rec = self._solo(seed)
+        elif agent == "oracle":
+            rec = self._team(self.oracle[1], seed, expert=self.oracle[0])
         else:
             rec = self._team(self.learner if agent == "team" else self.naive, seed)
         rec["wall_seconds"] = time.perf_counter() - t0
@@ -380,7 +389,7 @@ class _Worker:
                 "time": info["elapsed_time"], "steps": steps, "collisions_minor": 0, "collisions_major": 0,
                 "floor": info["balls"]["floor"], "finished": bool(term), "robot_contacts": 0, "replans": 0}
 
-    def _team(self, learner, seed: int) -> dict:
+    def _team(self, learner, seed: int, expert=None) -> dict:
         """Asynchronous skills: each robot acts whenever it is free (a busy robot's action is
         ignored).  A re-planning learner counts an interacting transition where both robots start
         reaching actions at once (its own reading of the joint state, with the sensor noise), with
@@ -388,6 +397,7 @@ class _Worker:
         from sortenv.mujoco_calibration import project_team_vector
         from sortenv.task import EXTENDED
 
+        expert = self.expert if expert is None else expert
         env, t, team = self.team_env, self.task, self.team
         started = {"expert": "-", "learner": "-"}  # last skill each robot started (for the collision record)
         contact_at, collisions = None, []
@@ -403,7 +413,7 @@ class _Worker:
         while env.agents:
             free = {a: not infos[a]["busy"] for a in env.agents}
             seen = {a: project_team_vector(team, obs[a]["task"]) for a in env.agents}
-            acts = {"expert": self.expert.act(seen["expert"]) if free["expert"] else t.NOOP,
+            acts = {"expert": expert.act(seen["expert"]) if free["expert"] else t.NOOP,
                     "learner": learner.act(seen["learner"]) if free["learner"] else t.NOOP}
             if observe is not None and pending is None and free["expert"] and free["learner"]:
                 s = learner.joint_state(seen["learner"])

@@ -516,6 +516,17 @@ def _linf_line(cfg: Settings, p: dict, summ: dict, needed) -> str:
             f"active exploration reaches {cfg.linf_target} after {needed} episodes.")
 
 
+def _oracle_in_physics(d: dict, summ: dict) -> list[str]:
+    o = summ["agents"].get("oracle")
+    if o is None:
+        return []
+    red = 1.0 - o["time_mean"] / summ["agents"]["solo"]["time_mean"]
+    return [f"- The oracle's joint policy driving both robots in physics: {o['time_mean']:.1f} s ({100 * red:.1f} % less; "
+            f"its discrete prediction {100 * d['oracle_reduction']:.1f} %), {o['all_sorted_correctly']} all correct, "
+            f"{o['major_collisions']} major collisions: where physics and the prediction differ it is the abstraction's "
+            "timing, not the policy."]
+
+
 def _success_text(p) -> str:
     if isinstance(p, (int, float)):
         return f"{p:.4f}"
@@ -533,6 +544,7 @@ def _physics_lines(cfg: Settings, p: dict, summ: dict) -> list[str]:
         f"{d['solo']['time_mean']:.1f} s, best response {d['team']['time_mean']:.1f} s "
         f"({100 * d['team_reduction']:.1f} % less), oracle {d['oracle']['time_mean']:.1f} s "
         f"({100 * d['oracle_reduction']:.1f} % less); physics team {100 * summ['time_reduction']:.1f} % less.",
+        *_oracle_in_physics(d, summ),
         f"- Calibration: success_prob {_success_text(cal.get('success_prob'))}, "
         f"collision_prob from physics trials at the table; file `{cal.get('path', '?')}`.",
         f"- Collisions in physics interaction learning outside the modelled interaction contexts: "

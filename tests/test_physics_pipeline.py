@@ -29,14 +29,15 @@ def _run(args, timeout):
 
 def test_physics_pipeline_end_to_end_and_resume(tmp_path):
     """4 balls: physics demonstration, IRL, physics interaction learning, best response, 10 physics runs
-    of each agent over a process pool, reports and a video -- under 2 minutes; a second call resumes."""
+    of each agent (the oracle's joint policy too) over a process pool, reports and a video -- under 2
+    minutes; a second call resumes."""
     out = tmp_path / "phys"
     r, wall = _run(["--sim", "mujoco", "--quick", "--out", str(out), "--workers", "2", "--no-progress"], timeout=170)
     assert wall < 120, f"the 4-ball physics pipeline took {wall:.0f} s (budget 120 s)"
     res = json.loads((out / "results.json").read_text())
     assert res["plan"]["world"] == "mujoco"
     runs = res["runs"]
-    assert set(runs) == {"solo", "team", "naive"} and all(len(v) == 10 for v in runs.values())
+    assert set(runs) == {"solo", "team", "naive", "oracle"} and all(len(v) == 10 for v in runs.values())
     A = res["summary"]["agents"]
     assert A["solo"]["all_sorted_correctly"] == 10
     assert A["team"]["all_sorted_correctly"] >= 9
@@ -49,7 +50,7 @@ def test_physics_pipeline_end_to_end_and_resume(tmp_path):
     for f in ("summary.md", "balls_sorted.png", "task_time.png", "linf.png", "plan.npz"):
         assert (out / f).is_file(), f
     assert any((out / f"team_run.{e}").is_file() for e in ("gif", "mp4"))
-    assert len((out / "trials.jsonl").read_text().splitlines()) == 30
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 40
     # interrupted and restarted: nothing is re-run, the same figures come out
     r2, _ = _run(["--sim", "mujoco", "--quick", "--out", str(out), "--no-video", "--no-progress"], timeout=120)
     assert "read back from plan.npz" in r2.stdout and "0 to go" in r2.stdout
