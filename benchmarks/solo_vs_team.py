@@ -530,8 +530,8 @@ def _oracle_in_physics(d: dict, summ: dict) -> list[str]:
 def _success_text(p) -> str:
     if isinstance(p, (int, float)):
         return f"{p:.4f}"
-    if isinstance(p, (list, tuple, dict)):
-        return "per action kind " + ", ".join(f"{k} {float(v):.3f}" for k, v in dict(p).items())
+    if isinstance(p, dict):
+        return "per action kind " + ", ".join(f"{k} {float(v):.3f}" for k, v in p.items())
     return "?"
 
 

@@ -185,12 +185,12 @@ class JointModel:
         self._special_rows = team.locked | team.terminal
 
     # ------------------------------------------------------------------ building blocks
-    def _joint_block(self, E_rows: sp.csr_matrix, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> sp.csr_matrix:
-        """``(S, S)`` transitions of the joint action (aE[s], aL) for every state s."""
+    def _joint_block(self, E_rows: sp.csr_matrix, ctx: np.ndarray, aL: int, outcome_prob: np.ndarray) -> sp.csr_matrix:
+        """``(S, S)`` transitions of the joint action (aE[s], aL) for every state s, whose
+        interaction contexts are ``ctx`` (:meth:`TeamModel.contexts`)."""
         team = self.team
         S = team.n_states
         comp = (E_rows @ self._L_blocks[aL]).tocsr()
-        ctx = team.contexts(self._ar, aE, aL)
         rows = np.flatnonzero(ctx >= 0)
         p = outcome_prob[ctx[rows]]
         scale = np.ones(S)
@@ -208,11 +208,10 @@ class JointModel:
         M.eliminate_zeros()
         return M
 
-    def _reward(self, aE: np.ndarray, aL: int, outcome_prob: np.ndarray) -> np.ndarray:
+    def _reward(self, aE: np.ndarray, aL: int, ctx: np.ndarray, outcome_prob: np.ndarray) -> np.ndarray:
         team = self.team
         r = np.where(team.interaction, self.penalty, self.R_local[0, self._ar, aE] + self.R_local[1, :, aL])
         if self.collision_cost:
-            ctx = team.contexts(self._ar, aE, aL)
             rows = np.flatnonzero(ctx >= 0)
             r[rows] -= self.collision_cost * (1.0 - outcome_prob[ctx[rows], NONE])
         r[team.terminal] = 0.0
@@ -230,9 +229,12 @@ class JointModel:
             raise ValueError(f"expert_policy has shape {aE.shape}, expected ({S},) over joint states")
         self._check_outcomes(outcome_prob)
         E_rows = team.E_step[aE * S + self._ar]
-        blocks = [self._joint_block(E_rows, aE, aL, outcome_prob) for aL in range(A)]
-        R = np.stack([self._reward(aE, aL, outcome_prob) for aL in range(A)], axis=1)
-        return sp.vstack(blocks, format="csr"), R
+        blocks, rewards = [], []
+        for aL in range(A):
+            ctx = team.contexts(self._ar, aE, aL)
+            blocks.append(self._joint_block(E_rows, ctx, aL, outcome_prob))
+            rewards.append(self._reward(aE, aL, ctx, outcome_prob))
+        return sp.vstack(blocks, format="csr"), np.stack(rewards, axis=1)
 
     def joint_mdp(self, outcome_prob: np.ndarray):
         """``(P, R)`` of the centralised MDP over joint actions ``aE * A + aL`` (the oracle's)."""
@@ -244,8 +246,9 @@ class JointModel:
             aE = np.full(S, aE_, dtype=np.int64)
             E_rows = self._E_blocks[aE_]
             for aL in range(A):
-                blocks.append(self._joint_block(E_rows, aE, aL, outcome_prob))
-                rewards.append(self._reward(aE, aL, outcome_prob))
+                ctx = team.contexts(self._ar, aE, aL)
+                blocks.append(self._joint_block(E_rows, ctx, aL, outcome_prob))
+                rewards.append(self._reward(aE, aL, ctx, outcome_prob))
         return sp.vstack(blocks, format="csr"), np.stack(rewards, axis=1)
 
     def _check_outcomes(self, outcome_prob) -> None:
@@ -333,8 +336,7 @@ def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np
         interaction_states = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
     # which contexts each interaction state offers with allowed learning actions: avail[s_idx, ctx]
     st = interaction_states
-    allowed = [team.solo.valid[team.local[r][st]][:, acts] for r in range(2)]
-    allowed[0][:, acts == t.NOOP] = allowed[1][:, acts == t.NOOP] = True
+    allowed = [team.action_masks[r][st][:, acts] for r in range(2)]
     ctx3 = team.contexts(st[:, None, None], acts[None, :, None], acts[None, None, :])
     ctx3 = np.where(allowed[0][:, :, None] & allowed[1][:, None, :], ctx3, -1)
     avail = np.stack([(ctx3 == c).any(axis=(1, 2)) for c in range(team.n_contexts)], axis=1)
@@ -403,8 +405,7 @@ class JointPolicyAgent:
         if obs.ndim == 0:
             return int(obs)
         if self.role == "learner":
-            C = self.team.task.n_colors
-            obs = np.concatenate([obs[3:6], obs[0:3], obs[6:7 + C], obs[8 + C:9 + C], obs[7 + C:8 + C]])
+            obs = obs[self.team.swap_roles]
         return int(self.team.codec.encode(*obs))
 
     def act(self, observation) -> int:

@@ -65,11 +65,10 @@ class TeamEnv(ParallelEnv):
         self.observation_mode = observation
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
-        S, A, C = m.n_states, m.n_actions, self.task.n_colors
+        S, A = m.n_states, m.n_actions
         self._S, self._A = S, A
         tab = m.codec.table.astype(np.int64)
-        swap = np.r_[3:6, 0:3, 6:7 + C, 8 + C, 7 + C]
-        self._obs_tables = (tab, np.ascontiguousarray(tab[:, swap]))
+        self._obs_tables = (tab, np.ascontiguousarray(tab[:, m.swap_roles]))
         if observation == "fields":
             radices = m.codec.radices
             self.observation_spaces = {a: spaces.MultiDiscrete(radices) for a in AGENTS}
@@ -80,9 +79,10 @@ class TeamEnv(ParallelEnv):
         # sampling tables and per-state lookups (Python objects: the scalar step path)
         self._E = SamplingTable(m.E_step)
         self._L = SamplingTable(m.L_step)
-        # interaction context of every (state, aE, aL), -1 where not interacting: ctx[(s * A + aE) * A + aL]
-        self._ctx = m.contexts(np.arange(S)[:, None, None], np.arange(A)[None, :, None],
-                               np.arange(A)[None, None, :]).ravel().tolist()
+        # interaction kind of each robot's (state, action) and the context of a pair of kinds (-1: none)
+        self._kindE = m.kind[0].astype(np.int64).ravel().tolist()
+        self._kindL = m.kind[1].astype(np.int64).ravel().tolist()
+        self._ctx_of = m.ctx_of_kinds.tolist()
         self._outcome_cum = np.cumsum(m.outcome_prob, axis=1).tolist()
         self._interaction = m.interaction.tolist()
         self._locked = m.locked.tolist()
@@ -94,9 +94,7 @@ class TeamEnv(ParallelEnv):
         self._locE, self._heldE = tab[:, 0].tolist(), tab[:, 2].tolist()
         self._locL, self._heldL = tab[:, 3].tolist(), tab[:, 5].tolist()
         self._left_total = m.left.sum(axis=1).tolist()
-        valid = np.stack([m.solo.valid[m.local[r]] for r in range(2)]).astype(np.int8)
-        valid[:, m.locked, :] = 0
-        valid[:, :, self.task.NOOP] = 1
+        valid = m.action_masks.astype(np.int8)
         self._masks = (valid[0], valid[1])
         self._durE = m.step_seconds[0].tolist()
         self._durL = m.step_seconds[1].tolist()
@@ -134,7 +132,8 @@ class TeamEnv(ParallelEnv):
             dt = self._lock_dur
         else:
             dt = max(self._durE[s][aE], self._durL[s][aL])
-            ctx = self._ctx[(s * self._A + aE) * self._A + aL]
+            k = s * self._A
+            ctx = self._ctx_of[self._kindE[k + aE]][self._kindL[k + aL]]
             drawn = 0
             if ctx >= 0:
                 drawn = bisect_right(self._outcome_cum[ctx], rand(), 0, 2)

@@ -46,11 +46,11 @@ from typing import Any
 import numpy as np
 
 from sortenv._io import write_json_atomic
-from sortenv.task import HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
+from sortenv.task import INTERACTION_KINDS, RETRACTED, Task, TaskConfig
+from sortenv.team import context_pairs
 
-#: the contexts the physics trials measure, in :class:`sortenv.team.TeamModel`'s order with
-#: ``hold_interactions``: every (expert kind, learner kind) pair but hold/hold
-_PAIRS = [(e, l) for e in range(len(INTERACTION_KINDS)) for l in range(len(INTERACTION_KINDS)) if not e == l == HOLD]
+#: the contexts the physics trials measure: :class:`sortenv.team.TeamModel`'s with ``hold_interactions``
+_PAIRS = context_pairs(True)
 
 __all__ = [
     "CALIBRATION_PATH",

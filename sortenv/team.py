@@ -39,11 +39,19 @@ from sortenv.codec import StateCodec
 from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
-__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES"]
+__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "context_pairs"]
 
 NONE, MINOR, MAJOR = 0, 1, 2
 OUTCOMES = ("none", "minor", "major")
 ROLES = ("expert", "learner")
+
+
+def context_pairs(hold_interactions: bool) -> list[tuple[int, int]]:
+    """The interacting pairs ``(expert kind, learner kind)`` (indices in
+    :data:`~sortenv.task.INTERACTION_KINDS`) in context order: every pair of the kinds in use but
+    hold/hold, expert kind first."""
+    n = len(INTERACTION_KINDS) if hold_interactions else HOLD
+    return [(e, l) for e in range(n) for l in range(n) if not e == l == HOLD]
 
 
 class TeamModel:
@@ -117,14 +125,14 @@ class TeamModel:
         self.L_step = self._step_matrix(1)
         #: the hidden true interaction model: outcome_prob[context, outcome]
         K = len(INTERACTION_KINDS)
-        kinds_used = K if self.config.hold_interactions else HOLD
-        #: the interacting pairs (expert kind, learner kind), in context order: every pair of the
-        #: kinds in use but hold/hold
-        self.context_pairs = [(e, l) for e in range(kinds_used) for l in range(kinds_used) if not e == l == HOLD]
+        #: the interacting pairs (expert kind, learner kind), in context order (:func:`context_pairs`)
+        self.context_pairs = context_pairs(self.config.hold_interactions)
         self.n_contexts = len(self.context_pairs)
-        self._ctx_of = np.full((K + 1, K + 1), -1, dtype=np.int64)  # row/column K: no kind (-1)
+        #: ctx_of_kinds[kind_E, kind_L]: the context of a pair of kinds, -1 if it does not interact
+        #: (row and column K, also reached by index -1, stand for "no kind")
+        self.ctx_of_kinds = np.full((K + 1, K + 1), -1, dtype=np.int64)
         for i, (e, l) in enumerate(self.context_pairs):
-            self._ctx_of[e, l] = i
+            self.ctx_of_kinds[e, l] = i
         cp = np.array([self.task.collision_prob[e, l] for e, l in self.context_pairs])
         m = self.config.major_fraction
         self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
@@ -139,6 +147,14 @@ class TeamModel:
             k[~free] = -1
             kinds.append(k)
         self.kind = np.stack(kinds).astype(np.int8)
+        #: action_masks[r, s, a]: what robot r's action mask allows (the precondition; only noop
+        #: while the arms are locked or en route)
+        masks = np.stack([solo.valid[self.local[r]] for r in range(2)])
+        masks[:, self.locked, :] = False
+        masks[:, :, self.task.NOOP] = True
+        self.action_masks = masks
+        #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
+        self.swap_roles = np.r_[3:6, 0:3, 6:7 + C, 8 + C, 7 + C]
         #: true team reward pieces: R_local[r, s, a] under the configured weights
         self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
         self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
@@ -185,7 +201,7 @@ class TeamModel:
     def contexts(self, s, aE, aL) -> np.ndarray:
         """Interaction context of the joint transitions ``(s, aE, aL)`` (arrays broadcast), -1 where
         they are not interacting."""
-        return self._ctx_of[self.kind[0, s, aE], self.kind[1, s, aL]]
+        return self.ctx_of_kinds[self.kind[0, s, aE], self.kind[1, s, aL]]
 
     def context(self, s: int, aE: int, aL: int) -> int:
         """Interaction context of one joint transition, or -1 if it is not interacting."""
