@@ -40,7 +40,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from solvers import mdp
-from sortenv._io import atomic_write
+from sortenv._io import ArtifactError, atomic_write, read_npz
 from sortenv.team import MAJOR, MINOR, NONE, OUTCOMES, TeamModel
 
 __all__ = [
@@ -106,18 +106,17 @@ class InteractionCounts:
     @classmethod
     def load(cls, path: str | os.PathLike) -> InteractionCounts:
         """Read a file written by :meth:`save`, validating it (never unpickles)."""
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                fmt, ver = str(z["format"]), int(z["version"])
-                counts, prior, outcomes = z["counts"], float(z["prior"]), tuple(z["outcomes"].tolist())
-        except (OSError, KeyError, ValueError) as exc:
-            raise ValueError(f"{path}: not a BallSort interaction-counts file ({exc})") from None
-        if fmt != _FORMAT or ver != _VERSION:
-            raise ValueError(f"{path}: format {fmt!r} version {ver}, expected {_FORMAT!r} version {_VERSION}")
+        z = read_npz(path, what="interaction counts", format=_FORMAT, versions=(_VERSION,),
+                     arrays={"counts": "iuf", "prior": "iuf", "outcomes": "U"})
+        counts, prior, outcomes = z["counts"], z["prior"], tuple(z["outcomes"].tolist())
         if outcomes != OUTCOMES or counts.ndim != 2 or counts.shape[1] != len(OUTCOMES):
-            raise ValueError(f"{path}: counts of shape {counts.shape} over {outcomes}, expected (contexts, 3) over {OUTCOMES}")
+            raise ArtifactError(f"{path}: field 'counts' has shape {counts.shape} over {outcomes}, "
+                                f"expected (contexts, 3) over {OUTCOMES}")
+        if prior.shape != ():
+            raise ArtifactError(f"{path}: field 'prior' has shape {prior.shape}, expected a scalar")
+        prior = float(prior)
         if not np.all(np.isfinite(counts)) or counts.min() < 0 or not prior > 0:
-            raise ValueError(f"{path}: counts must be finite and >= 0 and the prior > 0")
+            raise ArtifactError(f"{path}: field 'counts' must be finite and >= 0 and field 'prior' > 0 (prior {prior})")
         return cls(counts.astype(float), prior)
 
 
