@@ -175,12 +175,25 @@ def test_counts_files_round_trip_and_reject_bad_input(tmp_path):
     back = bdm.InteractionCounts.load(tmp_path / "c.npz")
     assert np.array_equal(back.counts, c.counts) and back.prior == 0.5
     (tmp_path / "bad.npz").write_bytes(b"not a file")
-    with pytest.raises(ValueError, match="not a BallSort interaction-counts file"):
+    with pytest.raises(ValueError, match="bad.npz: the interaction counts is not an .npz"):
         bdm.InteractionCounts.load(tmp_path / "bad.npz")
-    np.savez(tmp_path / "old.npz", format=np.array("ballsort.interaction_counts"), version=np.array(99),
-             counts=c.counts, prior=np.array(1.0), outcomes=np.array(OUTCOMES))
-    with pytest.raises(ValueError, match="version 99"):
-        bdm.InteractionCounts.load(tmp_path / "old.npz")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(ValueError, match="empty.npz: the interaction counts file is empty"):
+        bdm.InteractionCounts.load(tmp_path / "empty.npz")
+    whole = (tmp_path / "c.npz").read_bytes()
+    (tmp_path / "torn.npz").write_bytes(whole[: len(whole) // 2])
+    with pytest.raises(ValueError, match="torn.npz: .*truncated or corrupted"):
+        bdm.InteractionCounts.load(tmp_path / "torn.npz")
+    fmt = "ballsort.interaction_counts"
+    for name, version in (("old.npz", np.array(99)), ("str.npz", np.array("1"))):
+        np.savez(tmp_path / name, format=np.array(fmt), version=version,
+                 counts=c.counts, prior=np.array(1.0), outcomes=np.array(OUTCOMES))
+        with pytest.raises(ValueError, match=f"{name}: version is .*expected an integer in"):
+            bdm.InteractionCounts.load(tmp_path / name)
+    np.savez(tmp_path / "nocounts.npz", format=np.array(fmt), version=np.array(1), prior=np.array(1.0),
+             outcomes=np.array(OUTCOMES))
+    with pytest.raises(ValueError, match="nocounts.npz: field 'counts' is missing"):
+        bdm.InteractionCounts.load(tmp_path / "nocounts.npz")
 
 
 def test_bad_arguments_are_named(small):
