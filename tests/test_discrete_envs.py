@@ -215,8 +215,8 @@ def test_render_modes():
 def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="observation='pixels'.*'fields' or 'index'"):
         BallSortEnv(observation="pixels")
-    with pytest.raises(ValueError, match="render_mode='human'"):
-        BallSortEnv(render_mode="human")
+    with pytest.raises(ValueError, match="render_mode='pixels'.*'human', 'ansi', 'rgb_array'"):
+        BallSortEnv(render_mode="pixels")
     with pytest.raises(ValueError, match="config must be a TaskConfig"):
         discrete_team_v0.parallel_env({"n_balls": 3})
 
@@ -229,13 +229,41 @@ def _installed() -> bool:
     return True
 
 
+def _fresh(code: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter whose working directory is outside the checkout."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.expanduser("~"),
+                          timeout=120)
+
+
 @pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
-def test_gymnasium_make_in_a_fresh_interpreter_without_importing_sortenv():
-    code = ("import sys, gymnasium; env = gymnasium.make('BallSort-v0'); obs, _ = env.reset(seed=0); "
-            "print(obs.tolist(), 'mujoco' in sys.modules)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=os.path.expanduser("~"),
-                         check=True)
+def test_gymnasium_make_with_the_module_prefix_needs_no_import():
+    out = _fresh("import sys, gymnasium; env = gymnasium.make('sortenv:BallSort-v0'); obs, _ = env.reset(seed=0); "
+                 "print(obs.tolist(), 'mujoco' in sys.modules)")
+    assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[0, 0, 0, 6, 6, 0] False"
+
+
+@pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
+def test_import_sortenv_registers_and_nothing_registers_at_start_up():
+    out = _fresh("import gymnasium, sortenv; print(gymnasium.make('BallSort-v0').reset(seed=0)[0].tolist())")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[0, 0, 0, 6, 6, 0]"
+    # without `import sortenv` or the prefix the id is unknown: no start-up hook registers it behind the user's back
+    out = _fresh("import gymnasium; gymnasium.make('BallSort-v0')")
+    assert out.returncode != 0 and "NameNotFound" in out.stderr
+
+
+@pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
+def test_installing_the_wheel_adds_nothing_to_interpreter_start_up():
+    files = importlib.metadata.distribution("ballsort").files or []
+    pth = [str(f) for f in files if str(f).endswith(".pth")]
+    assert pth == [], f"the wheel installs start-up hooks {pth}: every Python start would run them"
+    assert importlib.metadata.entry_points(group="gymnasium.envs").select(name="ballsort") == ()
+    out = subprocess.run([sys.executable, "-X", "importtime", "-c", "pass"], capture_output=True, text=True,
+                         cwd=os.path.expanduser("~"), timeout=60)
+    imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines() if "|" in line]
+    ours = [m for m in imported if m.split(".")[0] in ("sortenv", "solvers", "gymnasium", "_ballsort_gym_plugin")]
+    assert ours == [], f"`python -c pass` imports {ours}"
 
 
 @pytest.mark.skipif(not _installed(), reason="needs the ballsort package installed (pip install .), as CI does")
