@@ -70,7 +70,7 @@ class SamplingTable:
 class BallSortEnv(gym.Env):
     """One robot sorting balls into bins (see module docstring)."""
 
-    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": ["human", "ansi", "rgb_array"], "render_fps": 4}
 
     def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
                  render_mode: str | None = None, model: SoloModel | None = None):
@@ -105,6 +105,7 @@ class BallSortEnv(gym.Env):
         self._dur = m.step_seconds.tolist()
         self._S, self._A = S, A
         self._s = m.start
+        self._was_reset = False
         self._steps = 0
         self._time = 0.0
         self._bins = np.zeros((self.task.n_colors, self.task.n_colors), dtype=np.int64)
@@ -119,9 +120,14 @@ class BallSortEnv(gym.Env):
         self._time = 0.0
         self._bins[:] = 0
         self._correct = self._wrong = 0
+        self._was_reset = True
+        if self.render_mode == "human":
+            self.render()
         return self._observe(s), self._info(s)
 
     def step(self, action):
+        if not self._was_reset:
+            raise RuntimeError("step() called before reset(); call reset() first")
         if type(action) is not int or not 0 <= action < self._A:
             action = self.task.check_action(action)
         s = self._s
@@ -140,18 +146,24 @@ class BallSortEnv(gym.Env):
         self._time += self._dur[s][action]
         terminated = self._terminal[s2]
         truncated = (not terminated) and self._steps >= self.config.max_steps
+        if self.render_mode == "human":
+            self.render()
         return self._observe(s2), self._R[s][action], terminated, truncated, self._info(s2)
 
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='ansi' or 'rgb_array'")
+            gym.logger.warn("render() called without a render_mode; pass render_mode='human', 'ansi' or 'rgb_array'")
             return None
         f = self.model.codec.decode(self._s)
         robot = [(f["location"], f["arm"], f["held"])]
         left = self.model.left[self._s]
         floor = np.zeros(self.task.n_colors, dtype=int)
-        if self.render_mode == "ansi":
-            return text_scene(self.task, robot, left, self._bins, floor)
+        if self.render_mode in ("ansi", "human"):
+            text = text_scene(self.task, robot, left, self._bins, floor)
+            if self.render_mode == "human":  # a text env's human mode prints the scene
+                print(text)
+                return None
+            return text
         return draw_scene(self.task, robot, left, self._bins, floor)
 
     def action_masks(self) -> np.ndarray:

@@ -44,7 +44,7 @@ AGENTS = ("expert", "learner")
 class TeamEnv(ParallelEnv):
     """The two-robot discrete sorting env (see module docstring)."""
 
-    metadata = {"name": "ballsort_discrete_team_v0", "render_modes": ["ansi", "rgb_array"],
+    metadata = {"name": "ballsort_discrete_team_v0", "render_modes": ["human", "ansi", "rgb_array"],
                 "render_fps": 4, "is_parallelizable": True}
 
     def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
@@ -102,6 +102,7 @@ class TeamEnv(ParallelEnv):
         self._penalty = float(self.config.interaction_penalty)
         self.np_random, _ = seeding.np_random(None)
         self._s = m.start
+        self._was_reset = False
         self._reset_counters()
 
     # ------------------------------------------------------------------ PettingZoo API
@@ -117,10 +118,15 @@ class TeamEnv(ParallelEnv):
         s = start_state(options, self.model.start, self._S)
         self._s = s
         self.agents = list(AGENTS)
+        self._was_reset = True
         self._reset_counters()
+        if self.render_mode == "human":
+            self.render()
         return self._observe(s), self._infos(s, "none")
 
     def step(self, actions: dict[str, Any]):
+        if not self._was_reset:
+            raise RuntimeError("step() called before reset(); call reset() first")
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         aE, aL = self._check_actions(actions)
@@ -166,6 +172,8 @@ class TeamEnv(ParallelEnv):
         truncations = {"expert": trunc, "learner": trunc}
         if term or trunc:
             self.agents = []
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
@@ -179,8 +187,12 @@ class TeamEnv(ParallelEnv):
         robots = [(f["location_E"], f["arm_E"], f["held_E"]), (f["location_L"], f["arm_L"], f["held_L"])]
         left = self.model.left[self._s]
         bins = np.asarray(self._bins)
-        if self.render_mode == "ansi":
-            return text_scene(self.task, robots, left, bins, self._floor, bool(f["lock"]), names=AGENTS)
+        if self.render_mode in ("ansi", "human"):
+            text = text_scene(self.task, robots, left, bins, self._floor, bool(f["lock"]), names=AGENTS)
+            if self.render_mode == "human":  # as PettingZoo's text envs do: print it, return None
+                print(text)
+                return None
+            return text
         return draw_scene(self.task, robots, left, bins, self._floor, bool(f["lock"]))
 
     def close(self):
@@ -192,24 +204,27 @@ class TeamEnv(ParallelEnv):
         """Joint state index of the current state."""
         return self._s
 
+    def check_action(self, agent: str, action) -> int:
+        """``action`` of ``agent`` as an int, or ``ValueError`` naming the agent and the allowed actions."""
+        if agent not in AGENTS:
+            raise ValueError(f"unknown agent {agent!r}; the agents are {list(AGENTS)}")
+        if type(action) is int and 0 <= action < self._A:
+            return action
+        return self.task.check_action(action, f"agent {agent!r}")
+
     def _check_actions(self, actions) -> tuple[int, int]:
         if not isinstance(actions, dict):
             raise ValueError(f"step() takes a dict {{agent: action}} for agents {self.agents}, "
                              f"got {type(actions).__name__}")
-        try:
-            aE, aL = actions["expert"], actions["learner"]
-        except KeyError as missing:
-            raise ValueError(f"no action for agent {missing.args[0]!r}: step() needs one action for each of "
-                             f"{self.agents}; allowed actions: " + ", ".join(
-                                 f"{i}={n}" for i, n in enumerate(self.task.actions))) from None
-        if len(actions) != 2:
-            extra = sorted(set(actions) - set(AGENTS))
+        extra = sorted(set(actions) - set(AGENTS), key=str)
+        if extra:
             raise ValueError(f"unknown agents {extra} in step(); the agents are {list(AGENTS)}")
-        if type(aE) is not int or not 0 <= aE < self._A:
-            aE = self.task.check_action(aE, "agent 'expert'")
-        if type(aL) is not int or not 0 <= aL < self._A:
-            aL = self.task.check_action(aL, "agent 'learner'")
-        return aE, aL
+        missing = [a for a in AGENTS if a not in actions]
+        if missing:
+            raise ValueError(f"no action for agent {missing[0]!r}: step() needs one action for each of "
+                             f"{self.agents}; allowed actions: " + ", ".join(
+                                 f"{i}={n}" for i, n in enumerate(self.task.actions)))
+        return self.check_action("expert", actions["expert"]), self.check_action("learner", actions["learner"])
 
     def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
         if held_before and not held_after and loc >= 2:
@@ -258,10 +273,11 @@ def parallel_env(config: TaskConfig | None = None, **kwargs) -> TeamEnv:
 
 
 def raw_env(config: TaskConfig | None = None, **kwargs):
-    """The AEC version of the same env (PettingZoo's parallel-to-AEC conversion)."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC version of the same env (PettingZoo's parallel-to-AEC conversion; an invalid
+    action raises in the ``step()`` that gives it)."""
+    from sortenv._aec import CheckedAEC
 
-    return parallel_to_aec(TeamEnv(config, **kwargs))
+    return CheckedAEC(TeamEnv(config, **kwargs))
 
 
 env = raw_env
