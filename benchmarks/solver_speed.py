@@ -1,5 +1,5 @@
-"""Speed of our value iteration against ``mdpsolver`` (C++ modified policy iteration), the
-memory bandwidth of one sweep against a numpy copy, and the cost of MaxEnt IRL.
+"""Speed of our value iteration against ``mdpsolver`` (C++ modified policy iteration) and the
+memory bandwidth of one sweep against a numpy copy.
 
 Problems: the single-robot model at 12, 24 and 48 balls (two colors, discount 0.99) and
 random sparse MDPs (``--random-states``, 8 actions, 4 successors with exponential
@@ -20,10 +20,8 @@ bytes a fused Bellman sweep must stream: ``P``'s data, column indices and row po
 ``R``, and ``V`` read and written once; the copy bandwidth is ``2 * nbytes / time`` of
 ``np.copyto`` on an array of the same size as ``P``'s data.
 
-IRL: :func:`solvers.irl.maxent_irl` on the default model (one demonstration) and on a random
-1,024-state MDP with 5 binary features (the ``imitation`` library's tabular MCE IRL takes
-about 0.29 s per iteration there on this machine, a figure given in the project's issue, not
-measured here since ``imitation`` is not installed).
+MaxEnt IRL's speed, against the ``imitation`` library measured in the same run, is
+``benchmarks/irl_speed.py``.
 
 Run: ``python -m benchmarks.solver_speed`` (``--quick``, ``--help``).  Writes
 ``results.json`` and ``solver_speed.png`` to ``--out``.
@@ -56,12 +54,10 @@ from benchmarks._common import (  # noqa: E402
     write_json_atomic,
 )
 
-IMITATION_SECONDS_PER_ITERATION = 0.29
-
 
 @dataclasses.dataclass
 class Settings:
-    """Value iteration against mdpsolver, sweep bandwidth, and MaxEnt IRL cost."""
+    """Value iteration against mdpsolver and sweep bandwidth."""
 
     solo_balls: tuple[int, ...] = (12, 24, 48)
     """Ball counts of the single-robot models (two colors)."""
@@ -79,12 +75,8 @@ class Settings:
     """Timed repetitions per solve (the best is reported)."""
     mdpsolver: bool = True
     """Run mdpsolver (off: only our solver)."""
-    irl_random_states: int = 1024
-    """States of the random MDP for the IRL timing."""
-    irl_features: int = 5
-    """Binary features of the random MDP for the IRL timing."""
     seed: int = 0
-    """Seed of the random MDPs and demonstrations."""
+    """Seed of the random MDPs."""
     out: str = "results/solver_speed"
     """Output folder for results.json and solver_speed.png."""
     quick: bool = False
@@ -93,7 +85,6 @@ class Settings:
     def __post_init__(self):
         if self.quick:
             self.solo_balls, self.random_states, self.repeats = (4,), (2_000,), 1
-            self.irl_random_states = 128
 
 
 # ----------------------------------------------------------------------------- problems
@@ -241,70 +232,6 @@ def solve_both(name, P, R, discount, cfg, exact):
     return row
 
 
-# ----------------------------------------------------------------------------- IRL
-def _irl_row(name, problem, demos, discount, objective, l2):
-    from solvers.irl import maxent_irl
-
-    maxent_irl(problem, demos, discount=discount, objective=objective, l2=l2)  # warm-up (imports, caches)
-    t0 = time.perf_counter()
-    res = maxent_irl(problem, demos, discount=discount, objective=objective, l2=l2)
-    total = time.perf_counter() - t0
-    h = res.history
-    gaps = np.asarray(h["feature_gap"])
-    at = np.asarray(h["seconds_at"])
-    ref = float(np.linalg.norm(res.demo_features))
-    reach = {}
-    for rel in (1e-1, 1e-2, 1e-3):
-        idx = np.flatnonzero(gaps <= rel * ref)
-        reach[f"seconds_to_gap_{rel:g}"] = float(at[idx[0]]) if idx.size else None
-    n_it = max(h["iterations"], 1)
-    return {"problem": name, "objective": objective, "seconds_total": total, "iterations": h["iterations"],
-            "evaluations": h["n_evaluations"], "seconds_per_iteration": h["seconds_optimiser"] / n_it,
-            "seconds_per_evaluation": h["seconds_optimiser"] / max(h["n_evaluations"], 1),
-            "final_feature_gap": h["final_feature_gap"], "relative_final_gap": h["final_feature_gap"] / ref,
-            "demo_feature_norm": ref, "converged": h["converged"], "linear": h["linear"],
-            "speedup_vs_imitation_per_iteration": IMITATION_SECONDS_PER_ITERATION / (h["seconds_optimiser"] / n_it),
-            **reach}
-
-
-def irl_rows(cfg):
-    from solvers import mdp
-    from solvers.agents import ExpertAgent
-    from solvers.demos import record_demonstration
-    from sortenv.discrete_solo import BallSortEnv
-    from sortenv.tabular import SoloModel
-
-    rows = []
-    model = SoloModel()
-    demo = record_demonstration(BallSortEnv(model=model), ExpertAgent(model), seed=cfg.seed)
-    for obj in ("likelihood", "dual"):
-        rows.append(_irl_row(f"solo 12 balls (S={model.n_states})", model, demo, None, obj, 1e-3))
-    # random MDP with binary features; demonstrations from the soft-optimal policy of a random reward
-    rng = np.random.default_rng(cfg.seed + 1)
-    S, A, K = cfg.irl_random_states, cfg.n_actions, cfg.irl_features
-    P, _, _ = random_mdp(rng, S, A, cfg.successors, 0.95)
-    phi = (rng.random((S, A, K)) < 0.3).astype(float)
-    w = rng.normal(size=K)
-    soft = mdp.soft_value_iteration(P, phi @ w, discount=0.95)
-    cum = np.cumsum(soft.policy, axis=1)
-    Pc = P.tocsr()
-    episodes = []
-    for _ in range(20):
-        s = int(rng.integers(S))
-        st, ac = [], []
-        for _ in range(200):
-            a = min(int(np.searchsorted(cum[s], rng.random())), A - 1)
-            st.append(s)
-            ac.append(a)
-            row = Pc.indptr[a * S + s], Pc.indptr[a * S + s + 1]
-            s = int(rng.choice(Pc.indices[row[0]:row[1]], p=Pc.data[row[0]:row[1]]))
-        episodes.append((np.array(st), np.array(ac)))
-    arrays = {"P": P, "phi": phi, "discount": 0.95}
-    for obj in ("dual", "likelihood"):
-        rows.append(_irl_row(f"random S={S}, K={K}", arrays, episodes, 0.95, obj, 1e-3))
-    return rows
-
-
 # ----------------------------------------------------------------------------- main
 def main(cfg: Settings) -> dict:
     t_start = time.perf_counter()
@@ -320,7 +247,6 @@ def main(cfg: Settings) -> dict:
         del P, R
         gc.collect()
         print(f"done: random {S}", flush=True)
-    irl = irl_rows(cfg)
     goals = []
     if cfg.mdpsolver:
         worst = max(rows, key=lambda r: r["ratio_ours_to_mdpsolver"])
@@ -332,12 +258,8 @@ def main(cfg: Settings) -> dict:
     big = max(rows, key=lambda r: r["nnz"])
     goals.append(goal(f"sweep bandwidth / copy bandwidth ({big['problem']})", big["fraction_of_copy"], 0.5,
                       higher_is_better=True))
-    rnd = [r for r in irl if r["problem"].startswith("random") and r["objective"] == "dual"][0]
-    goals.append(goal("IRL speed-up per iteration vs imitation's 0.29 s (random 1,024 states, dual)",
-                      rnd["speedup_vs_imitation_per_iteration"], 30.0, higher_is_better=True, unit="x"))
     result = {"benchmark": "solver_speed", "settings": dataclasses.asdict(cfg), "versions": versions("mdpsolver"),
-              "solves": rows, "irl": irl, "goals": goals, "imitation_seconds_per_iteration": IMITATION_SECONDS_PER_ITERATION,
-              "wall_seconds": time.perf_counter() - t_start}
+              "solves": rows, "goals": goals, "wall_seconds": time.perf_counter() - t_start}
     out = Path(cfg.out)
     write_json_atomic(out / "results.json", result)
     _plot(result, out / "solver_speed.png")
@@ -389,12 +311,6 @@ def _print(r):
         out.append(line)
     print(f"\nvalue iteration, epsilon = {r['settings']['epsilon']:g} (times: best of {r['settings']['repeats']})")
     print(table(out, hdr))
-    print("\nMaxEnt IRL")
-    print(table([[x["problem"], x["objective"], x["linear"], x["seconds_total"], x["iterations"], x["evaluations"],
-                  1e3 * x["seconds_per_iteration"], x["relative_final_gap"], x["speedup_vs_imitation_per_iteration"]]
-                 for x in r["irl"]],
-                ["problem", "objective", "inner solver", "s to converge", "iterations", "evaluations", "ms/iteration",
-                 "final gap / ||mu_demo||", "x faster/iter than imitation (0.29 s)"]))
     print("\n" + goal_lines(r["goals"]))
     print(f"\nwall time {r['wall_seconds']:.1f} s; load average at start {r['versions'].get('load_average_1min')} "
           f"on {r['versions']['cpus']} cpus; results in {os.path.join(r['settings']['out'], 'results.json')}")

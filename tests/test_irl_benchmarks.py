@@ -1,4 +1,5 @@
-"""Smoke tests: each IRL/solver benchmark runs end to end with --quick and writes its JSON and plot."""
+"""Smoke tests: each IRL/solver benchmark runs end to end with --quick and writes its JSON and plot
+(the IRL speed benchmark against imitation: tests/test_irl_vs_imitation.py)."""
 
 import json
 import os
@@ -50,9 +51,8 @@ def test_solver_speed_quick(tmp_path):
         assert row["ours_policy_suboptimality"] <= eps
         assert row["mdpsolver_policy_suboptimality"] <= eps
         assert row["ratio_ours_to_mdpsolver"] > 0 and row["sweep_GBps"] > 0 and row["copy_GBps"] > 0
-    assert {x["objective"] for x in r["irl"]} == {"likelihood", "dual"}
-    assert all(x["seconds_per_iteration"] > 0 for x in r["irl"])
-    assert "mdpsolver" in stdout and "ms/iteration" in stdout
+    assert "irl" not in r  # MaxEnt IRL's speed is benchmarks/irl_speed.py (tests/test_irl_vs_imitation.py)
+    assert "mdpsolver" in stdout
 
 
 def test_settings_help_documents_every_field():
