@@ -6,7 +6,6 @@ import json
 import math
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -139,16 +138,18 @@ def test_npz_export_is_atomic_and_pickle_free(tmp_path, rng):
     assert os.listdir(tmp_path) == ["p.npz"]
 
 
-def test_benchmark_without_imitation_says_so(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""), MPLBACKEND="Agg")
-    proc = subprocess.run([sys.executable, "-m", "benchmarks.irl_speed", "--no-sorting", "--random-states", "48",
-                           "--ours-only-states", "", "--episodes", "4", "--episode-steps", "30", "--out", str(tmp_path),
-                           "--imitation-python", str(tmp_path / "no-such-venv" / "python")],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+def test_benchmark_without_imitation_says_so(tmp_path, capsys, monkeypatch):
+    from benchmarks._common import parse_settings
+
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    cfg = parse_settings(irl_speed.Settings, ["--no-sorting", "--random-states", "48", "--ours-only-states", "",
+                                              "--episodes", "4", "--episode-steps", "30", "--out", str(tmp_path),
+                                              "--imitation-python", str(tmp_path / "no-such-venv" / "python")])
+    irl_speed.main(cfg)
+    stdout = capsys.readouterr().out
     r = json.loads((tmp_path / "results.json").read_text())
     assert r["imitation"]["available"] is False and r["imitation"]["reason"].startswith("imitation not available")
-    assert "imitation not available" in r["imitation_status"] and "imitation not available" in proc.stdout
+    assert "imitation not available" in r["imitation_status"] and "imitation not available" in stdout
     (row,) = r["problems"]
     assert row["imitation"] == {"available": False, "reason": "imitation not available"}
     assert row["ours"]["seconds_per_iteration"] > 0 and row["ours"]["peak_rss_mib"] > 0
