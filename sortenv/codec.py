@@ -12,27 +12,66 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["StateCodec"]
+__all__ = ["Fields", "StateCodec"]
 
 _CHUNK = 1 << 20  # full indices enumerated at a time
+
+
+class Fields:
+    """The named fields of a state vector, in order, and how many values each takes.
+
+    Code asks a vector for its fields by name, never by a computed offset:
+    ``vec[fields["lock"]]``, ``vec[fields.span("left_")]`` (the balls left of every color).
+    """
+
+    def __init__(self, names: Sequence[str], radices: Sequence[int]):
+        if len(names) != len(radices) or len(set(names)) != len(names):
+            raise ValueError(f"fields need distinct names, one per radix: {list(names)} over {list(radices)}")
+        self.names = tuple(names)
+        self.radices = np.asarray(radices, dtype=np.int64)
+        self.radices.flags.writeable = False
+        self._index = {n: i for i, n in enumerate(self.names)}
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __getitem__(self, name: str) -> int:
+        """Position of field ``name``."""
+        try:
+            return self._index[name]
+        except KeyError:
+            raise KeyError(f"no field {name!r}; the fields are {list(self.names)}") from None
+
+    def index(self, *names: str) -> list[int]:
+        """Positions of several fields, in the order given."""
+        return [self[n] for n in names]
+
+    def span(self, prefix: str) -> slice:
+        """The contiguous run of fields whose names start with ``prefix``."""
+        at = [i for i, n in enumerate(self.names) if n.startswith(prefix)]
+        if not at or at != list(range(at[0], at[-1] + 1)):
+            raise KeyError(f"no contiguous fields named {prefix!r}...; the fields are {list(self.names)}")
+        return slice(at[0], at[-1] + 1)
+
+    def __repr__(self) -> str:
+        return "Fields(" + ", ".join(f"{n}={r}" for n, r in zip(self.names, self.radices.tolist())) + ")"
 
 
 class StateCodec:
     """Codec for the valid tuples of a mixed-radix state space.
 
     Args:
-        names: field names, in order.
-        radices: number of values of each field.
+        fields: the named fields and their radices (:class:`Fields`).
         valid: function of the field arrays (keyword arguments by name) returning a boolean
             array of the same shape: which tuples are states of the model.
     """
 
-    def __init__(self, names: Sequence[str], radices: Sequence[int],
-                 valid: Callable[..., np.ndarray] | None = None):
-        if len(names) != len(radices):
-            raise ValueError(f"{len(names)} field names but {len(radices)} radices")
-        self.names = tuple(names)
-        self.radices = np.asarray(radices, dtype=np.int64)
+    def __init__(self, fields: Fields, valid: Callable[..., np.ndarray] | None = None):
+        if not isinstance(fields, Fields):
+            raise TypeError(f"StateCodec takes a Fields layout, got {type(fields).__name__}")
+        self.fields = fields
+        self.names = fields.names
+        self.radices = np.array(fields.radices)
         if np.any(self.radices < 1):
             raise ValueError(f"radices must be >= 1, got {self.radices.tolist()}")
         # place value of each field: first field most significant

@@ -91,8 +91,9 @@ class TeamEnv(ParallelEnv):
         self._terminal = m.terminal.tolist()
         self._RE = m.R_local[0].tolist()
         self._RL = m.R_local[1].tolist()
-        self._locE, self._heldE = tab[:, 0].tolist(), tab[:, 2].tolist()
-        self._locL, self._heldL = tab[:, 3].tolist(), tab[:, 5].tolist()
+        F = self.task.team_fields
+        self._locE, self._heldE = tab[:, F["location_E"]].tolist(), tab[:, F["held_E"]].tolist()
+        self._locL, self._heldL = tab[:, F["location_L"]].tolist(), tab[:, F["held_L"]].tolist()
         self._left_total = m.left.sum(axis=1).tolist()
         valid = m.action_masks.astype(np.int8)
         self._masks = (valid[0], valid[1])

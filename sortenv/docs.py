@@ -34,13 +34,11 @@ def observation_table(config: TaskConfig | None = None) -> str:
 
 def team_observation_table(config: TaskConfig | None = None) -> str:
     """Per-agent observation of the two-robot env."""
-    from sortenv.team import TeamModel
-
-    m = TeamModel(config)
+    F = Task(config).team_fields
     own = {"location_E": "own location", "arm_E": "own arm", "held_E": "own held", "location_L": "other's location",
            "arm_L": "other's arm", "held_L": "other's held", "lock": "steps the arms stay locked",
            "transit_E": "own steps to go en route", "transit_L": "other's steps to go en route"}
-    rows = [(i, own.get(n, f"balls left ({n[5:]})"), r) for i, (n, r) in enumerate(zip(m.codec.names, m.codec.radices))]
+    rows = [(i, own.get(n, f"balls left ({n[5:]})"), r) for i, (n, r) in enumerate(zip(F.names, F.radices))]
     return _table(("index", "field", "values"), rows)
 
 

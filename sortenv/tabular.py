@@ -33,16 +33,13 @@ __all__ = ["SoloModel", "local_codec"]
 
 def local_codec(task: Task) -> StateCodec:
     """Codec of one robot's local state."""
-    names = ["location", "arm", "held"] + [f"left_{c}" for c in task.colors] + ["transit"]
-    radices = [task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts] + [task.drive_steps]
-
     def valid(location, arm, held, transit, **left):
         ok = np.ones(np.shape(location), dtype=bool)
         for c, col in enumerate(task.colors):
             ok &= left[f"left_{col}"] + (held == 1 + c) <= task.counts[c]
         return ok & ((transit == 0) | ((arm == RETRACTED) & (location != task.HOME)))
 
-    return StateCodec(names, radices, valid)
+    return StateCodec(task.solo_fields, valid)
 
 
 def execute(task: Task, action: int, loc, arm, held, left, transit=None):
@@ -110,12 +107,12 @@ class SoloModel:
         self.absorbing = absorbing
         t = self.task
         self.codec = local_codec(t)
-        S, A, C = self.codec.n_states, t.n_actions, t.n_colors
+        S, A = self.codec.n_states, t.n_actions
         self.n_states, self.n_actions = S, A
-        tab = self.codec.table
-        self.loc, self.arm, self.held = tab[:, 0], tab[:, 1], tab[:, 2]
-        self.left = np.ascontiguousarray(tab[:, 3:3 + C])
-        self.transit = tab[:, 3 + C]
+        tab, F = self.codec.table, t.solo_fields
+        self.loc, self.arm, self.held = (tab[:, i] for i in F.index("location", "arm", "held"))
+        self.left = np.ascontiguousarray(tab[:, F.span("left_")])
+        self.transit = tab[:, F["transit"]]
         total = self.left.sum(axis=1)
         self.terminal = (total == 0) & (self.held == t.NOTHING)
         self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, *t.counts, 0)

@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from sortenv.codec import Fields
+
 __all__ = [
     "ARM_POSITIONS",
     "ActionDurations",
@@ -411,6 +413,25 @@ class Task:
         slip[self.NOOP] = 0.0
         slip[self.NOOP, self.NOOP] = 1.0
         self.slip = slip
+        left = [f"left_{col}" for col in c.colors]
+        left_radices = [n + 1 for n in self.counts]
+        #: one robot's state ``[location, arm, held, left_<color>..., transit]`` (``BallSort-v0``'s observation)
+        self.solo_fields = Fields(["location", "arm", "held", *left, "transit"],
+                                  [self.n_locations, 2, self.n_held, *left_radices, self.drive_steps])
+        #: the two robots' joint state (``_E`` the expert's fields, ``_L`` the learner's); each robot's team
+        #: observation has these fields with its own first (:meth:`team_view`)
+        self.team_fields = Fields(
+            ["location_E", "arm_E", "held_E", "location_L", "arm_L", "held_L", *left, "lock", "transit_E", "transit_L"],
+            [self.n_locations, 2, self.n_held] * 2 + left_radices + [c.lock_steps + 1, self.drive_steps, self.drive_steps])
+
+    def team_view(self, role: int) -> np.ndarray:
+        """Field order of robot ``role``'s team observation (0 expert, 1 learner) over the joint state's
+        fields: its own fields take the ``_E`` places (an involution: the learner's view swaps roles)."""
+        F = self.team_fields
+        if role == 0:
+            return np.arange(len(F))
+        swap = {"_E": "_L", "_L": "_E"}
+        return np.array([F[n[:-2] + swap[n[-2:]]] if n[-2:] in swap else F[n] for n in F.names])
 
     def goto_bin(self, b: int) -> int:
         """Action index of driving to the bin of color ``b``."""

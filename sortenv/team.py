@@ -71,11 +71,7 @@ class TeamModel:
         if solo.absorbing or solo.config != self.config:
             raise ValueError("TeamModel needs the non-absorbing SoloModel of the same configuration")
         self.solo = solo
-        C = t.n_colors
-        names = ["location_E", "arm_E", "held_E", "location_L", "arm_L", "held_L"] + [
-            f"left_{c}" for c in t.colors] + ["lock", "transit_E", "transit_L"]
-        radices = [t.n_locations, 2, t.n_held] * 2 + [n + 1 for n in t.counts] + [
-            self.config.lock_steps + 1, t.drive_steps, t.drive_steps]
+        F = t.team_fields
 
         def valid(location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
             ok = np.ones(np.shape(lock), dtype=bool)
@@ -87,27 +83,27 @@ class TeamModel:
                           & (arm_L == EXTENDED) & (held_E == t.NOTHING) & (held_L == t.NOTHING))
             return ok & ((lock == 0) | locked_cfg)
 
-        self.codec = StateCodec(names, radices, valid)
+        self.codec = StateCodec(F, valid)
         S = self.codec.n_states
         self.n_states = S
         self.n_actions = t.n_actions
         tab = self.codec.table
         self.fields = tab
-        self.left = np.ascontiguousarray(tab[:, 6:6 + C])
-        self.lock = tab[:, 6 + C]
-        self.transit = np.ascontiguousarray(tab[:, 7 + C:9 + C].T)
+        f = {n: tab[:, i] for i, n in enumerate(F.names)}
+        self.left = np.ascontiguousarray(tab[:, F.span("left_")])
+        self.lock = f["lock"]
+        self.transit = np.stack([f["transit_E"], f["transit_L"]])
         #: solo state index of each robot's local view of the joint state
-        self.local = np.stack([self._solo_index(tab[:, 0], tab[:, 1], tab[:, 2], self.left, self.transit[0]),
-                               self._solo_index(tab[:, 3], tab[:, 4], tab[:, 5], self.left, self.transit[1])])
-        both_at_table = (tab[:, 0] == t.TABLE) & (tab[:, 3] == t.TABLE) & (self.transit == 0).all(axis=0)
+        self.local = np.stack([self._solo_index(f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.left,
+                                                self.transit[k]) for k, r in enumerate(("E", "L"))])
+        both_at_table = (f["location_E"] == t.TABLE) & (f["location_L"] == t.TABLE) & (self.transit == 0).all(axis=0)
         #: interaction states S_I: both robots at the table (locked states included)
         self.interaction = both_at_table
         self.locked = self.lock > 0
-        held_total = (tab[:, 2] != t.NOTHING).astype(int) + (tab[:, 5] != t.NOTHING)
+        held_total = (f["held_E"] != t.NOTHING).astype(int) + (f["held_L"] != t.NOTHING)
         self.terminal = (self.left.sum(axis=1) == 0) & (held_total == 0) & (self.lock == 0)
         self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, t.HOME, RETRACTED, t.NOTHING, *t.counts, 0, 0, 0)
         # deterministic successors of the special outcomes
-        f = {n: tab[:, i] for i, n in enumerate(names)}
         lockf = dict(f)
         lockf.update(arm_E=np.full(S, EXTENDED), arm_L=np.full(S, EXTENDED),
                      held_E=np.zeros(S, np.int64), held_L=np.zeros(S, np.int64),
@@ -143,7 +139,7 @@ class TeamModel:
         for r in range(2):
             k = np.where(solo.valid[self.local[r]] & (ri >= 0)[None, :], ri[None, :], -1)
             if self.config.hold_interactions:
-                k = np.where((k < 0) & (tab[:, 1 + 3 * r] == EXTENDED)[:, None], HOLD, k)
+                k = np.where((k < 0) & (f[("arm_E", "arm_L")[r]] == EXTENDED)[:, None], HOLD, k)
             k[~free] = -1
             kinds.append(k)
         self.kind = np.stack(kinds).astype(np.int8)
@@ -154,7 +150,7 @@ class TeamModel:
         masks[:, :, self.task.NOOP] = True
         self.action_masks = masks
         #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
-        self.swap_roles = np.r_[3:6, 0:3, 6:7 + C, 8 + C, 7 + C]
+        self.swap_roles = t.team_view(1)
         #: true team reward pieces: R_local[r, s, a] under the configured weights
         self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
         self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
@@ -167,21 +163,23 @@ class TeamModel:
 
     def _step_matrix(self, r: int) -> sp.csr_matrix:
         """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed)."""
-        S, A, C = self.n_states, self.n_actions, self.task.n_colors
-        solo = self.solo
+        S, A = self.n_states, self.n_actions
+        solo, F, Fs = self.solo, self.task.team_fields, self.task.solo_fields
+        R = ("E", "L")[r]
+        own = F.index(f"location_{R}", f"arm_{R}", f"held_{R}")
+        own_local = Fs.index("location", "arm", "held")
         sl = self.local[r]
         Ssolo = solo.n_states
         rows, cols, vals = [], [], []
         active = np.flatnonzero(~self.locked)
-        own = slice(0, 3) if r == 0 else slice(3, 6)
         for a in range(A):
             P = solo.P[a * Ssolo:(a + 1) * Ssolo][sl[active]].tocoo()
             src = active[P.row]
             nxt_local = solo.codec.table[P.col]  # location, arm, held, left..., transit
             nf = self.fields[src].copy()
-            nf[:, own] = nxt_local[:, :3]
-            nf[:, 6:6 + C] = nxt_local[:, 3:3 + C]
-            nf[:, 7 + C + r] = nxt_local[:, 3 + C]
+            nf[:, own] = nxt_local[:, own_local]
+            nf[:, F.span("left_")] = nxt_local[:, Fs.span("left_")]
+            nf[:, F[f"transit_{R}"]] = nxt_local[:, Fs["transit"]]
             nxt = self.codec.encode_fields({n: nf[:, i] for i, n in enumerate(self.codec.names)})
             if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
                 raise AssertionError(f"{ROLES[r]}'s {self.task.actions[a]} leaves the joint state space")
