@@ -2,7 +2,8 @@
 
 Goals: a ``BallSort-v0`` step costs no more than a ``Taxi-v4`` step (ratio <= 1.0, both
 unwrapped and through ``gymnasium.make``); the two-robot env runs at least 10x the parallel
-steps per second of MPE2's ``simple_spread_v3``.  All figures are measured in this one
+steps per second of MPE2's ``simple_spread`` (its newest version installed: ``simple_spread_v4`` in
+mpe2 1.2; a missing mpe2 or spread env is an error, never a silently dropped row).  All figures are measured in this one
 process, interleaved over several rounds, and the median round is kept, so the ratios hold
 on a shared, noisy machine.
 
@@ -80,26 +81,21 @@ def run(cfg: Settings) -> dict:
         "BallSort-v0 (gymnasium.make)": (gym.make("BallSort-v0"), solo_actions),
         "Taxi-v4 (gymnasium.make)": (gym.make("Taxi-v4"), taxi_actions),
     }
-    try:
-        from mpe2 import simple_spread_v3
-
-        spread = simple_spread_v3.parallel_env()
-        spread.reset(seed=cfg.seed)
-        n_spread = max(n_par // 10, 100)
-        spread_actions = [{ag: int(x) for ag, x in zip(spread.possible_agents, row)}
-                          for row in rng.integers(5, size=(n_spread, len(spread.possible_agents)))]
-    except ImportError:  # pragma: no cover - the bench extra is missing
-        spread = None
+    spread_name, spread_module = spread_env()
+    spread = spread_module.parallel_env()
+    spread.reset(seed=cfg.seed)
+    n_spread = max(n_par // 10, 100)
+    spread_actions = [{ag: int(x) for ag, x in zip(spread.possible_agents, row)}
+                      for row in rng.integers(5, size=(n_spread, len(spread.possible_agents)))]
+    spread_row = f"MPE2 {spread_name} (parallel)"
     rates: dict[str, list[float]] = {k: [] for k in envs}
     rates["discrete_team_v0 (parallel)"] = []
-    if spread is not None:
-        rates["MPE2 simple_spread_v3 (parallel)"] = []
+    rates[spread_row] = []
     for r in range(cfg.rounds):
         for name, (env, acts) in envs.items():
             rates[name].append(_rate_single(env, acts, cfg.seed + r))
         rates["discrete_team_v0 (parallel)"].append(_rate_parallel(team, team_actions, cfg.seed + r))
-        if spread is not None:
-            rates["MPE2 simple_spread_v3 (parallel)"].append(_rate_parallel(spread, spread_actions, cfg.seed + r))
+        rates[spread_row].append(_rate_parallel(spread, spread_actions, cfg.seed + r))
     med = {k: statistics.median(v) for k, v in rates.items()}
     ratios = {
         "BallSort/Taxi step cost, unwrapped": med["Taxi-v4 (unwrapped)"] / med["BallSort-v0 (unwrapped)"],
@@ -109,14 +105,32 @@ def run(cfg: Settings) -> dict:
         "BallSort/Taxi step cost, unwrapped": ("<=", 1.0),
         "BallSort/Taxi step cost, gymnasium.make": ("<=", 1.0),
     }
-    if spread is not None:
-        ratios["team/simple_spread parallel steps per s"] = (med["discrete_team_v0 (parallel)"]
-                                                            / med["MPE2 simple_spread_v3 (parallel)"])
-        goals["team/simple_spread parallel steps per s"] = (">=", 10.0)
+    ratios[f"team/{spread_name} parallel steps per s"] = med["discrete_team_v0 (parallel)"] / med[spread_row]
+    goals[f"team/{spread_name} parallel steps per s"] = (">=", 10.0)
     met = {k: (ratios[k] <= g if op == "<=" else ratios[k] >= g) for k, (op, g) in goals.items()}
     return {"settings": dataclasses.asdict(cfg), "versions": versions("mpe2"), "steps_per_second": med,
             "rounds": rates, "ratios": ratios, "goals": {k: f"{op} {g}" for k, (op, g) in goals.items()},
             "goals_met": met}
+
+
+def spread_env():
+    """``(name, module)`` of the newest ``simple_spread_v<N>`` that the installed mpe2 has."""
+    import importlib
+    import pkgutil
+    import re
+
+    try:
+        import mpe2
+    except ImportError as exc:
+        raise RuntimeError("the throughput benchmark compares with MPE2's simple_spread, and mpe2 is not installed: "
+                           "pip install 'ballsort[bench]'") from exc
+    found = sorted((int(m.group(1)), m.group(0)) for m in (re.fullmatch(r"simple_spread_v(\d+)", i.name)
+                                                         for i in pkgutil.iter_modules(mpe2.__path__)) if m)
+    if not found:
+        raise RuntimeError(f"mpe2 {getattr(mpe2, '__version__', '?')} has no simple_spread_v<N> module: "
+                           "the comparison this benchmark promises cannot be made")
+    name = found[-1][1]
+    return name, importlib.import_module(f"mpe2.{name}")
 
 
 def main(argv=None) -> dict:

@@ -107,3 +107,14 @@ def test_record_video_writes_one_episode(tmp_path):
     env.close()
     videos = sorted(tmp_path.glob("*.mp4"))
     assert videos and all(v.stat().st_size > 1000 for v in videos)
+
+
+def test_throughput_compares_with_the_current_simple_spread_and_fails_loudly_without_it(monkeypatch):
+    pytest.importorskip("mpe2", reason="the bench extra")
+    from benchmarks import throughput
+
+    name, module = throughput.spread_env()
+    assert name.startswith("simple_spread_v") and callable(module.parallel_env)
+    monkeypatch.setitem(__import__("sys").modules, "mpe2", None)  # as if mpe2 were not installed
+    with pytest.raises(RuntimeError, match=r"mpe2 is not installed: pip install 'ballsort\[bench\]'"):
+        throughput.spread_env()
