@@ -387,6 +387,12 @@ class Task:
             for j in range(C):
                 self.sort_feature[i, j] = self.features.index(
                     f"{c.colors[i][:1].upper() + c.colors[i][1:]}In{c.colors[j][:1].upper() + c.colors[j][1:]}")
+        self._rules()
+        self._fields()
+
+    def _rules(self) -> None:
+        """The action kinds, durations, reaching kinds, collision table and slip matrix, as arrays."""
+        c, C = self.config, self.n_colors
         #: kind of each action, for durations and for the physics skills
         self.action_kinds: tuple[str, ...] = ("goto_table",) + ("goto_bin",) * C + (
             "extend", "close", "pickup", "drop", "noop")
@@ -413,6 +419,10 @@ class Task:
         slip[self.NOOP] = 0.0
         slip[self.NOOP, self.NOOP] = 1.0
         self.slip = slip
+
+    def _fields(self) -> None:
+        """The named fields of one robot's state and of the joint state."""
+        c = self.config
         left = [f"left_{col}" for col in c.colors]
         left_radices = [n + 1 for n in self.counts]
         #: one robot's state ``[location, arm, held, left_<color>..., transit]`` (``BallSort-v0``'s observation)

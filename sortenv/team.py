@@ -65,61 +65,77 @@ class TeamModel:
     def __init__(self, config: TaskConfig | None = None, *, solo: SoloModel | None = None):
         self.task = Task(config)
         self.config = self.task.config
-        t = self.task
         if solo is None:
             solo = SoloModel(self.config, absorbing=False)
         if solo.absorbing or solo.config != self.config:
             raise ValueError("TeamModel needs the non-absorbing SoloModel of the same configuration")
         self.solo = solo
-        F = t.team_fields
+        self.codec = StateCodec(self.task.team_fields, self._valid)
+        self.n_states = self.codec.n_states
+        self.n_actions = self.task.n_actions
+        self.fields = self.codec.table
+        f = {n: self.fields[:, i] for i, n in enumerate(self.codec.names)}
+        self._state_sets(f)
+        self._special_successors(f)
+        #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longer)
+        self.step_seconds = np.stack([solo.step_seconds[self.local[r]] for r in range(2)])
+        self.E_step = self._step_matrix(0)
+        self.L_step = self._step_matrix(1)
+        self._interaction_model()
+        self._kinds_and_masks(f)
+        #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
+        self.swap_roles = self.task.team_view(1)
+        #: true team reward pieces: R_local[r, s, a] under the configured weights
+        self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
+        self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
 
-        def valid(location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
-            ok = np.ones(np.shape(lock), dtype=bool)
-            for c, col in enumerate(t.colors):
-                ok &= left[f"left_{col}"] + (held_E == 1 + c) + (held_L == 1 + c) <= t.counts[c]
-            for loc, arm, tr in ((location_E, arm_E, transit_E), (location_L, arm_L, transit_L)):
-                ok &= (tr == 0) | ((arm == RETRACTED) & (loc != t.HOME))
-            locked_cfg = ((location_E == t.TABLE) & (location_L == t.TABLE) & (arm_E == EXTENDED)
-                          & (arm_L == EXTENDED) & (held_E == t.NOTHING) & (held_L == t.NOTHING))
-            return ok & ((lock == 0) | locked_cfg)
+    # ------------------------------------------------------------------ construction
+    def _valid(self, location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
+        """Which field tuples are joint states: balls conserved per color, a robot en route is away
+        from home with its arm retracted, the arms are locked only in the locked configuration."""
+        t = self.task
+        ok = np.ones(np.shape(lock), dtype=bool)
+        for c, col in enumerate(t.colors):
+            ok &= left[f"left_{col}"] + (held_E == 1 + c) + (held_L == 1 + c) <= t.counts[c]
+        for loc, arm, tr in ((location_E, arm_E, transit_E), (location_L, arm_L, transit_L)):
+            ok &= (tr == 0) | ((arm == RETRACTED) & (loc != t.HOME))
+        locked_cfg = ((location_E == t.TABLE) & (location_L == t.TABLE) & (arm_E == EXTENDED)
+                      & (arm_L == EXTENDED) & (held_E == t.NOTHING) & (held_L == t.NOTHING))
+        return ok & ((lock == 0) | locked_cfg)
 
-        self.codec = StateCodec(F, valid)
-        S = self.codec.n_states
-        self.n_states = S
-        self.n_actions = t.n_actions
-        tab = self.codec.table
-        self.fields = tab
-        f = {n: tab[:, i] for i, n in enumerate(F.names)}
-        self.left = np.ascontiguousarray(tab[:, F.span("left_")])
+    def _state_sets(self, f: dict[str, np.ndarray]) -> None:
+        """Per-state views: balls left, lock, transit, each robot's local state, S_I, terminal, start."""
+        t = self.task
+        self.left = np.ascontiguousarray(self.fields[:, t.team_fields.span("left_")])
         self.lock = f["lock"]
         self.transit = np.stack([f["transit_E"], f["transit_L"]])
         #: solo state index of each robot's local view of the joint state
         self.local = np.stack([self._solo_index(f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.left,
                                                 self.transit[k]) for k, r in enumerate(("E", "L"))])
-        both_at_table = (f["location_E"] == t.TABLE) & (f["location_L"] == t.TABLE) & (self.transit == 0).all(axis=0)
         #: interaction states S_I: both robots at the table (locked states included)
-        self.interaction = both_at_table
+        self.interaction = (f["location_E"] == t.TABLE) & (f["location_L"] == t.TABLE) & (self.transit == 0).all(axis=0)
         self.locked = self.lock > 0
         held_total = (f["held_E"] != t.NOTHING).astype(int) + (f["held_L"] != t.NOTHING)
         self.terminal = (self.left.sum(axis=1) == 0) & (held_total == 0) & (self.lock == 0)
         self.start = self.codec.encode(t.HOME, RETRACTED, t.NOTHING, t.HOME, RETRACTED, t.NOTHING, *t.counts, 0, 0, 0)
-        # deterministic successors of the special outcomes
+
+    def _special_successors(self, f: dict[str, np.ndarray]) -> None:
+        """The deterministic successors of a major collision (arms locked) and of a locked step."""
+        S = self.n_states
         lockf = dict(f)
         lockf.update(arm_E=np.full(S, EXTENDED), arm_L=np.full(S, EXTENDED),
                      held_E=np.zeros(S, np.int64), held_L=np.zeros(S, np.int64),
                      lock=np.full(S, self.config.lock_steps))
-        self.major_next = np.where(both_at_table & ~self.locked, self.codec.encode_fields(lockf), -1)
+        self.major_next = np.where(self.interaction & ~self.locked, self.codec.encode_fields(lockf), -1)
         cd = dict(f)
         cd["lock"] = np.maximum(self.lock - 1, 0)
         released = self.lock == 1
         cd["arm_E"] = np.where(released, RETRACTED, f["arm_E"])
         cd["arm_L"] = np.where(released, RETRACTED, f["arm_L"])
         self.lock_next = np.where(self.locked, self.codec.encode_fields(cd), np.arange(S))
-        #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longer)
-        self.step_seconds = np.stack([solo.step_seconds[self.local[r]] for r in range(2)])
-        self.E_step = self._step_matrix(0)
-        self.L_step = self._step_matrix(1)
-        #: the hidden true interaction model: outcome_prob[context, outcome]
+
+    def _interaction_model(self) -> None:
+        """The interacting pairs of kinds, their contexts and the hidden true outcome probabilities."""
         K = len(INTERACTION_KINDS)
         #: the interacting pairs (expert kind, learner kind), in context order (:func:`context_pairs`)
         self.context_pairs = context_pairs(self.config.hold_interactions)
@@ -129,11 +145,14 @@ class TeamModel:
         self.ctx_of_kinds = np.full((K + 1, K + 1), -1, dtype=np.int64)
         for i, (e, l) in enumerate(self.context_pairs):
             self.ctx_of_kinds[e, l] = i
+        #: the hidden true interaction model: outcome_prob[context, outcome]
         cp = np.array([self.task.collision_prob[e, l] for e, l in self.context_pairs])
         m = self.config.major_fraction
         self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
-        #: kind[r, s, a]: what robot r's action a is in an interaction (index in INTERACTION_KINDS), or -1
-        ri = self.task.reach_index
+
+    def _kinds_and_masks(self, f: dict[str, np.ndarray]) -> None:
+        """What each robot's action is in an interaction, and each robot's action mask."""
+        solo, ri = self.solo, self.task.reach_index
         free = self.interaction & ~self.locked & ~self.terminal  # the episode is over in terminal states
         kinds = []
         for r in range(2):
@@ -142,6 +161,7 @@ class TeamModel:
                 k = np.where((k < 0) & (f[("arm_E", "arm_L")[r]] == EXTENDED)[:, None], HOLD, k)
             k[~free] = -1
             kinds.append(k)
+        #: kind[r, s, a]: what robot r's action a is in an interaction (index in INTERACTION_KINDS), or -1
         self.kind = np.stack(kinds).astype(np.int8)
         #: action_masks[r, s, a]: what robot r's action mask allows (the precondition; only noop
         #: while the arms are locked or en route)
@@ -149,11 +169,6 @@ class TeamModel:
         masks[:, self.locked, :] = False
         masks[:, :, self.task.NOOP] = True
         self.action_masks = masks
-        #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
-        self.swap_roles = t.team_view(1)
-        #: true team reward pieces: R_local[r, s, a] under the configured weights
-        self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
-        self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
 
     # ------------------------------------------------------------------ helpers
     def _solo_index(self, loc, arm, held, left, transit):
