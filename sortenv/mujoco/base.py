@@ -133,6 +133,11 @@ class BallSortSim:
         radices = [t.n_locations, 2, t.n_held] * R + [n + 1 for n in t.counts] + (
             [self.config.lock_steps + 1] if R == 2 else []) + [t.drive_steps] * R
         self.task_radices = np.array(radices, dtype=np.int64)
+        own = ["location", "arm", "held"]
+        left = [f"left_{c}" for c in t.colors]
+        #: name of each entry of the task vector (own fields unprefixed, the other robot's prefixed ``other_``)
+        self.task_fields = tuple(own + left + ["transit"] if R == 1 else
+                                 own + [f"other_{f}" for f in own] + left + ["lock", "transit", "other_transit"])
         if mode == "skills":
             self.observation_space = spaces.Dict({
                 "observation": vec,
@@ -184,6 +189,7 @@ class BallSortSim:
         self.unstable: str | None = None
         self._summary = p.contacts()
         self._places = p.ball_places(self._summary)
+        self._was_awake = self.data.body_awake[p.ball_body] != 0
         self._lost = bool((self._places == LOST).any())
         self._states = self._read_states()
 
@@ -204,9 +210,13 @@ class BallSortSim:
             self.last_holder[held] = s.held_by[held]
         else:
             held = None
-        # only awake balls can change place: sleeping ones (resting, untouched) are skipped
+        # a ball is reclassified when it is awake, has just gone to sleep (it moved during this tick),
+        # or its recorded place disagrees with the fingers (released, or grasped, without moving):
+        # sleeping balls untouched since their last reading are skipped
         places = self._places
-        for i in np.flatnonzero(self.data.body_awake[p.ball_body]).tolist():
+        awake = self.data.body_awake[p.ball_body] != 0
+        stale = (places == GRIPPER) != (s.held_by >= 0)
+        for i in np.flatnonzero(awake | self._was_awake | stale).tolist():
             place, inside, rest = p.classify_ball(i, s)
             places[i] = place
             if place == LOST:
@@ -221,6 +231,7 @@ class BallSortSim:
             if s.floor_contact[i] and not self.fell[i] and inside < 0:
                 self.fell[i] = True
                 self.counts["balls_fell"] += 1
+        self._was_awake = awake
         # robot-robot contact: minor when it ends in time with nothing lost, major when locked or a ball is lost
         c = self.contact
         if s.robots_touch:
