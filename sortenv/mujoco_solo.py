@@ -7,7 +7,10 @@ action_mask=Box(int8))`` -- ``task`` is exactly ``BallSort-v0``'s observation; `
 ``action_mask`` as there.  ``action_mode="low_level"``: ``Box(7)`` ``[wheel_left, wheel_right,
 shoulder_yaw, shoulder_pitch, elbow, wrist, gripper]`` (clipped to its bounds, non-finite
 rejected) and the ``Box`` observation vector; one step is one control step (``dt`` seconds).
-Reward ``phi @ weights`` from physics events; ``info["reward_terms"]`` sums to it.
+Reward ``phi @ weights`` from physics events; ``info["reward_terms"]`` sums to it.  The episode
+truncates after ``config.max_steps`` steps (the env itself counts them: the registration sets no
+``max_episode_steps``), or at once on simulation instability.  An invalid action is a
+``ValueError`` raised before anything changes; ``step`` before ``reset`` a ``RuntimeError``.
 """
 
 from __future__ import annotations
@@ -52,15 +55,16 @@ class BallSortMujocoEnv(gym.Env):
 
     def step(self, action):
         sim = self.sim
+        checked = sim.check_actions({"expert": action}, ("expert",))
         clipped = {}
         if self.action_mode == "low_level":
-            phi, label, clipped, _ = sim.step_low_level({"expert": action})
+            phi, label, clipped, _ = sim.step_low_level(checked)
         else:
-            phi, label, _, _ = sim.step_skills({"expert": action})
+            phi, label, _, _ = sim.step_skills(checked)
         obs = sim.observation("expert", self.np_random)
         reward, terms = sim.reward(phi[0])
         terminated = sim.done() and sim.unstable is None
-        truncated = sim.unstable is not None and not terminated
+        truncated = (sim.unstable is not None or sim.steps >= self.config.max_steps) and not terminated
         info = sim.info("expert", 0, phi, label)
         info["reward_terms"] = terms
         if clipped:

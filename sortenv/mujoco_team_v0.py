@@ -10,11 +10,20 @@ prefixes).  ``action_mode`` is chosen at construction:
 * ``"skills"``: ``Discrete(8)``, the task's high-level actions (:class:`sortenv.task.Task`),
   each a closed-loop controller over many physics steps (:mod:`sortenv.mujoco.skills`).  Both
   robots' skills run at once; ``step`` advances until at least one robot's skill ends.  A robot
-  still busy has ``info[agent]["busy"]`` true, its action for that step is ignored and its
-  ``action_mask`` allows only noop.  Observation: ``Dict(observation=Box, task=MultiDiscrete,
+  still busy has ``info[agent]["busy"]`` true and its ``action_mask`` allows only noop; its action
+  for that step must still be a valid action of its space (it is checked, then ignored).  Observation: ``Dict(observation=Box, task=MultiDiscrete,
   action_mask=Box(int8))`` where ``task`` is the discrete team env's observation
   ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
   read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
+
+Actions: ``step`` takes a dict with exactly one action for every live agent, in both modes (as
+PettingZoo's parallel API expects; a missing agent is a ``ValueError``, not a silent noop).
+Every action is validated before anything changes: a non-dict is a ``TypeError``, an unknown
+agent, a missing one, an out-of-range, non-integer or non-finite action a ``ValueError`` naming
+the agent and what is allowed, and the world is left exactly as it was.  ``step`` before
+``reset`` is a ``RuntimeError``.  ``state()`` is the joint discrete state (the expert's
+noise-free task vector) in ``state_space``, a ``MultiDiscrete`` over the discrete team model's
+fields.
 
 The observation vector is, per agent: own base pose and velocity, arm joint positions and
 velocities, finger positions, each ball's position and color (one-hot), and the other robot's
@@ -38,6 +47,7 @@ import copy
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
@@ -71,6 +81,7 @@ class MujocoTeamEnv(ParallelEnv):
         self.observation_spaces = {a: copy.deepcopy(self.sim.observation_space) for a in AGENTS}
         self.action_spaces = {a: copy.deepcopy(self.sim.action_space) for a in AGENTS}
         self.dt = self.sim.dt
+        self._state_space = spaces.MultiDiscrete(self.sim.task_radices)
         self.np_random, _ = seeding.np_random(None)
         self._noise_rng = np.random.default_rng(0)
 
@@ -97,20 +108,15 @@ class MujocoTeamEnv(ParallelEnv):
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode: call reset() first")
-        unknown = set(actions) - set(self.agents)
-        if unknown:
-            raise ValueError(f"actions for unknown or finished agents {sorted(unknown)}; live agents: {self.agents}")
         sim = self.sim
+        if sim.ready and not self.agents:
+            raise RuntimeError("step() called on a finished episode: call reset() first")
+        checked = sim.check_actions(actions, self.agents)  # everything is validated before anything changes
         clipped = {}
         if self.action_mode == "low_level":
-            missing = set(self.agents) - set(actions)
-            if missing:
-                raise ValueError(f"low-level step needs an action for every live agent; missing {sorted(missing)}")
-            phi, label, clipped, _ = sim.step_low_level(actions)
+            phi, label, clipped, _ = sim.step_low_level(checked)
         else:
-            phi, label, _, _ = sim.step_skills(actions)
+            phi, label, _, _ = sim.step_skills(checked)
         truncated_all = sim.unstable is not None or sim.steps >= self.config.max_steps
         terminated_all = sim.done() and sim.unstable is None
         obs, rew, term, trunc, infos = {}, {}, {}, {}, {}
@@ -129,8 +135,13 @@ class MujocoTeamEnv(ParallelEnv):
             self.render()
         return obs, rew, term, trunc, infos
 
+    @property
+    def state_space(self) -> spaces.MultiDiscrete:
+        """The joint discrete state's space (the discrete team model's radices), one object."""
+        return self._state_space
+
     def state(self) -> np.ndarray:
-        """Joint discrete state as the discrete team env orders it (the expert's task vector)."""
+        """Joint discrete state as the discrete team env orders it (the expert's noise-free task vector)."""
         return self.sim.task_vector("expert")
 
     def render(self):

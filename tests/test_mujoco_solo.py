@@ -14,15 +14,11 @@ from sortenv.mujoco_solo import BallSortMujocoEnv
 from sortenv.task import TaskConfig
 
 
-def no_warnings(data: mujoco.MjData) -> None:
-    n = data.warning.number
-    assert not n.any(), {mujoco.mjtWarning(i).name: int(k) for i, k in enumerate(n) if k}
-
-
 def test_make_registers_and_truncates_at_the_configured_limit():
-    env = gym.make("BallSortMujoco-v0")
-    assert env.spec.max_episode_steps == TaskConfig().max_steps
+    env = gym.make("BallSortMujoco-v0", config=TaskConfig(max_steps=3))
     assert isinstance(env.unwrapped, BallSortMujocoEnv)
+    env.reset(seed=0)
+    assert [env.step(env.unwrapped.task.NOOP)[3] for _ in range(3)] == [False, False, True]
     low = gym.make("BallSortMujoco-v0", action_mode="low_level")
     assert low.action_space.shape == (7,)
 
@@ -69,7 +65,7 @@ def _sort(seed: int, config: TaskConfig | None = None):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 5, 7, 9])  # 5, 7, 9: balls stacked in a bin
-def test_scripted_solo_robot_sorts_all_balls(seed):
+def test_scripted_solo_robot_sorts_all_balls(seed, no_warnings):
     env, info, term, total = _sort(seed)
     assert term
     assert info["sorted_correctly"] == 12 and info["sorted_wrongly"] == 0 and info["balls"]["bin"] == 12
@@ -134,3 +130,26 @@ def test_low_level_wheels_drive_like_a_unicycle():
         env.step(turn)
     x2, y2, yaw2 = env.sim.phys.base_pose("expert")
     assert yaw2 > 0.5 and np.hypot(x2 - x, y2 - y) < 0.01
+
+
+@pytest.mark.parametrize("mode", ["skills", "low_level"])
+def test_the_bare_env_truncates_at_the_configured_max_steps(mode):
+    env = BallSortMujocoEnv(TaskConfig(max_steps=7), action_mode=mode)
+    env.reset(seed=0)
+    noop = env.task.NOOP if mode == "skills" else np.r_[0.0, 0.0, env.sim.runners["expert"].arm_target, 0.0]
+    for k in range(1, 8):
+        _, _, term, trunc, _ = env.step(noop)
+        assert not term and trunc == (k == 7), k
+
+
+def test_step_before_reset_is_a_clear_error():
+    for mode in ("skills", "low_level"):
+        with pytest.raises(RuntimeError, match=r"before reset\(\)"):
+            BallSortMujocoEnv(action_mode=mode).step(0)
+
+
+def test_low_level_action_that_is_not_numbers_is_a_clear_error():
+    env = BallSortMujocoEnv(action_mode="low_level")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"7 numbers.*'abc'"):
+        env.step("abc")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
@@ -10,11 +9,6 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 from sortenv import mujoco_team_v0
 from sortenv.mujoco.scripted import team_sort_policy
 from sortenv.task import TaskConfig
-
-
-def no_warnings(data: mujoco.MjData) -> None:
-    n = data.warning.number
-    assert not n.any(), {mujoco.mjtWarning(i).name: int(k) for i, k in enumerate(n) if k}
 
 
 def test_versioned_module_exports():
@@ -32,7 +26,7 @@ def test_versioned_module_exports():
 
 
 @pytest.mark.parametrize("mode", ["skills", "low_level"])
-def test_parallel_api(mode):
+def test_parallel_api(mode, no_warnings):
     env = mujoco_team_v0.parallel_env(action_mode=mode, config=TaskConfig(max_steps=120))
     parallel_api_test(env, num_cycles=150)
     no_warnings(env.sim.data)
@@ -67,7 +61,7 @@ def test_same_seed_same_trajectory_to_the_bit_over_a_full_skills_episode():
     assert not (c.shape == a.shape and np.array_equal(c, a))
 
 
-def test_scripted_team_sorts_everything():
+def test_scripted_team_sorts_everything(no_warnings):
     env, _, info, term = _team_episode(0)
     assert term["expert"] and term["learner"]
     assert info["expert"]["sorted_correctly"] == 12 and info["expert"]["sorted_wrongly"] == 0
@@ -193,3 +187,91 @@ def test_invalid_actions_are_clear_errors():
         low.step({"expert": np.full(7, np.nan), "learner": np.zeros(7)})
     with pytest.raises(ValueError, match="shape"):
         low.step({"expert": np.zeros(3), "learner": np.zeros(7)})
+
+
+def test_step_before_reset_is_a_clear_error():
+    for mode in ("skills", "low_level"):
+        with pytest.raises(RuntimeError, match=r"before reset\(\)"):
+            mujoco_team_v0.parallel_env(action_mode=mode).step({"expert": 0, "learner": 0})
+
+
+@pytest.mark.parametrize("mode", ["skills", "low_level"])
+def test_actions_that_are_not_a_dict_of_every_live_agent_are_clear_errors(mode):
+    env = mujoco_team_v0.parallel_env(action_mode=mode)
+    env.reset(seed=0)
+    ok = 0 if mode == "skills" else np.zeros(7)
+    for bad in (3, [ok, ok], (ok, ok), "abc"):
+        with pytest.raises(TypeError, match=r"a dict \{agent: action\}.*'expert', 'learner'"):
+            env.step(bad)
+    with pytest.raises(ValueError, match=r"every live agent.*missing \['learner'\]"):
+        env.step({"expert": ok})
+    with pytest.raises(ValueError, match="unknown or finished"):
+        env.step({"expert": ok, "learner": ok, "robot3": ok})
+
+
+def test_low_level_action_that_is_not_numbers_is_a_clear_error():
+    env = mujoco_team_v0.parallel_env(action_mode="low_level")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"'expert'.*7 numbers.*'abc'"):
+        env.step({"expert": "abc", "learner": np.zeros(7)})
+
+
+def _snapshot(env):
+    s = env.sim
+    return (s.data.qpos.copy(), s.data.ctrl.copy(), s.time, s.steps, {r: (run.action, run.elapsed, run.busy)
+                                                                        for r, run in s.runners.items()})
+
+
+def _same(a, b) -> bool:
+    return all(np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y for x, y in zip(a, b))
+
+
+def test_a_busy_robots_action_is_validated_and_nothing_changes_on_a_bad_one():
+    env = mujoco_team_v0.parallel_env()
+    t = env.task
+    env.reset(seed=0)
+    _, _, _, _, info = env.step({"expert": t.GOTO_TABLE, "learner": t.NOOP})
+    assert info["expert"]["busy"]
+    before = _snapshot(env)
+    for bad in (99, float("nan"), "drop", None):
+        with pytest.raises(ValueError, match=r"invalid action.*'expert'.*allowed: 0=goto_table"):
+            env.step({"expert": bad, "learner": t.NOOP})
+        assert _same(before, _snapshot(env))
+    # the learner's action is bad: the busy expert's valid one must not have been used either
+    with pytest.raises(ValueError, match="'learner'"):
+        env.step({"expert": t.NOOP, "learner": 8})
+    assert _same(before, _snapshot(env))
+    low = mujoco_team_v0.parallel_env(action_mode="low_level")
+    low.reset(seed=0)
+    before = _snapshot(low)
+    with pytest.raises(ValueError, match="not finite"):
+        low.step({"expert": np.ones(7), "learner": np.full(7, np.nan)})
+    assert _same(before, _snapshot(low))
+
+
+def test_state_space_is_one_multidiscrete_object_holding_every_state():
+    from gymnasium import spaces
+
+    from sortenv.team import TeamModel
+
+    env = mujoco_team_v0.parallel_env(config=TaskConfig(max_steps=40))
+    assert env.state_space is env.state_space and isinstance(env.state_space, spaces.MultiDiscrete)
+    assert env.state_space.nvec.tolist() == TeamModel(env.config).codec.radices.tolist()
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        s = env.state()
+        assert env.state_space.contains(s), s
+        assert np.array_equal(s, obs["expert"]["task"])  # the expert's noise-free view is the joint state
+        obs, *_ = env.step({a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents})
+
+
+def test_pettingzoo_aec_api_and_state_tests():
+    """PettingZoo's own checks on the AEC version (``env()``) and its state test on both versions.
+    (``max_cycles_test`` does not apply: the episode limit is ``TaskConfig.max_steps``, not a
+    ``max_cycles`` argument.)"""
+    from pettingzoo.test import api_test, state_test
+
+    cfg = TaskConfig(max_steps=40)
+    api_test(mujoco_team_v0.env(config=cfg), num_cycles=40)
+    state_test(mujoco_team_v0.env(config=cfg), mujoco_team_v0.parallel_env(config=cfg), num_cycles=40)

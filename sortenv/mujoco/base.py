@@ -157,6 +157,8 @@ class BallSortSim:
         self._masks: dict = {}  # action masks by (role, busy, local state): the rules are fixed
         #: called after every control step when set (e.g. to record video frames inside long skills)
         self.tick_callback = None
+        #: whether reset() has run (step() before it is an error)
+        self.ready = False
 
     # --- episode --------------------------------------------------------------------------
     def reset(self, rng: np.random.Generator) -> None:
@@ -192,6 +194,7 @@ class BallSortSim:
         self._was_awake = self.data.body_awake[p.ball_body] != 0
         self._lost = bool((self._places == LOST).any())
         self._states = self._read_states()
+        self.ready = True
 
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:
@@ -296,9 +299,36 @@ class BallSortSim:
         return np.sqrt(np.sum(v * v, axis=1))
 
     # --- the two step kinds ---------------------------------------------------------------
+    def check_actions(self, actions, live) -> dict:
+        """Validate one step's actions before anything changes: a dict with exactly one action per
+        live robot, each a valid action of its space (also for a robot busy with a skill, whose action
+        is then ignored).  Returns them checked: ints (skills) or ``(clipped array, was clipped)``."""
+        if not self.ready:
+            raise RuntimeError("step() called before reset(): call reset(seed=...) first")
+        live = list(live)
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict {{agent: action}} with one action per live agent {live}; "
+                            f"got {type(actions).__name__} {actions!r}")
+        unknown = sorted(set(actions) - set(live), key=str)
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agents {unknown}; live agents: {live}")
+        missing = [r for r in live if r not in actions]
+        if missing:
+            raise ValueError(f"every live agent must send an action (a busy robot's is validated, then ignored); "
+                             f"missing {missing}; live agents: {live}")
+        if self.mode == "skills":
+            return {r: self.task.check_action(actions[r], who=f"robot {r!r}") for r in live}
+        return {r: self.check_low_level(r, actions[r]) for r in live}
+
     def check_low_level(self, role: str, action) -> tuple[np.ndarray, bool]:
-        a = np.asarray(action, dtype=np.float64)
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            a = None
         box = self.action_space
+        if a is None:
+            raise ValueError(f"low-level action of {role!r} must be {box.shape[0]} numbers [wheel_left, wheel_right, "
+                             f"shoulder_yaw, shoulder_pitch, elbow, wrist, gripper]; got {action!r}")
         if a.shape != box.shape:
             raise ValueError(f"low-level action of {role!r} has shape {a.shape}, expected {box.shape} "
                              "([wheel_left, wheel_right, shoulder_yaw, shoulder_pitch, elbow, wrist, gripper])")
@@ -307,10 +337,10 @@ class BallSortSim:
         c = np.clip(a, box.low, box.high)
         return c, bool(np.any(c != a))
 
-    def step_low_level(self, actions: dict[str, np.ndarray]):
+    def step_low_level(self, checked: dict[str, tuple[np.ndarray, bool]]):
+        """One control step of the actions :meth:`check_actions` returned."""
         phi = np.zeros((len(self.roles), self.task.n_features))
         clipped = {}
-        checked = {r: self.check_low_level(r, actions[r]) for r in actions}
         d = self.data
         for r, (a, cl) in checked.items():
             clipped[r] = cl
@@ -330,6 +360,8 @@ class BallSortSim:
         return phi, label, clipped, self.dt
 
     def step_skills(self, actions: dict[str, int]):
+        """Start the skill of every idle robot (actions checked by :meth:`check_actions`), then run
+        control steps until one skill ends."""
         t = self.task
         phi = np.zeros((len(self.roles), t.n_features))
         started = {}
@@ -337,7 +369,7 @@ class BallSortSim:
             run = self.runners[r]
             if run.busy:
                 continue
-            a = t.check_action(actions[r], who=f"robot {r!r}") if r in actions else t.NOOP
+            a = actions[r]
             st = self._states[r]
             ok = bool(t.valid(a, st[0], st[1], st[2], st[3:3 + t.n_colors].sum(), st[-1]))
             run.start(a, ok, int(st[0]), st[1] == EXTENDED)
