@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import logging
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -14,12 +13,7 @@ from sortenv.mujoco_solo import BallSortMujocoEnv
 from sortenv.task import TaskConfig
 
 
-def no_warnings(data: mujoco.MjData) -> None:
-    n = data.warning.number
-    assert not n.any(), {mujoco.mjtWarning(i).name: int(k) for i, k in enumerate(n) if k}
-
-
-def test_ball_conservation_under_long_random_low_level_play():
+def test_ball_conservation_under_long_random_low_level_play(no_warnings):
     env = mujoco_team_v0.parallel_env(action_mode="low_level", config=TaskConfig(max_steps=100000))
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -107,10 +101,9 @@ def test_noisy_team_env_misreads_the_other_robot_only():
 
 
 def test_physics_demonstrations_feed_the_discrete_irl():
-    from solvers.demos import Demonstrations
+    from solvers.demos import Demonstrations, record_physics_demonstration
     from solvers.demos import NoiseModel as DemoNoise
     from solvers.irl import demo_feature_expectations
-    from sortenv.mujoco.demos import record_physics_demonstration
     from sortenv.mujoco.scripted import sort_policy
     from sortenv.tabular import SoloModel
 

@@ -11,11 +11,6 @@ from sortenv.mujoco.world import ROLES, asset_dir, build_model
 from sortenv.task import TaskConfig
 
 
-def no_warnings(data: mujoco.MjData) -> None:
-    n = data.warning.number
-    assert not n.any(), {mujoco.mjtWarning(i).name: int(k) for i, k in enumerate(n) if k}
-
-
 def test_assets_are_found_and_robot_is_separate_from_scene():
     d = asset_dir()
     assert (d / "robot.xml").is_file() and (d / "scene.xml").is_file()
@@ -68,7 +63,7 @@ def test_robots_do_not_touch_themselves_and_touch_each_other():
     assert model.geom_contype[a] & model.geom_conaffinity[b]
 
 
-def test_scene_steps_stably_under_control_noise(rng):
+def test_scene_steps_stably_under_control_noise(rng, no_warnings):
     model, layout = build_model(TaskConfig())
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
@@ -79,8 +74,3 @@ def test_scene_steps_stably_under_control_noise(rng):
         mujoco.mj_step(model, data, 10)
     assert np.isfinite(data.qpos).all()
     no_warnings(data)
-
-
-@pytest.fixture
-def rng():
-    return np.random.default_rng(0)
