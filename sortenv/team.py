@@ -39,10 +39,18 @@ from sortenv.codec import StateCodec
 from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
-__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "context_pairs"]
+__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "SEVERITY", "context_pairs", "worse"]
 
 NONE, MINOR, MAJOR = 0, 1, 2
 OUTCOMES = ("none", "minor", "major")
+#: severity of each outcome label (its index in OUTCOMES): the one order of collision severities
+SEVERITY = {name: k for k, name in enumerate(OUTCOMES)}
+
+
+def worse(a: str, b: str) -> str:
+    """The more severe of two outcome labels (:data:`OUTCOMES` order)."""
+    return a if SEVERITY[a] >= SEVERITY[b] else b
+
 ROLES = ("expert", "learner")
 
 
