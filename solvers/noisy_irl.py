@@ -106,7 +106,9 @@ def observation_matrices(model, noise) -> tuple[sp.csr_matrix, np.ndarray]:
 
 def ffbs(P, policy: np.ndarray, O_s, O_a: np.ndarray, obs_states: np.ndarray, obs_actions: np.ndarray, *,
          rng: np.random.Generator, n_samples: int, final_mask: np.ndarray | None = None):
-    """``n_samples`` true ``(states (n, T), actions (n, T))`` of one episode from the posterior.
+    """``(states (n, T), actions (n, T), log_likelihood)``: ``n_samples`` true trajectories of one
+    episode drawn from the posterior, and the log marginal likelihood of its readings (uniform prior
+    over the first state).
 
     Args:
         P: CSR ``(A*S, S)`` dynamics (action-major), the chain the true states follow.
@@ -130,17 +132,21 @@ def ffbs(P, policy: np.ndarray, O_s, O_a: np.ndarray, obs_states: np.ndarray, ob
         return out
 
     g = np.empty((T, A, S))  # g[t, a, s] ∝ p(s_t = s, a_t = a | readings up to and including step t)
-    f = like(obs_states[0])
+    f = like(obs_states[0]) / S
+    loglik = 0.0
     for t in range(T):
         if f.sum() <= 0:
             raise ValueError(f"step {t}: the readings are impossible under the dynamics and the noise model")
+        loglik += np.log(f.sum())
         f /= f.sum()
         g[t] = (f[:, None] * policy * O_a[:, int(obs_actions[t])][None, :]).T
+        loglik += np.log(g[t].sum())
         g[t] /= g[t].sum()
         nxt = P.T @ g[t].ravel()  # (S,): predicted next true state
         f = nxt * (like(obs_states[t + 1]) if t + 1 < T else (final_mask if final_mask is not None else 1.0))
     if f.sum() <= 0:
         raise ValueError("the episode's end is impossible under the dynamics and the noise model")
+    loglik += np.log(f.sum())
     states = np.empty((n_samples, T), dtype=np.int64)
     actions = np.empty((n_samples, T), dtype=np.int64)
     nxt = rng.choice(S, size=n_samples, p=f / f.sum())
@@ -153,7 +159,7 @@ def ffbs(P, policy: np.ndarray, O_s, O_a: np.ndarray, obs_states: np.ndarray, ob
             pick = rows[rng.choice(rows.size, size=who.size, p=w / w.sum())]
             actions[who, t], states[who, t] = np.divmod(pick, S)
         nxt = states[:, t]
-    return states, actions
+    return states, actions, float(loglik)
 
 
 def noise_aware_irl(model, demos, noise, *, rng: np.random.Generator, n_samples: int = 16, em_iterations: int = 8,
@@ -182,19 +188,42 @@ def noise_aware_irl(model, demos, noise, *, rng: np.random.Generator, n_samples:
     if noise.p_state == 0 and noise.p_action == 0:
         return NoisyIRLResult(naive, naive, 0, [], 0.0, time.perf_counter() - t0)
     O_s, O_a = observation_matrices(model, noise)
-    P = model.P.tocsr()
-    finals = [model.terminal if bool(t) else None for t in np.asarray(demos.terminated)]
-    res, changes, repaired = naive, [], 0.0
-    for _ in range(em_iterations):
-        sampled, differ, total = [], 0, 0
-        for (s_obs, a_obs), fin in zip(episodes, finals):
-            st, ac = ffbs(P, res.soft_policy, O_s, O_a, s_obs, a_obs, rng=rng, n_samples=n_samples, final_mask=fin)
-            sampled += list(zip(st, ac))
-            differ += int(((st != s_obs[None]) | (ac != a_obs[None])).sum())
-            total += st.size
+    ctx = {"P": model.P.tocsr(), "O_s": O_s, "O_a": O_a, "episodes": episodes, "rng": rng, "n_samples": n_samples,
+           "finals": [model.terminal if bool(t) else None for t in np.asarray(demos.terminated)]}
+    # EM is local: from the naive model the posterior can keep "explaining" a misread by the preference it
+    # taught; from the uninformed expert (uniform actions) the dynamics and the noise model decide alone.
+    # Both are run; the one whose model makes the readings more likely is kept.
+    runs = [_em(model, naive, None, ctx, em_iterations, irl_kwargs),
+            _em(model, naive, np.full((model.n_states, model.n_actions), 1.0 / model.n_actions), ctx, em_iterations,
+                irl_kwargs)]
+    res, changes, repaired, _ = max(runs, key=lambda r: r[3])
+    return NoisyIRLResult(res, naive, len(changes), changes, repaired, time.perf_counter() - t0)
+
+
+def _e_step(policy: np.ndarray, ctx: dict) -> tuple[list, float, float]:
+    """Sampled true episodes under ``policy``, the share of steps they change, the readings' log likelihood."""
+    sampled, differ, total, loglik = [], 0, 0, 0.0
+    for (s_obs, a_obs), fin in zip(ctx["episodes"], ctx["finals"]):
+        st, ac, ll = ffbs(ctx["P"], policy, ctx["O_s"], ctx["O_a"], s_obs, a_obs, rng=ctx["rng"],
+                          n_samples=ctx["n_samples"], final_mask=fin)
+        sampled += list(zip(st, ac))
+        differ += int(((st != s_obs[None]) | (ac != a_obs[None])).sum())
+        total += st.size
+        loglik += ll
+    return sampled, differ / total, loglik
+
+
+def _em(model, naive: IRLResult, policy0, ctx: dict, iterations: int, irl_kwargs: dict):
+    """EM from the naive result (its soft policy, or ``policy0`` for the first E-step):
+    ``(result, policy changes per iteration, repaired share, log likelihood of the readings)``."""
+    res, changes, repaired, policy = naive, [], 0.0, policy0
+    for _ in range(iterations):
+        sampled, repaired, _ = _e_step(res.soft_policy if policy is None else policy, ctx)
+        policy = None
         new = maxent_irl(model, sampled, init=res.weights, **irl_kwargs)
         changes.append(int((new.policy != res.policy).sum()))
-        res, repaired = new, differ / total
+        res = new
         if changes[-1] == 0 and len(changes) > 1:
             break
-    return NoisyIRLResult(res, naive, len(changes), changes, repaired, time.perf_counter() - t0)
+    _, _, loglik = _e_step(res.soft_policy, dict(ctx, n_samples=1))
+    return res, changes, repaired, loglik

@@ -56,7 +56,8 @@ def test_ffbs_samples_the_exact_posterior_of_a_tiny_chain():
             p *= blocks[a[t]][s[t], s[t + 1] if t + 1 < T else last]
         post[(s, a)] = post.get((s, a), 0.0) + p
     z = sum(post.values())
-    st, ac = ffbs(P, pi, O_s, O_a, os_, oa, rng=np.random.default_rng(2), n_samples=60_000, final_mask=final)
+    st, ac, loglik = ffbs(P, pi, O_s, O_a, os_, oa, rng=np.random.default_rng(2), n_samples=60_000, final_mask=final)
+    assert loglik == pytest.approx(np.log(z / S))  # the readings' marginal likelihood, uniform first state
     emp = {}
     for k in range(st.shape[0]):
         key = (tuple(st[k]), tuple(ac[k]))
