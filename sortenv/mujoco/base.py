@@ -1,9 +1,17 @@
-"""The MuJoCo base shared by the team (PettingZoo) and solo (Gymnasium) envs.
+"""The MuJoCo base shared by the team (PettingZoo) and solo (Gymnasium) envs: a thin orchestrator.
 
 Like Gymnasium's ``mujoco_env.py`` this does loading, ``frame_skip``, ``dt``, state setting and
-rendering once; unlike it, it also owns what both leaves share: the skill runners, the observer,
-the contact events and the per-robot observation and reward.  The leaves
-(:mod:`sortenv.mujoco_team_v0`, :mod:`sortenv.mujoco_solo`) only translate to their APIs.
+rendering once, and joins the parts that each own one responsibility (dm_control's Physics/Task
+split):
+
+* :mod:`~sortenv.mujoco.physics` -- named queries over the simulation (ball places, contacts,
+  poses, actuator set points); nothing else reads ``data.contact`` or ``qpos`` offsets;
+* :mod:`~sortenv.mujoco.skills` -- the closed-loop skill controllers;
+* :mod:`~sortenv.mujoco.events` -- reward events, falls, the collision state machine;
+* :mod:`~sortenv.mujoco.observer` and :mod:`~sortenv.mujoco.observation` -- physics to the
+  discrete task state, the observation vectors by name, sensor noise.
+
+The leaves (:mod:`sortenv.mujoco_team_v0`, :mod:`sortenv.mujoco_solo`) only translate to their APIs.
 
 Time is simulated seconds: one control step is ``frame_skip`` physics steps of
 ``model.opt.timestep`` = 0.005 s (``dt`` = 0.05 s in low-level mode, 0.1 s for the skill
@@ -12,20 +20,22 @@ a skills env step runs control steps until at least one robot's skill ends.
 
 Low-level action of one robot (``Box``, float64): ``[wheel_left, wheel_right]`` in rad/s
 (TurtleBot-like differential drive: wheel radius :data:`WHEEL_RADIUS`, track :data:`WHEEL_TRACK`;
-the base moves as that unicycle), the four arm joint position targets in rad (the servo set points move towards them at
-:data:`ARM_SERVO_SPEED`), and the gripper
-command in ``[0, 1]`` (0 open, 1 closed).  Out-of-range values are **clipped** to the box (and
-``info["action_clipped"]`` is set); a wrong shape or a non-finite value raises ``ValueError``.
+the base moves as that unicycle), the four arm joint position targets in rad (the servo set
+points move towards them at :data:`ARM_SERVO_SPEED`; the bounds are the arm's joint limits in
+``robot.xml``), and the gripper command in ``[0, 1]`` (0 open, 1 closed).  Out-of-range values
+are **clipped** to the box (and ``info["action_clipped"]`` is set); a wrong shape, a value that
+is not a number or a non-finite one raises ``ValueError``.
 
+Every ball's place is right after every control step: a ball is read again when it is awake,
+has just gone to sleep, or its recorded place disagrees with the fingers (sleeping balls
+untouched since their last reading keep theirs; ``benchmarks/physics_soak.py`` checks it).
 Simulation instability (a MuJoCo warning, a non-finite state) or a ball leaving the world ends
 the episode as truncated with ``info["truncated_reason"]`` and a logged warning.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import math
 import time
 
 import mujoco
@@ -33,12 +43,15 @@ import numpy as np
 from gymnasium import spaces
 
 from sortenv.mujoco import skills as sk
+from sortenv.mujoco.events import LOCK_TIME, Events
+from sortenv.mujoco.observation import Observation, observation_names, observation_table
 from sortenv.mujoco.observer import NoiseModel, Observer
 from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE, Physics
 from sortenv.mujoco.world import build_model
 from sortenv.task import EXTENDED, Task, TaskConfig
+from sortenv.team import SEVERITY
 
-__all__ = ["MODES", "BallSortSim", "observation_names", "observation_table"]
+__all__ = ["LOCK_TIME", "MODES", "BallSortSim", "observation_names", "observation_table"]
 
 log = logging.getLogger("sortenv.mujoco")
 
@@ -51,40 +64,7 @@ WHEEL_TRACK = 0.23
 WHEEL_MAX = 15.0
 ARM_SERVO_SPEED = 2.0
 """rad/s: in low-level mode an arm joint's set point moves towards its commanded target at most this fast."""
-_SEVERITY = {"none": 0, "minor": 1, "major": 2}
-LOCK_TIME = 1.0
-"""Seconds of continuous robot-robot contact after which the arms count as locked (a major collision)."""
-
-
-def observation_names(config: TaskConfig, n_robots: int) -> list[str]:
-    """Name of each entry of the per-robot observation vector, in order."""
-    own = ["base_x", "base_y", "base_cos_yaw", "base_sin_yaw", "base_vx", "base_vy", "base_yaw_rate"]
-    own += [f"{j}_pos" for j in sk_joint_names()] + [f"{j}_vel" for j in sk_joint_names()]
-    own += ["finger_left_pos", "finger_right_pos"]
-    balls = []
-    for i in range(config.n_balls):
-        balls += [f"ball_{i}_x", f"ball_{i}_y", f"ball_{i}_z"] + [f"ball_{i}_is_{c}" for c in config.colors]
-    other = ["other_x", "other_y", "other_cos_yaw", "other_sin_yaw"] if n_robots == 2 else []
-    return own + balls + other
-
-
-def observation_table(config: TaskConfig | None = None, n_robots: int = 2) -> str:
-    """Markdown table of the observation vector (generated from :func:`observation_names`)."""
-    names = observation_names(config if config is not None else TaskConfig(), n_robots)
-    rows = ["| index | name |", "|---|---|"] + [f"| {i} | `{n}` |" for i, n in enumerate(names)]
-    return "\n".join(rows)
-
-
-def sk_joint_names() -> tuple[str, ...]:
-    return ("shoulder_yaw", "shoulder_pitch", "elbow", "wrist")
-
-
-@dataclasses.dataclass
-class _Contact:
-    on: bool = False
-    duration: float = 0.0
-    major: bool = False
-    held0: tuple = ()
+_ = (BIN, TABLE)  # place codes re-exported for readers of this module
 
 
 class BallSortSim:
@@ -110,47 +90,16 @@ class BallSortSim:
         self.roles = self.layout.roles
         self.dt = self.model.opt.timestep * frame_skip
         self.observer = Observer(self.phys, self.task)
+        self.obs = Observation(self.phys, self.observer, self.config, noise)
+        self.events = Events(self.phys.ball_color, self.task.sort_feature, self.dt)
         self.claims: dict[str, int] = {}
         self.runners = {r: sk.SkillRunner(self.phys, r, self.task, self.dt, self.claims) for r in self.roles}
         self.render_mode, self.width, self.height, self.camera = render_mode, width, height, camera
         self._renderer = None
-        self.obs_names = observation_names(self.config, len(self.roles))
-        n_obs = len(self.obs_names)
-        C, R = self.task.n_colors, len(self.roles)
-        self._color_onehot = np.eye(C)[self.phys.ball_color]
-        # per-robot joints are contiguous in qpos/qvel (base x, y, yaw, 4 arm joints, 2 fingers)
-        for r in self.roles:
-            qa, va = self.phys.qadr[r], self.phys.vadr[r]
-            if not (np.array_equal(qa, qa[0] + np.arange(9)) and np.array_equal(va, va[0] + np.arange(9))):
-                raise AssertionError(f"joints of {r!r} are not contiguous in qpos/qvel")  # pragma: no cover
-        self._q0 = {r: int(self.phys.qadr[r][0]) for r in self.roles}
-        self._v0 = {r: int(self.phys.vadr[r][0]) for r in self.roles}
-        self._obs_template = np.zeros(len(self.obs_names))
-        nb, wb = self.phys.n_balls, 3 + C
-        self._obs_template[17:17 + nb * wb].reshape(nb, wb)[:, 3:] = self._color_onehot
-        vec = spaces.Box(-np.inf, np.inf, (n_obs,), np.float64)
-        t = self.task
-        radices = [t.n_locations, 2, t.n_held] * R + [n + 1 for n in t.counts] + (
-            [self.config.lock_steps + 1] if R == 2 else []) + [t.drive_steps] * R
-        self.task_radices = np.array(radices, dtype=np.int64)
-        own = ["location", "arm", "held"]
-        left = [f"left_{c}" for c in t.colors]
-        #: name of each entry of the task vector (own fields unprefixed, the other robot's prefixed ``other_``)
-        self.task_fields = tuple(own + left + ["transit"] if R == 1 else
-                                 own + [f"other_{f}" for f in own] + left + ["lock", "transit", "other_transit"])
-        if mode == "skills":
-            self.observation_space = spaces.Dict({
-                "observation": vec,
-                "task": spaces.MultiDiscrete(self.task_radices),
-                "action_mask": spaces.Box(0, 1, (t.n_actions,), np.int8),
-            })
-            self.action_space = spaces.Discrete(t.n_actions)
-        else:
-            self.observation_space = vec
-            lo = np.concatenate([[-WHEEL_MAX, -WHEEL_MAX], sk.ARM_LOW, [0.0]])
-            hi = np.concatenate([[WHEEL_MAX, WHEEL_MAX], sk.ARM_HIGH, [1.0]])
-            self.action_space = spaces.Box(lo, hi, dtype=np.float64)
-        self._home = self.model.key("home").id
+        self.obs_names = self.obs.names
+        #: the task vector's entry names and radices (:mod:`sortenv.mujoco.observation`)
+        self.task_fields, self.task_radices = self.obs.fields, self.obs.radices
+        self._build_spaces()
         #: wall-clock and CPU seconds spent inside mj_step (for the overhead benchmark)
         self.physics_seconds = 0.0
         self.physics_cpu_seconds = 0.0
@@ -160,19 +109,50 @@ class BallSortSim:
         #: whether reset() has run (step() before it is an error)
         self.ready = False
 
+    def _build_spaces(self) -> None:
+        t, p = self.task, self.phys
+        vec = spaces.Box(-np.inf, np.inf, (len(self.obs_names),), np.float64)
+        if self.mode == "skills":
+            self.observation_space = spaces.Dict({
+                "observation": vec,
+                "task": spaces.MultiDiscrete(self.task_radices),
+                "action_mask": spaces.Box(0, 1, (t.n_actions,), np.int8),
+            })
+            self.action_space = spaces.Discrete(t.n_actions)
+        else:
+            self.observation_space = vec
+            lo = np.concatenate([[-WHEEL_MAX, -WHEEL_MAX], p.arm_low, [0.0]])
+            hi = np.concatenate([[WHEEL_MAX, WHEEL_MAX], p.arm_high, [1.0]])
+            self.action_space = spaces.Box(lo, hi, dtype=np.float64)
+
+    # --- what other code reads (the events' state) ----------------------------------------------
+    @property
+    def in_bin(self) -> np.ndarray:
+        return self.events.in_bin
+
+    @property
+    def fell(self) -> np.ndarray:
+        return self.events.fell
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.events.counts
+
+    @property
+    def contact(self):
+        return self.events.contact
+
     # --- episode --------------------------------------------------------------------------
     def reset(self, rng: np.random.Generator) -> None:
-        m, d, p = self.model, self.data, self.phys
-        mujoco.mj_resetDataKeyframe(m, d, self._home)
+        p = self.phys
+        p.reset_home()
         n = p.n_balls
         slots = np.asarray(self.layout.slots, dtype=float)
         order = rng.permutation(n)
         xy = slots[order] + rng.uniform(-0.01, 0.01, size=(n, 2))
         for i in range(n):
-            a = p.ball_qadr[i]
-            d.qpos[a:a + 3] = (xy[i, 0], xy[i, 1], self.layout.table_top + self.layout.ball_radius)
-            d.qpos[a + 3:a + 7] = (1.0, 0.0, 0.0, 0.0)
-        mujoco.mj_forward(m, d)
+            p.place_ball(i, (xy[i, 0], xy[i, 1], self.layout.table_top + self.layout.ball_radius))
+        mujoco.mj_forward(self.model, self.data)
         self.claims.clear()
         for r in self.roles:
             self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims, places=self._current_places)
@@ -181,17 +161,12 @@ class BallSortSim:
         #: (role, action, valid, start time, duration in simulated seconds) of every finished skill
         self.skill_log: list[tuple[str, int, bool, float, float]] = []
         self._started: dict[str, tuple[int, bool, float]] = {}
-        self.in_bin = np.full(n, -1, dtype=np.int64)
-        self.fell = np.zeros(n, dtype=bool)
-        self.last_holder = np.full(n, -1, dtype=np.int64)
-        self.contact = _Contact()
-        self.counts = {"collisions_minor": 0, "collisions_major": 0, "sorted_correctly": 0, "sorted_wrongly": 0,
-                       "balls_fell": 0, "robot_contacts": 0}
+        self.events.reset()
         self.last_action = dict.fromkeys(self.roles)
         self.unstable: str | None = None
         self._summary = p.contacts()
         self._places = p.ball_places(self._summary)
-        self._was_awake = self.data.body_awake[p.ball_body] != 0
+        self._was_awake = p.balls_awake()
         self._lost = bool((self._places == LOST).any())
         self._states = self._read_states()
         self.ready = True
@@ -204,75 +179,42 @@ class BallSortSim:
         self.physics_seconds += time.perf_counter() - t0
         self.physics_cpu_seconds += time.process_time() - c0
         self.time += self.dt
-        p = self.phys
-        s = p.contacts()
-        self._summary = s
-        label = "none"
-        if s.n_held:
-            held = s.held_by >= 0
-            self.last_holder[held] = s.held_by[held]
-        else:
-            held = None
-        # a ball is reclassified when it is awake, has just gone to sleep (it moved during this tick),
-        # or its recorded place disagrees with the fingers (released, or grasped, without moving):
-        # sleeping balls untouched since their last reading are skipped
-        places = self._places
-        awake = self.data.body_awake[p.ball_body] != 0
-        stale = (places == GRIPPER) != (s.held_by >= 0)
-        for i in np.flatnonzero(awake | self._was_awake | stale).tolist():
-            place, inside, rest = p.classify_ball(i, s)
-            places[i] = place
-            if place == LOST:
-                self._lost = True
-            if rest >= 0 and self.in_bin[i] < 0:  # a ball comes to rest in a bin: the reward features
-                self.in_bin[i] = rest
-                c = int(p.ball_color[i])
-                k = int(self.last_holder[i])
-                if k >= 0:
-                    phi[k, self.task.sort_feature[c, rest]] += 1.0
-                self.counts["sorted_correctly" if c == rest else "sorted_wrongly"] += 1
-            if s.floor_contact[i] and not self.fell[i] and inside < 0:
-                self.fell[i] = True
-                self.counts["balls_fell"] += 1
-        self._was_awake = awake
-        # robot-robot contact: minor when it ends in time with nothing lost, major when locked or a ball is lost
-        c = self.contact
-        if s.robots_touch:
-            if not c.on:
-                self.contact = c = _Contact(on=True, held0=tuple(np.flatnonzero(held)) if held is not None else ())
-                self.counts["robot_contacts"] += 1
-            c.duration += self.dt
-            lost = any(s.held_by[i] < 0 and self.in_bin[i] < 0 for i in c.held0)
-            if not c.major and (c.duration > LOCK_TIME or lost):
-                c.major = True
-                self.counts["collisions_major"] += 1
-                label = "major"
-        elif c.on:
-            lost = any(s.held_by[i] < 0 and self.in_bin[i] < 0 for i in c.held0)
-            if not c.major and lost:
-                c.major = True
-                self.counts["collisions_major"] += 1
-                label = "major"
-            elif not c.major:
-                self.counts["collisions_minor"] += 1
-                label = "minor"
-            self.contact = _Contact()
+        s = self._summary = self.phys.contacts()
+        label = self.events.update(s, self._reclassify(s), phi)
         if self.unstable is None:
-            # mj_step's own checks (mj_checkPos/Vel/Acc) raise a warning on any NaN/inf or huge value
-            warn = p.warnings() if self.data.warning.number.any() else None
-            if warn:
-                what = ", ".join(warn)
-                self.unstable = (f"simulation unstable at t={self.time:.3f} s: {what}; likely cause: an extreme "
-                                 "action or a numerical blow-up; the episode is truncated")
-            elif self._lost:
-                gone = np.flatnonzero(places == LOST).tolist()
-                self.unstable = (f"ball conservation violated at t={self.time:.3f} s: balls {gone} left the world; "
-                                 "the episode is truncated")
-            if self.unstable is not None:
-                log.warning(self.unstable)
+            self._check_stable()
         if self.tick_callback is not None:
             self.tick_callback()
         return label
+
+    def _reclassify(self, s) -> list[tuple[int, int, int]]:
+        """Read again the place of every ball that may have changed it (see the module docstring);
+        ``(ball, bin footprint, bin it rests in)`` of each, for the events."""
+        p, places = self.phys, self._places
+        awake = p.balls_awake()
+        stale = (places == GRIPPER) != (s.held_by >= 0)
+        out = []
+        for i in np.flatnonzero(awake | self._was_awake | stale).tolist():
+            place, inside, rest = p.classify(i, s)
+            places[i] = place
+            if place == LOST:
+                self._lost = True
+            out.append((i, inside, rest))
+        self._was_awake = awake
+        return out
+
+    def _check_stable(self) -> None:
+        # mj_step's own checks (mj_checkPos/Vel/Acc) raise a warning on any NaN/inf or huge value
+        warn = self.phys.warnings() if self.data.warning.number.any() else None
+        if warn:
+            self.unstable = (f"simulation unstable at t={self.time:.3f} s: {', '.join(warn)}; likely cause: an "
+                             "extreme action or a numerical blow-up; the episode is truncated")
+        elif self._lost:
+            gone = np.flatnonzero(self._places == LOST).tolist()
+            self.unstable = (f"ball conservation violated at t={self.time:.3f} s: balls {gone} left the world; "
+                             "the episode is truncated")
+        if self.unstable is not None:
+            log.warning(self.unstable)
 
     def _current_places(self) -> np.ndarray:
         return self._places
@@ -284,19 +226,13 @@ class BallSortSim:
                              "extreme action or a numerical blow-up; the episode is truncated")
             log.warning(self.unstable)
 
-    @staticmethod
-    def _worse(a: str, b: str) -> str:
-        return a if _SEVERITY[a] >= _SEVERITY[b] else b
-
     def done(self) -> bool:
         """Every ball rests in a bin or on the floor (nothing on the table, in a hand or in flight)."""
-        if ((self._places == TABLE) | (self._places == GRIPPER)).any():
+        places = self._places
+        if ((places == TABLE) | (places == GRIPPER)).any():
             return False
-        return bool(np.all((self.in_bin >= 0) | (self.fell & (self._places == FLOOR) & (self._speed() < 0.05))))
-
-    def _speed(self) -> np.ndarray:
-        v = self.data.qvel[self.phys.ball_vadr[:, None] + np.arange(3)[None, :]]
-        return np.sqrt(np.sum(v * v, axis=1))
+        ev = self.events
+        return bool(np.all((ev.in_bin >= 0) | (ev.fell & (places == FLOOR) & (self.phys.ball_speed() < 0.05))))
 
     # --- the two step kinds ---------------------------------------------------------------
     def check_actions(self, actions, live) -> dict:
@@ -340,47 +276,33 @@ class BallSortSim:
     def step_low_level(self, checked: dict[str, tuple[np.ndarray, bool]]):
         """One control step of the actions :meth:`check_actions` returned."""
         phi = np.zeros((len(self.roles), self.task.n_features))
-        clipped = {}
-        d = self.data
-        for r, (a, cl) in checked.items():
-            clipped[r] = cl
-            act = self.phys.act[r]
-            yaw = d.qpos[self.phys.qadr[r][2]]
+        p = self.phys
+        step = ARM_SERVO_SPEED * self.dt
+        for r, (a, _) in checked.items():
+            yaw = p.base_yaw(r)
             v = WHEEL_RADIUS * (a[0] + a[1]) / 2
             w = WHEEL_RADIUS * (a[1] - a[0]) / WHEEL_TRACK
-            d.ctrl[act[0]], d.ctrl[act[1]], d.ctrl[act[2]] = sk.unicycle_to_ctrl(v, w, yaw)
+            p.set_base_ctrl(r, *sk.unicycle_to_ctrl(v, w, yaw))
             # arm servos move their set point at a bounded speed (as the Pincher's Dynamixels do)
-            step = ARM_SERVO_SPEED * self.dt
-            d.ctrl[act[3:7]] += np.clip(a[2:6] - d.ctrl[act[3:7]], -step, step)
-            d.ctrl[act[7:9]] = sk.GRIP_CLOSED * a[6]
+            arm = p.arm_ctrl(r)
+            arm += np.clip(a[2:6] - arm, -step, step)
+            p.set_grip_ctrl(r, p.grip_closed * a[6])
         label = self._advance(phi)
         self.steps += 1
         self._check_finite()
         self._states = self._read_states(self._places)
-        return phi, label, clipped, self.dt
+        return phi, label, {r: cl for r, (_, cl) in checked.items()}, self.dt
 
     def step_skills(self, actions: dict[str, int]):
         """Start the skill of every idle robot (actions checked by :meth:`check_actions`), then run
         control steps until one skill ends."""
         t = self.task
         phi = np.zeros((len(self.roles), t.n_features))
-        started = {}
-        for k, r in enumerate(self.roles):
-            run = self.runners[r]
-            if run.busy:
-                continue
-            a = actions[r]
-            st = self._states[r]
-            ok = bool(t.valid(a, st[0], st[1], st[2], st[3:3 + t.n_colors].sum(), st[-1]))
-            run.start(a, ok, int(st[0]), st[1] == EXTENDED)
-            started[r] = a
-            self._started[r] = (a, ok, self.time)
-            if a != t.NOOP:
-                phi[k, t.ACTION_PENALTY] += 1.0
+        started = self._start_skills(actions, phi)
         t0 = self.time
         label = "none"
         runners = [self.runners[r] for r in self.roles]
-        severity = _SEVERITY
+        severity = SEVERITY
         for _ in range(100000):
             ended = False
             for run in runners:
@@ -399,6 +321,31 @@ class BallSortSim:
                 run.ticked = False
             if self.time - t0 > 120.0:  # pragma: no cover - every skill has its own timeout
                 break
+        self._log_finished()
+        self.steps += 1
+        self._check_finite()
+        self._states = self._read_states(self._places)
+        return phi, label, started, self.time - t0
+
+    def _start_skills(self, actions: dict[str, int], phi: np.ndarray) -> dict[str, int]:
+        t = self.task
+        i_loc, i_arm, i_held, i_tr = (self.observer.fields.index(f) for f in ("location", "arm", "held", "transit"))
+        started = {}
+        for k, r in enumerate(self.roles):
+            run = self.runners[r]
+            if run.busy:
+                continue
+            a = actions[r]
+            st = self._states[r]
+            ok = bool(t.valid(a, st[i_loc], st[i_arm], st[i_held], self.observer.left_total(st), st[i_tr]))
+            run.start(a, ok, int(st[i_loc]), st[i_arm] == EXTENDED)
+            started[r] = a
+            self._started[r] = (a, ok, self.time)
+            if a != t.NOOP:
+                phi[k, t.ACTION_PENALTY] += 1.0
+        return started
+
+    def _log_finished(self) -> None:
         for r in self.roles:
             run = self.runners[r]
             if not run.busy and run.action is not None and run.finished_action is not None:
@@ -406,10 +353,6 @@ class BallSortSim:
                 run.finished_action = None
                 a, ok, t_start = self._started.pop(r)
                 self.skill_log.append((r, a, ok, t_start, self.time - t_start))
-        self.steps += 1
-        self._check_finite()
-        self._states = self._read_states(self._places)
-        return phi, label, started, self.time - t0
 
     def _read_states(self, places: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Each robot's discrete state by the observer (a robot driving is en route, see :mod:`.observer`)."""
@@ -428,63 +371,37 @@ class BallSortSim:
     # --- observation, mask, reward ----------------------------------------------------------
     def obs_vector(self, role: str) -> np.ndarray:
         """The observation vector of ``role`` (entries named by :func:`observation_names`)."""
-        d, p = self.data, self.phys
-        q0, v0 = self._q0[role], self._v0[role]
-        out = self._obs_template.copy()
-        yaw = float(d.qpos[q0 + 2])
-        out[0:2] = d.qpos[q0:q0 + 2]
-        out[2], out[3] = math.cos(yaw), math.sin(yaw)
-        out[4:7] = d.qvel[v0:v0 + 3]
-        out[7:11] = d.qpos[q0 + 3:q0 + 7]
-        out[11:15] = d.qvel[v0 + 3:v0 + 7]
-        out[15:17] = d.qpos[q0 + 7:q0 + 9]
-        n, w = p.n_balls, 3 + self.task.n_colors
-        out[17:17 + n * w].reshape(n, w)[:, :3] = p.ball_pos()
-        if len(self.roles) == 2:
-            o0 = self._q0[self.roles[1 - self.roles.index(role)]]
-            oyaw = float(d.qpos[o0 + 2])
-            out[-4:-2] = d.qpos[o0:o0 + 2]
-            out[-2], out[-1] = math.cos(oyaw), math.sin(oyaw)
-        return out
+        return self.obs.vector(role)
 
     def task_vector(self, role: str, rng: np.random.Generator | None = None) -> np.ndarray:
-        """The discrete team (or solo) observation of ``role``: own fields, the other's, left, lock."""
-        own = self._states[role]
-        C = self.task.n_colors
-        noisy = self.noise is not None and rng is not None
+        """The discrete team (or solo) observation of ``role`` (:attr:`task_fields`)."""
         if len(self.roles) == 1:
-            v = own.copy()
-        else:
-            other = self._states[self.roles[1 - self.roles.index(role)]]
-            lock = min(self.config.lock_steps, 1 if (self.contact.on and self.contact.major) else 0)
-            v = np.concatenate([own[:3], other[:3], own[3:3 + C], [lock], own[-1:], other[-1:]])
-            if noisy:  # the robot reads its own state reliably; noise is in what it sees of the other
-                o = self.observer.misread_state(other[:3], self.task_radices[3:6], self.noise, rng)
-                v[3:6] = o
-                return np.minimum(v, self.task_radices - 1)
-        if noisy and len(self.roles) == 1:
-            v = self.observer.misread_state(v, self.task_radices, self.noise, rng)
-        return np.minimum(v, self.task_radices - 1).astype(np.int64)
+            return self.obs.task_vector(self._states[role], None, 0, rng)
+        other = self._states[self.roles[1 - self.roles.index(role)]]
+        lock = min(self.config.lock_steps, 1 if self.events.locked else 0)
+        return self.obs.task_vector(self._states[role], other, lock, rng)
 
     def action_mask(self, role: str) -> np.ndarray:
         """1 where the action's precondition holds on the (noise-free) observed state; only noop while busy."""
         t = self.task
         busy = self.runners[role].busy
-        key = (role, busy, tuple(self._states[role].tolist()))
+        st = self._states[role]
+        key = (role, busy, tuple(st.tolist()))
         m = self._masks.get(key)
         if m is None:
             m = np.zeros(t.n_actions, dtype=np.int8)
             if busy:
                 m[t.NOOP] = 1
             else:
-                st = self._states[role]
+                f = self.observer.fields
+                loc, arm, held, tr = (st[f.index(n)] for n in ("location", "arm", "held", "transit"))
                 for a in range(t.n_actions):
-                    m[a] = bool(t.valid(a, st[0], st[1], st[2], st[3:3 + t.n_colors].sum(), st[-1]))
+                    m[a] = bool(t.valid(a, loc, arm, held, self.observer.left_total(st), tr))
             self._masks[key] = m
         return m.copy()
 
     def observation(self, role: str, rng: np.random.Generator | None = None):
-        vec = self.obs_vector(role)
+        vec = self.obs.vector(role)
         if self.unstable is not None:  # the episode is over (truncated); never hand out NaN
             vec = np.nan_to_num(vec, nan=0.0, posinf=0.0, neginf=0.0)
         if self.mode == "low_level":
@@ -497,7 +414,6 @@ class BallSortSim:
         return float(phi_row @ self.task.weights), terms
 
     def info(self, role: str, k: int, phi: np.ndarray, label: str, rng: np.random.Generator | None = None) -> dict:
-        places = self._places
         run = self.runners[role]
         info = {
             "busy": run.busy,
@@ -507,8 +423,8 @@ class BallSortSim:
             "features": phi[k].copy(),
             "collision": label,
             "robots_in_contact": bool(self._summary.robots_touch),
-            "balls": dict(zip(BALL_PLACES, np.bincount(places, minlength=len(BALL_PLACES)).tolist())),
-            "balls_in_bins": self.in_bin.copy(),
+            "balls": dict(zip(BALL_PLACES, np.bincount(self._places, minlength=len(BALL_PLACES)).tolist())),
+            "balls_in_bins": self.events.in_bin.copy(),
             "task_state": self._states[role].copy(),
             "last_action": self.last_action[role],
         }
@@ -516,7 +432,7 @@ class BallSortSim:
             o = self.roles[1 - k]
             info["other_last_action"] = self.observer.misread_action(
                 self.last_action[o], self.noise, rng) if rng is not None else self.last_action[o]
-        info.update(self.counts)
+        info.update(self.events.counts)
         if self.unstable is not None:
             info["truncated_reason"] = self.unstable
         return info
@@ -537,5 +453,3 @@ class BallSortSim:
             self._renderer.close()
             self._renderer = None
 
-
-_ = (TABLE, GRIPPER, BIN)  # place codes re-exported for readers of this module

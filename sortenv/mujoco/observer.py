@@ -25,7 +25,8 @@ import math
 import numpy as np
 
 from sortenv.mujoco.physics import TABLE, ContactSummary, Physics
-from sortenv.mujoco.skills import RETRACT_TIP, to_base
+from sortenv.mujoco.skills import arm_fk, to_base
+from sortenv.tabular import local_codec
 from sortenv.task import EXTENDED, RETRACTED, Task
 
 __all__ = ["EXTENDED_TOL", "NoiseModel", "Observer"]
@@ -63,10 +64,17 @@ class Observer:
         self.phys, self.task = physics, task
         self.anchor_xy = {r: np.asarray(physics.layout.anchors[r], dtype=float)[:, :2] for r in physics.roles}
         self._anchors = {r: [tuple(a) for a in self.anchor_xy[r].tolist()] for r in physics.roles}
-        self._retract = tuple(RETRACT_TIP.tolist())
-        self.radices = np.array([task.n_locations, 2, task.n_held] + [n + 1 for n in task.counts]
-                                + [task.drive_steps], dtype=np.int64)
+        self._retract = tuple(arm_fk(physics.arm_home).tolist())
+        codec = local_codec(task)
+        #: the fields of a robot's local state and their radices (the solo discrete model's codec)
+        self.fields, self.radices = codec.names, codec.radices.copy()
         self._top = self.radices - 1
+        lefts = [k for k, f in enumerate(self.fields) if f.startswith("left_")]
+        self._left = slice(lefts[0], lefts[-1] + 1)
+
+    def left_total(self, state: np.ndarray) -> int:
+        """Balls left on the table in all, from a local state (its ``left_<color>`` fields)."""
+        return state[self._left].sum()
 
     def location(self, role: str) -> int:
         x, y = self.phys.base_pose(role)[:2].tolist()

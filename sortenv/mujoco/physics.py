@@ -15,19 +15,66 @@ import math
 import mujoco
 import numpy as np
 
-from sortenv.mujoco.world import Layout
+from sortenv.mujoco.world import ARM_JOINTS, FINGER_JOINTS, ROBOT_JOINTS, Layout
 
-__all__ = ["BALL_PLACES", "ContactSummary", "Physics"]
+__all__ = ["BALL_PLACES", "ContactSummary", "Physics", "place_rule"]
 
-ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow", "wrist")
-BASE_JOINTS = ("base_x", "base_y", "base_yaw")
-FINGER_JOINTS = ("finger_left", "finger_right")
-ACTUATORS = BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS
+ACTUATORS = ROBOT_JOINTS  # one actuator per joint, named after it
 
 #: where a ball can be; ``ball_places`` returns one code per ball.  ``lost`` (outside the
 #: arena, under the floor or not finite) must never happen: ball conservation.
 BALL_PLACES = ("table", "gripper", "bin", "floor", "lost")
 TABLE, GRIPPER, BIN, FLOOR, LOST = range(5)
+
+
+REST_SPEED2 = 0.09
+"""A ball in a bin is at rest below this squared speed (0.3 m/s)."""
+BIN_REACH = 0.75
+"""A ball centre above a bin's footprint counts as in that bin below this height (m)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlaceGeometry:
+    """The numbers :func:`place_rule` compares ball centres with (from the :class:`Layout`)."""
+
+    arena: float
+    bin_center: tuple[tuple[float, float], ...]
+    bin_half: tuple[float, float]
+    table_half: tuple[float, float]
+    """Half extents of the table top plus 5 mm."""
+    table_z: float
+    """A ball centre over the table and above this height (table top + half a radius) is on it."""
+    rim: float
+    """A ball centre inside a bin's walls below the rim is held up by that bin (or by balls resting in it)."""
+
+
+def _where_scalar(cond, a, b):
+    return a if cond else b
+
+
+def place_rule(x, y, z, speed2, held_by, bin_contact, geo: PlaceGeometry, where=np.where):
+    """``(place, bin footprint or -1, bin it rests in or -1)`` of balls at ``(x, y, z)``: the one
+    definition of where a ball is.  Written with elementwise operators only, so it runs on arrays
+    (``where=np.where``: :meth:`Physics.ball_places`) and on plain floats (``where=_where_scalar``:
+    the per-ball fast path of :meth:`Physics.classify`), giving the same answers.
+
+    Held (both fingers touch it) comes before bin before table; anything else inside the arena is
+    on (or falling to) the floor; outside it (or not finite: NaN compares false), lost.  A ball
+    *rests* in a bin when it is in its footprint, not held, touches that bin's geoms or lies below
+    its rim (stacked on balls resting in it), and is slower than 0.3 m/s."""
+    in_arena = (abs(x) <= geo.arena) & (abs(y) <= geo.arena) & (z >= 0.0) & (z <= 2.0)
+    inside = -1
+    (hx, hy) = geo.bin_half
+    for b in range(len(geo.bin_center) - 1, -1, -1):  # the first bin whose footprint holds the ball
+        cx, cy = geo.bin_center[b]
+        inside = where((abs(x - cx) < hx) & (abs(y - cy) < hy) & (z < BIN_REACH), b, inside)
+    inside = where(in_arena, inside, -1)
+    held, free, in_bin = held_by >= 0, held_by < 0, inside >= 0
+    on_table = (abs(x) < geo.table_half[0]) & (abs(y) < geo.table_half[1]) & (z > geo.table_z)
+    place = where(held, GRIPPER, where(in_bin, BIN, where(on_table, TABLE, FLOOR)))
+    place = where(in_arena, place, LOST)
+    rest = where(in_bin & free & ((bin_contact == inside) | (z < geo.rim)) & (speed2 < REST_SPEED2), inside, -1)
+    return place, inside, rest
 
 
 @dataclasses.dataclass
@@ -61,7 +108,24 @@ class Physics:
         self.ball_vadr = np.array([m.joint(f"ball_{i}").dofadr[0] for i in range(self.n_balls)], dtype=np.int64)
         self.ball_body = np.array([m.body(f"ball_{i}").id for i in range(self.n_balls)], dtype=np.int64)
         self._ball_q_idx = (self.ball_qadr[:, None] + np.arange(3)[None, :]).ravel()
-        # per-geom lookup tables
+        self._ball_v_idx = (self.ball_vadr[:, None] + np.arange(3)[None, :]).ravel()
+        self._index_geoms()
+        n = self.n_balls
+        self._no_contacts = ContactSummary(np.full(n, -1), np.full(n, -1), np.zeros(n, bool), np.zeros(n, bool), False, 0)
+        for a in (self._no_contacts.held_by, self._no_contacts.bin_contact, self._no_contacts.floor_contact,
+                  self._no_contacts.table_contact):
+            a.flags.writeable = False
+        self._index_robots()
+        self.bin_center = np.asarray(layout.bin_center, dtype=float)
+        self.bin_half = np.asarray(layout.bin_half, dtype=float)
+        th = np.asarray(layout.table_half) + 0.005
+        self.geometry = PlaceGeometry(arena=float(layout.arena), bin_center=tuple(tuple(c) for c in layout.bin_center),
+                                      bin_half=tuple(layout.bin_half), table_half=(float(th[0]), float(th[1])),
+                                      table_z=layout.table_top + 0.5 * layout.ball_radius, rim=layout.bin_wall_height)
+
+    def _index_geoms(self) -> None:
+        """Per-geom lookup tables: which ball, bin, robot or finger a geom belongs to (-1: none)."""
+        m, layout = self.model, self.layout
         G = m.ngeom
         self.geom_ball = np.full(G, -1, dtype=np.int64)
         self.geom_bin = np.full(G, -1, dtype=np.int64)
@@ -86,37 +150,83 @@ class Physics:
                 self.geom_finger[m.geom(f"{role}/{side}_collision").id] = 2 * k + s
         self._gball, self._grobot = self.geom_ball.tolist(), self.geom_robot.tolist()
         self._gbin, self._gfinger = self.geom_bin.tolist(), self.geom_finger.tolist()
-        self._ball_v_idx = (self.ball_vadr[:, None] + np.arange(3)[None, :]).ravel()
-        n = self.n_balls
-        self._no_contacts = ContactSummary(np.full(n, -1), np.full(n, -1), np.zeros(n, bool), np.zeros(n, bool), False, 0)
-        for a in (self._no_contacts.held_by, self._no_contacts.bin_contact, self._no_contacts.floor_contact,
-                  self._no_contacts.table_contact):
-            a.flags.writeable = False
-        self.qadr = {r: np.array([m.joint(f"{r}/{j}").qposadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
-                     for r in self.roles}
-        self.vadr = {r: np.array([m.joint(f"{r}/{j}").dofadr[0] for j in BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS])
-                     for r in self.roles}
+
+    def _index_robots(self) -> None:
+        """Each robot's joint and actuator addresses; the arm's home pose and limits, the gripper's range."""
+        m = self.model
+        self.qadr = {r: np.array([m.joint(f"{r}/{j}").qposadr[0] for j in ROBOT_JOINTS]) for r in self.roles}
+        self.vadr = {r: np.array([m.joint(f"{r}/{j}").dofadr[0] for j in ROBOT_JOINTS]) for r in self.roles}
         self.act = {r: np.array([m.actuator(f"{r}/{a}").id for a in ACTUATORS]) for r in self.roles}
         self.grasp_site = {r: m.site(f"{r}/grasp").id for r in self.roles}
-        self.bin_center = np.asarray(layout.bin_center, dtype=float)
-        self._table_half = np.asarray(layout.table_half) + 0.005
-        self._bin_center_t = [tuple(c) for c in layout.bin_center]
-        self._bin_half_t = tuple(layout.bin_half)
-        #: a ball centre below the rim inside a bin's walls is held up by that bin (or by balls resting in it)
-        self._rim = layout.bin_wall_height
-        self._table_z = layout.table_top + 0.5 * layout.ball_radius
-        self.bin_half = np.asarray(layout.bin_half, dtype=float)
+        # each robot's 9 joints are contiguous in qpos/qvel and its 9 actuators in ctrl (ROBOT_JOINTS order)
+        for r in self.roles:
+            for adr in (self.qadr[r], self.vadr[r], self.act[r]):
+                if not np.array_equal(adr, adr[0] + np.arange(len(ROBOT_JOINTS))):  # pragma: no cover
+                    raise AssertionError(f"joints or actuators of {r!r} are not contiguous: {adr}")
+        self._q = {r: int(self.qadr[r][0]) for r in self.roles}
+        self._v = {r: int(self.vadr[r][0]) for r in self.roles}
+        self._a = {r: int(self.act[r][0]) for r in self.roles}
+        key = m.key("home")
+        r0 = self.roles[0]
+        #: the retracted carrying pose of the arm (the MJCF ``home`` keyframe), and the arm's joint limits
+        self.arm_home = np.array(key.qpos[self.qadr[r0][3:7]], dtype=float)
+        self.arm_low = np.array(m.jnt_range[[m.joint(f"{r0}/{j}").id for j in ARM_JOINTS], 0], dtype=float)
+        self.arm_high = np.array(m.jnt_range[[m.joint(f"{r0}/{j}").id for j in ARM_JOINTS], 1], dtype=float)
+        self.grip_closed = float(m.actuator_ctrlrange[self.act[r0][7], 0])
+        self.grip_open = float(m.actuator_ctrlrange[self.act[r0][7], 1])
+        self._home_key = key.id
 
     # --- robots ----------------------------------------------------------------------
     def base_pose(self, role: str) -> np.ndarray:
         """``(x, y, yaw)`` of the robot's base."""
-        return self.data.qpos[self.qadr[role][:3]]
+        q = self._q[role]
+        return self.data.qpos[q:q + 3]
+
+    def base_yaw(self, role: str) -> float:
+        return float(self.data.qpos[self._q[role] + 2])
+
+    def base_vel(self, role: str) -> np.ndarray:
+        """``(vx, vy, yaw rate)`` of the robot's base."""
+        v = self._v[role]
+        return self.data.qvel[v:v + 3]
 
     def arm_q(self, role: str) -> np.ndarray:
-        return self.data.qpos[self.qadr[role][3:7]]
+        """The 4 arm joint angles (:data:`ARM_JOINTS` order)."""
+        q = self._q[role]
+        return self.data.qpos[q + 3:q + 7]
+
+    def arm_qvel(self, role: str) -> np.ndarray:
+        v = self._v[role]
+        return self.data.qvel[v + 3:v + 7]
 
     def finger_q(self, role: str) -> np.ndarray:
-        return self.data.qpos[self.qadr[role][7:9]]
+        q = self._q[role]
+        return self.data.qpos[q + 7:q + 9]
+
+    def finger_qvel(self, role: str) -> np.ndarray:
+        v = self._v[role]
+        return self.data.qvel[v + 7:v + 9]
+
+    def set_base_ctrl(self, role: str, vx: float, vy: float, w: float) -> None:
+        """World-frame slide velocities and yaw rate set points of the base."""
+        a, ctrl = self._a[role], self.data.ctrl
+        ctrl[a] = vx
+        ctrl[a + 1] = vy
+        ctrl[a + 2] = w
+
+    def arm_ctrl(self, role: str) -> np.ndarray:
+        """The arm servos' set points (a view: writing to it commands them)."""
+        a = self._a[role]
+        return self.data.ctrl[a + 3:a + 7]
+
+    def set_arm_ctrl(self, role: str, q) -> None:
+        a = self._a[role]
+        self.data.ctrl[a + 3:a + 7] = q
+
+    def set_grip_ctrl(self, role: str, g) -> None:
+        """Both finger set points (``grip_open`` .. ``grip_closed``)."""
+        a = self._a[role]
+        self.data.ctrl[a + 7:a + 9] = g
 
     def grasp_pos(self, role: str) -> np.ndarray:
         """World position of the point between the fingertips."""
@@ -177,74 +287,57 @@ class Physics:
         return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
                               np.array(table_contact), robots_touch, 0)
 
-    def inside_bin(self, pos: np.ndarray | None = None) -> np.ndarray:
-        """Index of the bin whose footprint (inside its walls, below the rim + 0.6 m) holds each ball, or -1."""
-        p = self.ball_pos() if pos is None else pos
-        ok = (np.abs(p[:, None, :2] - self.bin_center[None]) < self.bin_half).all(axis=2) & (p[:, 2:3] < 0.75)
-        return np.where(ok.any(axis=1), ok.argmax(axis=1), -1)
-
-    def on_table(self, pos: np.ndarray | None = None) -> np.ndarray:
-        """Ball centre over the table top and not below it (resting or rolling on it)."""
-        p = self.ball_pos() if pos is None else pos
-        return (np.abs(p[:, :2]) < self._table_half).all(axis=1) & (p[:, 2] > self._table_z)
-
-    def ball_places(self, summary: ContactSummary | None = None, pos: np.ndarray | None = None,
-                    inside: np.ndarray | None = None) -> np.ndarray:
-        """One :data:`BALL_PLACES` code per ball: held (both fingers touch it) before bin before
-        table; anything else inside the arena is on (or falling to) the floor; outside, lost."""
-        s = self.contacts() if summary is None else summary
-        p = self.ball_pos() if pos is None else pos
-        inside = self.inside_bin(p) if inside is None else inside
-        place = np.where(inside >= 0, BIN, np.where(self.on_table(p), TABLE, FLOOR))
-        place[s.held_by >= 0] = GRIPPER
-        # NaN compares False, so a non-finite ball fails the "inside the arena" test too
-        ok = (np.abs(p[:, :2]) <= self.layout.arena).all(axis=1) & (p[:, 2] >= 0.0) & (p[:, 2] <= 2.0)
-        place[~ok] = LOST
-        return place
-
-    def classify_ball(self, i: int, summary: ContactSummary) -> tuple[int, int, int]:
-        """``(place, bin footprint or -1, bin it rests in or -1)`` of ball ``i`` -- the scalar path
-        of :meth:`ball_places`, :meth:`inside_bin` and :meth:`ball_in_bin` for the few awake balls."""
-        q, v = self.data.qpos, self.data.qvel
-        a = int(self.ball_qadr[i])
-        x, y, z = float(q[a]), float(q[a + 1]), float(q[a + 2])
-        lay = self.layout
-        if not (abs(x) <= lay.arena and abs(y) <= lay.arena and 0.0 <= z <= 2.0):
-            return LOST, -1, -1
-        inside = -1
-        hx, hy = self._bin_half_t
-        for b, (cx, cy) in enumerate(self._bin_center_t):
-            if abs(x - cx) < hx and abs(y - cy) < hy and z < 0.75:
-                inside = b
-                break
-        held = summary.held_by[i] >= 0
-        if held:
-            place = GRIPPER
-        elif inside >= 0:
-            place = BIN
-        elif abs(x) < self._table_half[0] and abs(y) < self._table_half[1] and z > self._table_z:
-            place = TABLE
-        else:
-            place = FLOOR
-        rest = -1
-        if inside >= 0 and not held and (summary.bin_contact[i] == inside or z < self._rim):
-            d = int(self.ball_vadr[i])
-            if float(v[d]) ** 2 + float(v[d + 1]) ** 2 + float(v[d + 2]) ** 2 < 0.09:
-                rest = inside
-        return place, inside, rest
+    def ball_speed2(self) -> np.ndarray:
+        """Squared speed of every ball."""
+        v = self.data.qvel[self._ball_v_idx].reshape(self.n_balls, 3)
+        return v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]
 
     def ball_speed(self) -> np.ndarray:
-        v = self.data.qvel[self._ball_v_idx].reshape(self.n_balls, 3)
-        return np.sqrt(np.einsum("ij,ij->i", v, v))
+        return np.sqrt(self.ball_speed2())
 
-    def ball_in_bin(self, summary: ContactSummary | None = None, inside: np.ndarray | None = None) -> np.ndarray:
-        """Bin index of each ball *resting* in a bin: slow, not held, inside the bin's walls and either
-        touching that bin's geoms or below its rim (stacked on balls resting in it), else -1."""
+    def classify_all(self, summary: ContactSummary | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`place_rule` for every ball: ``(place, bin footprint or -1, bin it rests in or -1)``."""
         s = self.contacts() if summary is None else summary
-        inside = self.inside_bin() if inside is None else inside
-        low = self.ball_pos()[:, 2] < self._rim
-        resting = (inside >= 0) & ((s.bin_contact == inside) | low) & (self.ball_speed() < 0.3)
-        return np.where(resting & (s.held_by < 0), inside, -1)
+        p = self.ball_pos()
+        return place_rule(p[:, 0], p[:, 1], p[:, 2], self.ball_speed2(), s.held_by, s.bin_contact, self.geometry)
+
+    def classify(self, i: int, summary: ContactSummary) -> tuple[int, int, int]:
+        """:func:`place_rule` for ball ``i`` alone, on plain floats (the per-tick fast path for the
+        few balls that may have moved)."""
+        q, v = self.data.qpos, self.data.qvel
+        a, d = int(self.ball_qadr[i]), int(self.ball_vadr[i])
+        speed2 = float(v[d]) ** 2 + float(v[d + 1]) ** 2 + float(v[d + 2]) ** 2
+        place, inside, rest = place_rule(float(q[a]), float(q[a + 1]), float(q[a + 2]), speed2, int(summary.held_by[i]),
+                                         int(summary.bin_contact[i]), self.geometry, _where_scalar)
+        return int(place), int(inside), int(rest)
+
+    classify_ball = classify
+
+    def inside_bin(self) -> np.ndarray:
+        """Index of the bin whose footprint (inside its walls, below 0.75 m) holds each ball, or -1."""
+        return self.classify_all(self._no_contacts)[1]
+
+    def ball_places(self, summary: ContactSummary | None = None) -> np.ndarray:
+        """One :data:`BALL_PLACES` code per ball, from scratch (:func:`place_rule`)."""
+        return self.classify_all(summary)[0]
+
+    def ball_in_bin(self, summary: ContactSummary | None = None) -> np.ndarray:
+        """Bin index of each ball *resting* in a bin (:func:`place_rule`), else -1."""
+        return self.classify_all(summary)[2]
+
+    def balls_awake(self) -> np.ndarray:
+        """Which balls MuJoCo's sleeping has not put to rest (asleep: resting, untouched)."""
+        return self.data.body_awake[self.ball_body] != 0
+
+    def reset_home(self) -> None:
+        """Data reset to the ``home`` keyframe."""
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._home_key)
+
+    def place_ball(self, i: int, xyz) -> None:
+        """Put ball ``i`` at ``xyz``, upright (call ``mj_forward`` after placing)."""
+        a = int(self.ball_qadr[i])
+        self.data.qpos[a:a + 3] = xyz
+        self.data.qpos[a + 3:a + 7] = (1.0, 0.0, 0.0, 0.0)
 
     def ball_on_floor(self, summary: ContactSummary | None = None) -> np.ndarray:
         s = self.contacts() if summary is None else summary

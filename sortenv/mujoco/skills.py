@@ -37,10 +37,6 @@ __all__ = ["SkillRunner", "arm_fk", "arm_ik", "unicycle_to_ctrl"]
 
 SHOULDER = (0.08, 0.37)  # shoulder-yaw axis: forward offset in the base frame, pitch-axis height
 L1, L2, L3 = 0.25, 0.25, 0.10
-ARM_LOW = np.array([-2.6, -1.6, -0.5, -0.8])
-ARM_HIGH = np.array([2.6, 1.9, 2.7, 3.0])
-_LOW, _HIGH = tuple(ARM_LOW.tolist()), tuple(ARM_HIGH.tolist())
-GRIP_OPEN, GRIP_CLOSED = 0.0, -0.035
 V_MAX, W_MAX = 0.5, 2.0  # TurtleBot 2-like limits (m/s, rad/s)
 ARM_SPEED = 0.4  # fingertip speed of Cartesian moves, m/s
 PRE_GRASP = 0.08  # fingertips this far above the ball centre before closing
@@ -63,9 +59,10 @@ def arm_fk(q) -> np.ndarray:
     return np.array([SHOULDER[0] + r * math.cos(ys), r * math.sin(ys), SHOULDER[1] + h])
 
 
-def arm_ik(p_base) -> np.ndarray:
+def arm_ik(p_base, low, high) -> np.ndarray:
     """Arm joints putting the fingertips at ``p_base`` (base frame) with the hand pointing down
-    (elbow up); targets out of reach give the nearest reachable pose, clipped to joint limits."""
+    (elbow up); targets out of reach give the nearest reachable pose, clipped to the joint limits
+    ``low``/``high`` (sequences of 4 floats: :attr:`Physics.arm_low`, :attr:`Physics.arm_high`)."""
     dx, dy = p_base[0] - SHOULDER[0], p_base[1]
     ys = math.atan2(dy, dx)
     r = math.hypot(dx, dy)
@@ -75,7 +72,7 @@ def arm_ik(p_base) -> np.ndarray:
     q2 = math.acos(c2)
     a1 = math.atan2(rw, hw) - math.atan2(L2 * math.sin(q2), L1 + L2 * math.cos(q2))
     q = (ys, a1, q2, math.pi - a1 - q2)
-    return np.array([lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(q, _LOW, _HIGH)])
+    return np.array([lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(q, low, high)])
 
 
 def to_base(pose, p_world) -> np.ndarray:
@@ -96,10 +93,6 @@ def unicycle_to_ctrl(v: float, w: float, yaw: float) -> tuple[float, float, floa
     return v * math.cos(yaw), v * math.sin(yaw), w
 
 
-ARM_RETRACTED = np.array([0.0, -0.283, 2.135, 1.29])
-RETRACT_TIP = arm_fk(ARM_RETRACTED)
-
-
 class SkillRunner:
     """Runs one robot's skills.  ``claims`` is shared by the robots of one world: the ball each
     robot is reaching for, so that an ``extend`` prefers a ball nobody else is after."""
@@ -110,11 +103,11 @@ class SkillRunner:
         #: callable giving the current place code of every ball (the env passes its up-to-date array)
         self.places = places if places is not None else physics.ball_places
         self.k = physics.roles.index(role)
-        self.act = physics.act[role]
-        if not np.array_equal(self.act, self.act[0] + np.arange(len(self.act))):  # pragma: no cover
-            raise AssertionError(f"actuators of {role!r} are not contiguous: {self.act}")
-        self._a0 = int(self.act[0])
-        self._yaw_adr = int(physics.qadr[role][2])
+        #: the retracted carrying pose (the MJCF home keyframe), its fingertip point, the arm's limits
+        self.arm_home = physics.arm_home
+        self.retract_tip = arm_fk(self.arm_home)
+        self._low, self._high = tuple(physics.arm_low.tolist()), tuple(physics.arm_high.tolist())
+        self._open, self._closed = physics.grip_open, physics.grip_closed
         self.anchors = physics.layout.anchors[role]
         self.action: int | None = None
         self.elapsed = 0.0
@@ -122,25 +115,21 @@ class SkillRunner:
         self.ticked = False
         self._holding = False
         self.finished_action: int | None = None
-        self.arm_target = ARM_RETRACTED.copy()
-        self.grip = GRIP_OPEN
+        self.arm_target = self.arm_home.copy()
+        self.grip = self._open
 
     # --- control outputs ------------------------------------------------------------------
     def _set_base(self, v: float, w: float) -> None:
-        d = self.phys.data
-        yaw = float(d.qpos[self._yaw_adr])
-        a = self._a0
-        d.ctrl[a] = v * math.cos(yaw)
-        d.ctrl[a + 1] = v * math.sin(yaw)
-        d.ctrl[a + 2] = w
+        yaw = self.phys.base_yaw(self.role)
+        self.phys.set_base_ctrl(self.role, v * math.cos(yaw), v * math.sin(yaw), w)
 
     def _set_arm(self, q) -> None:
         self.arm_target = q
-        self.phys.data.ctrl[self._a0 + 3:self._a0 + 7] = q
+        self.phys.set_arm_ctrl(self.role, q)
 
     def _set_grip(self, g: float) -> None:
         self.grip = g
-        self.phys.data.ctrl[self._a0 + 7:self._a0 + 9] = g
+        self.phys.set_grip_ctrl(self.role, g)
 
     def hold(self) -> None:
         """Stand still, keep the arm and gripper where they are commanded."""
@@ -188,8 +177,8 @@ class SkillRunner:
         self._gen = self._release()
 
     def _release(self):
-        yield from self._grip_to(GRIP_OPEN, min_time=0.2, max_time=0.5)
-        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
+        yield from self._grip_to(self._open, min_time=0.2, max_time=0.5)
+        yield from self._move_joints(self.arm_home, tol=0.02)
 
     def tick(self) -> bool:
         """Advance the skill by one control step (at most once until :attr:`ticked` is cleared,
@@ -224,10 +213,10 @@ class SkillRunner:
 
     def _drive(self, goal, timeout: float = 30.0):
         gx, gy, gyaw = goal
-        phys, adr = self.phys, self.phys.qadr[self.role]
+        phys, role = self.phys, self.role
         t, phase = 0.0, "turn"
         while t < timeout:
-            x, y, yaw = phys.data.qpos[adr[:3]]
+            x, y, yaw = phys.base_pose(role)
             dx, dy = gx - x, gy - y
             dist = math.hypot(dx, dy)
             v = w = 0.0
@@ -279,7 +268,7 @@ class SkillRunner:
                 acc += seg[k]
                 k += 1
             f = 0.0 if seg[k] <= 0 else min(1.0, (s - acc) / seg[k])
-            self._set_arm(arm_ik(pts[k] + f * (pts[k + 1] - pts[k])))
+            self._set_arm(arm_ik(pts[k] + f * (pts[k + 1] - pts[k]), self._low, self._high))
             yield
             if t >= T:
                 err = np.linalg.norm(to_base(pose, phys.grasp_pos(self.role)) - pts[-1])
@@ -288,12 +277,11 @@ class SkillRunner:
 
     def _grip_to(self, g: float, min_time: float = 0.25, max_time: float = 1.0):
         self._set_grip(g)
-        vadr = self.phys.vadr[self.role][7:9]
         t = 0.0
         while True:
             t += self.dt
             yield
-            if t >= max_time or (t >= min_time and np.abs(self.phys.data.qvel[vadr]).max() < 0.005):
+            if t >= max_time or (t >= min_time and np.abs(self.phys.finger_qvel(self.role)).max() < 0.005):
                 return
 
     def _move_joints(self, q_goal, speed: float = 1.5, tol: float = 0.03, extra: float = 1.0):
@@ -353,7 +341,7 @@ class SkillRunner:
             g = phys.grasp_pos(self.role)
             path = [above] if np.hypot(*(g[:2] - p[:2])) > 0.01 else []
             yield from self._move(path + [p + (0.0, 0.0, 0.002)], speed=0.25, tol=0.01, extra=0.5)
-        yield from self._grip_to(GRIP_CLOSED, min_time=0.3, max_time=1.0)
+        yield from self._grip_to(self._closed, min_time=0.3, max_time=1.0)
 
     def _pickup(self):
         phys = self.phys
@@ -361,23 +349,23 @@ class SkillRunner:
         lift = g.copy()
         lift[2] = max(g[2], phys.layout.table_top + 0.14)
         pose = phys.base_pose(self.role)
-        yield from self._move([lift, to_world(pose, RETRACT_TIP)], speed=0.3)
-        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
+        yield from self._move([lift, to_world(pose, self.retract_tip)], speed=0.3)
+        yield from self._move_joints(self.arm_home, tol=0.02)
         self.claims.pop(self.role, None)
 
     def _drop(self, location: int, arm_extended: bool):
         t = self.task
         if arm_extended:
-            yield from self._grip_to(GRIP_OPEN, min_time=0.4, max_time=0.8)
+            yield from self._grip_to(self._open, min_time=0.4, max_time=0.8)
             return
         if location == t.HOME:
-            yield from self._grip_to(GRIP_OPEN, min_time=0.5, max_time=0.8)
+            yield from self._grip_to(self._open, min_time=0.5, max_time=0.8)
             return
         if location == t.TABLE:
             target = self._over_pose(0.14, self.phys.layout.table_top + self.phys.layout.ball_radius + 0.01)
         else:
             target = self._over_pose(0.3, 0.40)
         yield from self._move([target], speed=0.35)
-        yield from self._grip_to(GRIP_OPEN, min_time=0.4, max_time=0.8)
-        yield from self._move([to_world(self.phys.base_pose(self.role), RETRACT_TIP)], speed=0.35)
-        yield from self._move_joints(ARM_RETRACTED, tol=0.02)
+        yield from self._grip_to(self._open, min_time=0.4, max_time=0.8)
+        yield from self._move([to_world(self.phys.base_pose(self.role), self.retract_tip)], speed=0.35)
+        yield from self._move_joints(self.arm_home, tol=0.02)

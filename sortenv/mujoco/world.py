@@ -21,12 +21,11 @@ import numpy as np
 from sortenv.render import color_rgb
 from sortenv.task import TaskConfig
 
-__all__ = ["ROLES", "Layout", "asset_dir", "build_model", "build_spec"]
+__all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "ROBOT_JOINTS", "ROLES", "Layout", "asset_dir", "build_model",
+           "build_spec", "robot_home"]
 
 ROLES = ("expert", "learner")
 
-TABLE_TOP = 0.30
-TABLE_HALF = (0.18, 0.25)
 BALL_RADIUS = 0.025
 BALL_MASS = 0.05
 BALL_SPACING = 0.09
@@ -40,8 +39,11 @@ ROBOT_BITS = (8, 16)
 FINGER_BIT = 4
 BALL_CONTYPE = 2
 BALL_CONAFFINITY = 1 | 2 | 4 | 8 | 16
-#: shoulder_yaw, shoulder_pitch, elbow, wrist of the retracted carrying pose
-ARM_RETRACTED = (0.0, -0.283, 2.135, 1.29)
+#: the robot's joints by part, as ``assets/robot.xml`` names them (prefixed ``"<role>/"`` once attached)
+BASE_JOINTS = ("base_x", "base_y", "base_yaw")
+ARM_JOINTS = ("shoulder_yaw", "shoulder_pitch", "elbow", "wrist")
+FINGER_JOINTS = ("finger_left", "finger_right")
+ROBOT_JOINTS = BASE_JOINTS + ARM_JOINTS + FINGER_JOINTS
 
 
 def asset_dir() -> Path:
@@ -72,8 +74,10 @@ class Layout:
     anchors: dict[str, tuple[tuple[float, float, float], ...]]
     bin_center: tuple[tuple[float, float], ...]
     slots: tuple[tuple[float, float], ...]
-    table_top: float = TABLE_TOP
-    table_half: tuple[float, float] = TABLE_HALF
+    table_top: float
+    """Height of the table's top face (``scene.xml``'s ``table_top`` geom: centre plus half height)."""
+    table_half: tuple[float, float]
+    """Half extents of the table top in x and y (the geom's size)."""
     ball_radius: float = BALL_RADIUS
     bin_half: tuple[float, float] = BIN_HALF
     bin_wall_height: float = BIN_WALL_HEIGHT
@@ -94,7 +98,17 @@ def _slots(n: int) -> list[tuple[float, float]]:
     return slots
 
 
-def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> Layout:
+def table_of(scene: mujoco.MjSpec) -> tuple[float, tuple[float, float]]:
+    """``(top height, (half x, half y))`` of the scene's ``table_top`` geom."""
+    g = scene.geom("table_top")
+    if g is None:  # pragma: no cover - the shipped scene has it
+        raise ValueError("scene.xml has no geom named 'table_top': the table the balls start on")
+    return float(g.pos[2] + g.size[2]), (float(g.size[0]), float(g.size[1]))
+
+
+def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES, scene: mujoco.MjSpec | None = None) -> Layout:
+    """Where everything stands for ``config``; the table as ``scene`` (default ``assets/scene.xml``) has it."""
+    top, half = table_of(scene if scene is not None else mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml")))
     C = len(config.colors)
     if C > len(BIN_Y):
         raise ValueError(f"the MuJoCo world has room for {len(BIN_Y)} bins, TaskConfig.colors has {C}")
@@ -107,7 +121,7 @@ def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> Layout:
             (side * 0.55, BIN_Y[b], yaw) for b in range(C))
     return Layout(roles=tuple(roles), colors=config.colors, ball_color=ball_color, anchors=anchors,
                   bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)),
-                  slots=tuple(_slots(len(ball_color))[: len(ball_color)]))
+                  slots=tuple(_slots(len(ball_color))[: len(ball_color)]), table_top=top, table_half=half)
 
 
 def _rgba(name: str) -> list[float]:
@@ -148,8 +162,8 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujo
     """The composed world as an (uncompiled) MjSpec, and its :class:`Layout`."""
     if not 1 <= len(roles) <= 2 or len(set(roles)) != len(roles):
         raise ValueError(f"roles={roles!r}: one or two distinct robot names")
-    layout = make_layout(config, roles)
     spec = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
+    layout = make_layout(config, roles, spec)
     for b, color in enumerate(config.colors):
         _add_bin(spec, b, color)
     for k, role in enumerate(roles):
@@ -158,7 +172,7 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujo
     for i, c in enumerate(layout.ball_color):
         color = config.colors[c]
         x, y = layout.slots[i]
-        body = spec.worldbody.add_body(name=f"ball_{i}", pos=[x, y, TABLE_TOP + BALL_RADIUS])
+        body = spec.worldbody.add_body(name=f"ball_{i}", pos=[x, y, layout.table_top + BALL_RADIUS])
         body.add_freejoint(name=f"ball_{i}")
         body.add_geom(name=f"ball_{i}_{color}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0],
                       mass=BALL_MASS, rgba=_rgba(color), contype=BALL_CONTYPE, conaffinity=BALL_CONAFFINITY,
@@ -166,13 +180,23 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujo
     return spec, layout
 
 
+def robot_home() -> tuple[dict[str, float], dict[str, float]]:
+    """The robot's ``home`` keyframe in ``assets/robot.xml`` (arm retracted, gripper open) as
+    ``({joint: qpos}, {actuator: ctrl})`` -- the one place the retracted carrying pose is written."""
+    robot = mujoco.MjSpec.from_file(str(asset_dir() / "robot.xml")).compile()
+    key = robot.key("home")
+    qpos = {robot.joint(j).name: float(key.qpos[robot.joint(j).qposadr[0]]) for j in range(robot.njnt)}
+    ctrl = {robot.actuator(a).name: float(key.ctrl[a]) for a in range(robot.nu)}
+    return qpos, ctrl
+
+
 def home_qpos(model: mujoco.MjModel, layout: Layout) -> np.ndarray:
-    """Robots parked at home with the arm retracted and the gripper open; balls on their slots."""
+    """Robots parked at home in their ``home`` keyframe pose (arm retracted, gripper open); balls on their slots."""
     q = model.qpos0.copy()
+    home, _ = robot_home()
     for role in layout.roles:
-        x, y, yaw = layout.anchors[role][0]
-        for name, v in zip(("base_x", "base_y", "base_yaw", "shoulder_yaw", "shoulder_pitch", "elbow", "wrist",
-                            "finger_left", "finger_right"), (x, y, yaw, *ARM_RETRACTED, 0.0, 0.0)):
+        pose = dict(home, **dict(zip(BASE_JOINTS, layout.anchors[role][0])))
+        for name, v in pose.items():
             q[model.joint(f"{role}/{name}").qposadr[0]] = v
     return q
 
@@ -183,8 +207,9 @@ def build_model(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[muj
     model = spec.compile()
     q = home_qpos(model, layout)
     ctrl = np.zeros(model.nu)
+    _, home_ctrl = robot_home()
     for role in layout.roles:
-        for name, v in zip(("shoulder_yaw", "shoulder_pitch", "elbow", "wrist"), ARM_RETRACTED):
+        for name, v in home_ctrl.items():
             ctrl[model.actuator(f"{role}/{name}").id] = v
     spec.add_key(name="home", qpos=q.tolist(), ctrl=ctrl.tolist())
     model = spec.compile()
