@@ -15,11 +15,16 @@ import math
 import mujoco
 import numpy as np
 
-from sortenv.mujoco.world import ARM_JOINTS, FINGER_JOINTS, ROBOT_JOINTS, Layout
+from sortenv.mujoco.world import ARM_JOINTS, BASE_JOINTS, FINGER_JOINTS, ROBOT_JOINTS, Layout
 
 __all__ = ["BALL_PLACES", "ContactSummary", "Physics", "place_rule"]
 
 ACTUATORS = ROBOT_JOINTS  # one actuator per joint, named after it
+#: where each part's joints (and actuators) sit in a robot's block of ROBOT_JOINTS
+_BASE = slice(0, len(BASE_JOINTS))
+_ARM = slice(_BASE.stop, _BASE.stop + len(ARM_JOINTS))
+_FINGERS = slice(_ARM.stop, _ARM.stop + len(FINGER_JOINTS))
+_YAW = BASE_JOINTS.index("base_yaw")
 
 #: where a ball can be; ``ball_places`` returns one code per ball.  ``lost`` (outside the
 #: arena, under the floor or not finite) must never happen: ball conservation.
@@ -169,47 +174,48 @@ class Physics:
         key = m.key("home")
         r0 = self.roles[0]
         #: the retracted carrying pose of the arm (the MJCF ``home`` keyframe), and the arm's joint limits
-        self.arm_home = np.array(key.qpos[self.qadr[r0][3:7]], dtype=float)
+        self.arm_home = np.array(key.qpos[self.qadr[r0][_ARM]], dtype=float)
         self.arm_low = np.array(m.jnt_range[[m.joint(f"{r0}/{j}").id for j in ARM_JOINTS], 0], dtype=float)
         self.arm_high = np.array(m.jnt_range[[m.joint(f"{r0}/{j}").id for j in ARM_JOINTS], 1], dtype=float)
-        self.grip_closed = float(m.actuator_ctrlrange[self.act[r0][7], 0])
-        self.grip_open = float(m.actuator_ctrlrange[self.act[r0][7], 1])
+        finger = self.act[r0][_FINGERS.start]
+        self.grip_closed = float(m.actuator_ctrlrange[finger, 0])
+        self.grip_open = float(m.actuator_ctrlrange[finger, 1])
         self._home_key = key.id
 
     # --- robots ----------------------------------------------------------------------
     def base_pose(self, role: str) -> np.ndarray:
         """``(x, y, yaw)`` of the robot's base."""
         q = self._q[role]
-        return self.data.qpos[q:q + 3]
+        return self.data.qpos[q + _BASE.start:q + _BASE.stop]
 
     def base_yaw(self, role: str) -> float:
-        return float(self.data.qpos[self._q[role] + 2])
+        return float(self.data.qpos[self._q[role] + _YAW])
 
     def base_vel(self, role: str) -> np.ndarray:
         """``(vx, vy, yaw rate)`` of the robot's base."""
         v = self._v[role]
-        return self.data.qvel[v:v + 3]
+        return self.data.qvel[v + _BASE.start:v + _BASE.stop]
 
     def arm_q(self, role: str) -> np.ndarray:
         """The 4 arm joint angles (:data:`ARM_JOINTS` order)."""
         q = self._q[role]
-        return self.data.qpos[q + 3:q + 7]
+        return self.data.qpos[q + _ARM.start:q + _ARM.stop]
 
     def arm_qvel(self, role: str) -> np.ndarray:
         v = self._v[role]
-        return self.data.qvel[v + 3:v + 7]
+        return self.data.qvel[v + _ARM.start:v + _ARM.stop]
 
     def finger_q(self, role: str) -> np.ndarray:
         q = self._q[role]
-        return self.data.qpos[q + 7:q + 9]
+        return self.data.qpos[q + _FINGERS.start:q + _FINGERS.stop]
 
     def finger_qvel(self, role: str) -> np.ndarray:
         v = self._v[role]
-        return self.data.qvel[v + 7:v + 9]
+        return self.data.qvel[v + _FINGERS.start:v + _FINGERS.stop]
 
     def set_base_ctrl(self, role: str, vx: float, vy: float, w: float) -> None:
         """World-frame slide velocities and yaw rate set points of the base."""
-        a, ctrl = self._a[role], self.data.ctrl
+        a, ctrl = self._a[role] + _BASE.start, self.data.ctrl
         ctrl[a] = vx
         ctrl[a + 1] = vy
         ctrl[a + 2] = w
@@ -217,16 +223,16 @@ class Physics:
     def arm_ctrl(self, role: str) -> np.ndarray:
         """The arm servos' set points (a view: writing to it commands them)."""
         a = self._a[role]
-        return self.data.ctrl[a + 3:a + 7]
+        return self.data.ctrl[a + _ARM.start:a + _ARM.stop]
 
     def set_arm_ctrl(self, role: str, q) -> None:
         a = self._a[role]
-        self.data.ctrl[a + 3:a + 7] = q
+        self.data.ctrl[a + _ARM.start:a + _ARM.stop] = q
 
     def set_grip_ctrl(self, role: str, g) -> None:
         """Both finger set points (``grip_open`` .. ``grip_closed``)."""
         a = self._a[role]
-        self.data.ctrl[a + 7:a + 9] = g
+        self.data.ctrl[a + _FINGERS.start:a + _FINGERS.stop] = g
 
     def grasp_pos(self, role: str) -> np.ndarray:
         """World position of the point between the fingertips."""
