@@ -93,11 +93,11 @@ def _config(size: str):
 
 def run_trial(model, agent, env, *, seed, n_demos=1, noise=0.0, objective="likelihood", l2=1e-3, expert=None):
     """One trial: record, learn, measure.  Returns a dict of figures."""
-    from solvers.demos import NoiseModel, record_demonstration
+    from solvers.demos import DemoNoise, record_demonstration
     from solvers.irl import maxent_irl
     from solvers.metrics import inverse_learning_error, policy_divergence
 
-    nm = NoiseModel(p_state=noise, p_action=noise) if noise > 0 else None
+    nm = DemoNoise(p_state=noise, p_action=noise) if noise > 0 else None
     demo = record_demonstration(env, agent, seed=seed, n_episodes=n_demos, noise=nm)
     t0 = time.perf_counter()
     res = maxent_irl(model, demo, objective=objective, l2=l2)

@@ -1,4 +1,5 @@
-"""Reference solvers: a tabular MDP toolkit, the expert agent, demonstrations, MaxEnt IRL, metrics.
+"""Reference solvers and the method: a tabular MDP toolkit, the expert agent, demonstrations,
+MaxEnt IRL, metrics, the BA-Dec-MDP best response, the two worlds and the main job.
 
 * :mod:`solvers.mdp` -- value/policy iteration, policy evaluation, soft value iteration,
   visitation, over sparse action-major transitions ``P`` ``(A*S, S)`` and rewards ``R`` ``(S, A)``.
@@ -6,10 +7,16 @@
 * :mod:`solvers.demos` -- recording, noise, saving and loading demonstrations.
 * :mod:`solvers.irl` -- maximum causal entropy IRL (:func:`maxent_irl`).
 * :mod:`solvers.metrics` -- inverse learning error and policy divergence.
+* :mod:`solvers.ba_dec_mdp` -- the learner's joint model, interaction learning, best response, oracle.
+* :mod:`solvers.method` -- the method's phases as functions, :func:`solvers.method.plan` and its
+  :class:`solvers.method.Plan`; :mod:`solvers.worlds` -- the discrete and the MuJoCo world behind
+  one protocol; :mod:`solvers.evaluate` -- the run loops; :mod:`solvers.agents` -- the agent protocol.
+* :mod:`solvers.envs` -- ``BallSortTeam-v0`` (:class:`solvers.envs.LearnerRoleEnv`).
+* :mod:`solvers.experiments`, :mod:`solvers.physics_jobs`, :mod:`solvers.cli` -- the ``ballsort`` command.
 """
 
 from solvers.agents import ExpertAgent
-from solvers.demos import Demonstrations, NoiseModel, record_demonstration
+from solvers.demos import DemoNoise, Demonstrations, NoiseModel, record_demonstration
 from solvers.irl import IRLResult, maxent_irl
 from solvers.mdp import (
     SoftVIResult,
@@ -28,6 +35,7 @@ from solvers.mdp import (
 from solvers.metrics import inverse_learning_error, policy_divergence, reachable_states
 
 __all__ = [
+    "DemoNoise",
     "Demonstrations",
     "ExpertAgent",
     "IRLResult",

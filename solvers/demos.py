@@ -2,8 +2,11 @@
 
 :func:`record_demonstration` runs an agent in ``BallSort-v0`` and records, per step, the flat
 state the robot was in (``info["state"]``) and the action it chose (the *intended* action;
-slips are part of the dynamics the learner knows).  An optional :class:`NoiseModel` makes
-the observer misread some of them.
+slips are part of the dynamics the learner knows).  An optional :class:`DemoNoise` makes
+the observer misread some of them (``NoiseModel`` is its former name, kept as an alias; the MuJoCo
+observer's sensor noise is another thing, :class:`sortenv.mujoco.observer.NoiseModel`).
+:func:`record_physics_demonstration` does the same in ``BallSortMujoco-v0``, reading the physics
+observer's discrete state, so one IRL reads demonstrations from either world.
 
 File format (``.npz``, read with ``np.load(allow_pickle=False)``; never pickle), version 1:
 
@@ -42,7 +45,8 @@ import numpy as np
 
 from sortenv._io import atomic_write
 
-__all__ = ["FORMAT", "VERSION", "Demonstrations", "NoiseModel", "record_demonstration", "record_episodes"]
+__all__ = ["FORMAT", "VERSION", "DemoNoise", "Demonstrations", "record_demonstration", "record_episodes",
+           "record_physics_demonstration"]
 
 FORMAT = "ballsort-demonstrations"
 VERSION = 1
@@ -51,8 +55,8 @@ _INT_KEYS = ("states", "actions", "true_states", "true_actions", "episode_starts
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseModel:
-    """Observation noise of the watching robot.
+class DemoNoise:
+    """Observation noise of the watching robot on a recorded demonstration.
 
     Each recorded state is misread with probability ``p_state``: one of its fields, chosen
     uniformly, is read as a different value of that field drawn uniformly, redrawn until the
@@ -70,7 +74,7 @@ class NoiseModel:
         for f in ("p_state", "p_action"):
             v = getattr(self, f)
             if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ValueError(f"NoiseModel.{f}={v!r} is invalid: a probability in [0, 1]")
+                raise ValueError(f"DemoNoise.{f}={v!r} is invalid: a probability in [0, 1]")
 
     def apply(self, model, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator):
         """Observed ``(states, actions)`` from the true ones; ``model`` gives the state codec."""
@@ -117,7 +121,7 @@ class Demonstrations:
     n_states: int
     n_actions: int
     config: dict = dataclasses.field(default_factory=dict)
-    noise: dict = dataclasses.field(default_factory=lambda: NoiseModel().to_dict())
+    noise: dict = dataclasses.field(default_factory=lambda: DemoNoise().to_dict())
     seed: int | None = None
 
     def __post_init__(self) -> None:
@@ -200,7 +204,7 @@ class Demonstrations:
         if arrays["rewards"].dtype.kind != "f":
             raise ValueError(f"{path!r}: field 'rewards' has dtype {arrays['rewards'].dtype}, expected floats")
         return cls(**arrays, n_states=n_states, n_actions=n_actions, config=meta.get("config") or {},
-                   noise=meta.get("noise") or NoiseModel().to_dict(), seed=meta.get("seed"))
+                   noise=meta.get("noise") or DemoNoise().to_dict(), seed=meta.get("seed"))
 
 
 def _validate(a: dict[str, np.ndarray], n_states: int, n_actions: int) -> None:
@@ -226,7 +230,7 @@ def _validate(a: dict[str, np.ndarray], n_states: int, n_actions: int) -> None:
         raise ValueError("demonstrations: field 'rewards' holds non-finite values")
 
 
-def record_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: NoiseModel | None = None,
+def record_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: DemoNoise | None = None,
                          rng: np.random.Generator | None = None) -> Demonstrations:
     """Record ``n_episodes`` of ``agent`` acting in ``env`` (``BallSort-v0``).
 
@@ -242,7 +246,7 @@ def record_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: N
                            n_episodes=n_episodes, noise=noise, rng=rng)
 
 
-def record_episodes(env, act, state_of, model, *, seed: int, n_episodes: int = 1, noise: NoiseModel | None = None,
+def record_episodes(env, act, state_of, model, *, seed: int, n_episodes: int = 1, noise: DemoNoise | None = None,
                     rng: np.random.Generator | None = None, max_steps: int | None = None) -> Demonstrations:
     """The recording loop shared by both worlds: ``act(obs) -> action`` chooses, and
     ``state_of(obs, info) -> state index`` (of ``model``) reads what the watcher sees.
@@ -273,7 +277,7 @@ def record_episodes(env, act, state_of, model, *, seed: int, n_episodes: int = 1
     true_s = np.asarray(states, dtype=np.int64)
     true_a = np.asarray(actions, dtype=np.int64)
     obs_s, obs_a = true_s.copy(), true_a.copy()
-    noise = noise if noise is not None else NoiseModel()
+    noise = noise if noise is not None else DemoNoise()
     if noise.p_state > 0 or noise.p_action > 0:
         rng = rng if rng is not None else np.random.default_rng([int(seed), 1])
         obs_s, obs_a = noise.apply(model, true_s, true_a, rng)
@@ -283,3 +287,25 @@ def record_episodes(env, act, state_of, model, *, seed: int, n_episodes: int = 1
                           final_states=np.asarray(finals, dtype=np.int64), terminated=np.asarray(terms, dtype=bool),
                           n_states=int(model.n_states), n_actions=int(model.n_actions), config=config,
                           noise=noise.to_dict(), seed=int(seed))
+
+
+def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, noise: DemoNoise | None = None,
+                                 rng: np.random.Generator | None = None) -> Demonstrations:
+    """Record ``n_episodes`` of ``agent`` (``agent.act(fields) -> action`` on the ``BallSort-v0``
+    observation, i.e. ``obs["task"]``) acting in ``env`` (a skills-mode ``BallSortMujoco-v0``): per
+    high-level step the observer's discrete state, encoded by the :class:`~sortenv.tabular.SoloModel`
+    codec ``BallSort-v0`` uses, and the action chosen."""
+    from sortenv.tabular import SoloModel
+
+    base = env.unwrapped
+    if getattr(base, "action_mode", None) != "skills":
+        raise ValueError("record_physics_demonstration needs BallSortMujoco-v0 with action_mode='skills'")
+    model = SoloModel(base.config)
+    enc = model.codec.encode
+    # the bare env class has no TimeLimit (gym.make adds one): stop at the configured step limit
+    return record_episodes(env, lambda obs: agent.act(obs["task"]), lambda obs, info: enc(*obs["task"].tolist()), model,
+                           seed=seed, n_episodes=n_episodes, noise=noise, rng=rng, max_steps=base.config.max_steps)
+
+
+#: the former name of :class:`DemoNoise` (kept so existing code runs; new code says DemoNoise)
+NoiseModel = DemoNoise

@@ -26,12 +26,18 @@ __all__ = ["ArtifactError", "atomic_write", "field", "jsonable", "read_json", "r
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, binary: bool = False,
                  suffix: str = ".tmp") -> Path:
-    """Create ``path`` by ``write(fh)`` on an open temporary file, then ``os.replace``."""
+    """Create ``path`` by ``write(fh)`` on an open temporary file, then ``os.replace``.
+
+    The file gets the permissions ``open()`` would give a new file (``0o666`` less the umask,
+    usually ``0644``: readable by others), not ``mkstemp``'s private ``0600``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=suffix)
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         with os.fdopen(fd, "wb" if binary else "w") as fh:
+            os.chmod(fh.fileno(), 0o666 & ~umask)
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())

@@ -1,4 +1,4 @@
-"""One agent of a PettingZoo parallel env as a Gymnasium env, and ``BallSortTeam-v0``.
+"""One agent of a PettingZoo parallel env as a Gymnasium env, and wrappers for SB3.
 
 :class:`SingleAgentView` turns any PettingZoo ``ParallelEnv`` into a single-agent
 ``gymnasium.Env``: the caller controls one agent, every other agent acts by a fixed policy
@@ -16,14 +16,9 @@ one agent of any env of the suite::
     env = SingleAgentView(discrete_team_v0.parallel_env(), agent="learner",
                           others={"expert": my_expert})       # my_expert.act(obs) -> int
 
-``BallSortTeam-v0`` (:class:`BallSortTeamEnv`) is that view over the two-robot discrete env
-(:func:`sortenv.discrete_team_v0.parallel_env`) with the learner's role trained and the true
-expert (:class:`solvers.agents.ExpertAgent`: the optimal solo policy under the true weights)
-acting inside.  Observation: the learner's per-agent ``MultiDiscrete`` observation ``[own
-location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own
-transit, other transit]``;
-action ``Discrete(A)``; reward: the team reward; ``info``: the learner's info of the two-robot
-env (``action_mask``, ``collision``, ``sorted_correctly``, ``elapsed_time``, ``balls`` ...).
+``BallSortTeam-v0`` is that view over the two-robot discrete env with the learner's role
+trained and the true expert acting inside: :class:`solvers.envs.LearnerRoleEnv` (it needs the
+reference expert, a solver, so it lives in the solver layer; this module imports none).
 
 :class:`OneHotObservation` encodes a ``Discrete``/``MultiDiscrete`` observation as a float32
 one-hot ``Box`` (each field's value one-hot, concatenated; Gymnasium's ``spaces.flatten``),
@@ -41,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["ActionMaskFromInfo", "BallSortTeamEnv", "OneHotObservation", "SingleAgentView"]
+__all__ = ["ActionMaskFromInfo", "OneHotObservation", "SingleAgentView"]
 
 
 def _as_policy(name: str, policy: Any) -> Callable[[Any], Any]:
@@ -135,42 +130,6 @@ class SingleAgentView(gym.Env):
         self.parallel_env.close()
 
 
-class BallSortTeamEnv(SingleAgentView):
-    """``BallSortTeam-v0``: the learner's role in the two-robot discrete env, the true expert inside.
-
-    Args:
-        config: the task (:class:`sortenv.task.TaskConfig`); default configuration if ``None``.
-        render_mode: ``"ansi"``, ``"rgb_array"`` or ``None``, as in the two-robot env.
-        model: an already built :class:`sortenv.team.TeamModel` of ``config`` (saves building it
-            again for every copy of the env in a vectorised env).
-        expert: an already built true expert, ``solvers.agents.ExpertAgent`` of the same
-            configuration with its true weights (saves solving its MDP again for every copy);
-            anything else raises ``ValueError``.  Default: built here.
-    """
-
-    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 4}
-
-    def __init__(self, config=None, *, render_mode: str | None = None, model=None, expert=None):
-        from solvers.agents import ExpertAgent  # the reference solver, imported only when the env is made
-        from sortenv.discrete_team_v0 import parallel_env
-
-        penv = parallel_env(config, render_mode=render_mode, model=model)
-        if expert is None:
-            expert = ExpertAgent(penv.config)
-        elif not (type(expert) is ExpertAgent and expert.model.config == penv.config
-                  and np.array_equal(expert.weights, penv.task.weights)):
-            raise ValueError("expert must be the true expert of this configuration, "
-                             "solvers.agents.ExpertAgent(config) with the configuration's true weights; "
-                             f"got {type(expert).__name__}. Leave expert=None to build it")
-        super().__init__(penv, agent="learner", others={"expert": expert})
-        self.config = penv.config
-
-    @property
-    def expert(self):
-        """The expert acting inside the env (the true :class:`solvers.agents.ExpertAgent`)."""
-        return self.others["expert"]
-
-
 class ActionMaskFromInfo(gym.Wrapper):
     """Adds ``action_masks()`` (what MaskablePPO calls) to an env that publishes its legal
     actions only as ``info["action_mask"]``, such as ``BallSort-v0``: the mask of the last
@@ -224,3 +183,11 @@ class OneHotObservation(gym.ObservationWrapper):
 
     def observation(self, observation):
         return spaces.flatten(self._inner, observation).astype(np.float32)
+
+
+def __getattr__(name: str):
+    if name == "BallSortTeamEnv":
+        raise AttributeError("sortenv.single_agent.BallSortTeamEnv moved to the solver layer and was renamed: "
+                             "use solvers.envs.LearnerRoleEnv (gymnasium id BallSortTeam-v0, entry point "
+                             "'solvers.envs:LearnerRoleEnv')")
+    raise AttributeError(f"module 'sortenv.single_agent' has no attribute {name!r}")

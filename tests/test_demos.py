@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from solvers.agents import ExpertAgent
-from solvers.demos import VERSION, Demonstrations, NoiseModel, record_demonstration
+from solvers.demos import VERSION, DemoNoise, Demonstrations, record_demonstration
 from sortenv.discrete_solo import BallSortEnv
 from sortenv.discrete_team_v0 import TeamEnv
 from sortenv.tabular import SoloModel
@@ -103,24 +103,24 @@ def test_noise_model_rates_and_validity(agent, rng):
     m = agent.model
     states = np.full(4000, m.start)
     actions = np.zeros(4000, dtype=np.int64)
-    s, a = NoiseModel(p_state=0.1, p_action=0.2).apply(m, states, actions, rng)
+    s, a = DemoNoise(p_state=0.1, p_action=0.2).apply(m, states, actions, rng)
     assert abs((s != states).mean() - 0.1) < 0.02 and abs((a != actions).mean() - 0.2) < 0.02
     assert np.all((s >= 0) & (s < m.n_states)) and np.all((a >= 0) & (a < m.n_actions))
-    s1, a1 = NoiseModel(p_state=1.0, p_action=1.0).apply(m, states[:50], actions[:50], rng)
+    s1, a1 = DemoNoise(p_state=1.0, p_action=1.0).apply(m, states[:50], actions[:50], rng)
     assert np.all(s1 != m.start) and np.all(a1 != 0)
     # a misread differs in exactly one field
     assert np.all((m.codec.table[s1] != m.codec.table[m.start]).sum(axis=1) == 1)
     with pytest.raises(ValueError, match="p_state"):
-        NoiseModel(p_state=1.5)
+        DemoNoise(p_state=1.5)
     env = BallSortEnv(model=m)
-    d = record_demonstration(env, agent, seed=2, noise=NoiseModel(0.3, 0.3))
+    d = record_demonstration(env, agent, seed=2, noise=DemoNoise(0.3, 0.3))
     assert (d.states != d.true_states).any() and (d.actions != d.true_actions).any()
     assert d.noise == {"p_state": 0.3, "p_action": 0.3}
 
 
 def test_save_load_round_trip(agent, tmp_path):
     env = BallSortEnv(model=agent.model)
-    d = record_demonstration(env, agent, seed=1, n_episodes=2, noise=NoiseModel(0.05, 0.05))
+    d = record_demonstration(env, agent, seed=1, n_episodes=2, noise=DemoNoise(0.05, 0.05))
     path = tmp_path / "demo.npz"
     d.save(path)
     assert sorted(os.listdir(tmp_path)) == ["demo.npz"]  # no temporary file left behind

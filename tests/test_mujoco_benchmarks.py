@@ -48,11 +48,15 @@ def test_help_explains_every_setting():
 
 
 def test_measured_durations_load_and_configure_the_task(tmp_path):
-    d = load_measured_durations()
+    d = load_measured_durations()  # the calibration's: one data file in the package
     assert isinstance(d, ActionDurations)
     assert TaskConfig(durations=d).durations == d
     p = write_measured_durations(ActionDurations(goto_table=3.0), {}, tmp_path / "d.json")
     assert load_measured_durations(p).goto_table == 3.0
-    (tmp_path / "bad.json").write_text(json.dumps({"durations": {"fly": 1.0}}))
-    with pytest.raises(ValueError, match="unknown ActionDurations fields"):
+    bad = json.loads(p.read_text())
+    (tmp_path / "bad.json").write_text(json.dumps(bad | {"durations": {"fly": 1.0}}))
+    with pytest.raises(ValueError, match="bad.json: field 'durations' has unknown ActionDurations fields"):
         load_measured_durations(tmp_path / "bad.json")
+    (tmp_path / "old.json").write_text(json.dumps({"durations": d.as_dict()}))  # no format tag
+    with pytest.raises(ValueError, match="old.json: format is None"):
+        load_measured_durations(tmp_path / "old.json")

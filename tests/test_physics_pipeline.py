@@ -62,13 +62,14 @@ def test_calibrated_success_prob_within_physics_intervals():
     """Fresh physics rollouts (a seed the calibration never used): each skill's calibrated success
     probability lies in its 95 % interval, and the pooled success rate of the discrete env
     configured by the calibration lies in the pooled physics interval."""
-    from sortenv import mujoco_calibration as mc
+    from solvers.agents import ExpertAgent
+    from sortenv.mujoco import calibration as cal
 
-    cfg, rec = mc.load_calibration()
-    assert rec["format"] == mc.FORMAT and rec["version"] == mc.VERSION
-    phys = mc.measure_skills(cfg, episodes=3, epsilon=rec["skills"]["settings"]["epsilon"],
-                             seed=12345)
-    cmp = mc.compare_discrete(cfg, phys, episodes=100, seed=3)
+    cfg, rec = cal.load_calibration()
+    assert rec["format"] == cal.FORMAT and rec["version"] == cal.VERSION
+    expert = ExpertAgent(cfg)
+    phys = cal.measure_skills(cfg, policy=expert, episodes=3, epsilon=rec["skills"]["settings"]["epsilon"], seed=12345)
+    cmp = cal.compare_discrete(cfg, phys, policy=expert.act, episodes=100, seed=3)
     for kind, row in cmp["per_skill"].items():
         assert row["config_in_physics_ci"], (kind, row["config_success_prob"], row["physics_ci"])
     assert len(cmp["per_skill"]) >= 6
@@ -82,30 +83,93 @@ def test_calibrated_success_prob_within_physics_intervals():
                                                                      abs=1e-3)
 
 
-def test_calibration_file_is_versioned(tmp_path):
-    from sortenv import mujoco_calibration as mc
+def test_the_package_holds_one_calibration_whose_durations_are_the_measured_ones():
+    """One data file: the measured durations are the calibration's (noop: its chosen 0.5 s wait)."""
+    from sortenv.mujoco import calibration as cal
 
-    _, rec = mc.load_calibration()
-    p = mc.save_calibration(rec | {"version": 99}, tmp_path / "c.json")
+    data = sorted(p.name for p in cal.CALIBRATION_PATH.parent.iterdir() if p.suffix == ".json")
+    assert data == ["physics_calibration.json"]
+    cfg, _ = cal.load_calibration()
+    d = cal.load_measured_durations()
+    assert d == cfg.durations and d.noop == 0.5 and cfg.drive_steps == 5
+    # the calibrated numbers the main job's figures rest on
+    assert (d.goto_table, d.goto_bin, d.extend, d.close, d.pickup, d.drop) == (4.412, 5.151, 0.519, 0.751, 1.022, 1.497)
+    assert cfg.success_of("extend") == pytest.approx(0.9716981132075472) and cfg.hold_interactions
+
+
+def test_calibration_file_is_versioned(tmp_path):
+    from sortenv.mujoco import calibration as cal
+
+    _, rec = cal.load_calibration()
+    p = cal.save_calibration(rec | {"version": 99}, tmp_path / "c.json")
     with pytest.raises(ValueError, match="version"):
-        mc.load_calibration(p)
-    cfg4, _ = mc.load_calibration(n_balls=4)
+        cal.load_calibration(p)
+    cfg4, _ = cal.load_calibration(n_balls=4)
     assert cfg4.n_balls == 4
+    assert oct(cal.save_calibration(rec, tmp_path / "ok.json").stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+@pytest.mark.parametrize("case,expected", [
+    ("empty", "physics calibration file is empty"),
+    ("truncated", "not valid JSON"),
+    ("list", "is a JSON list, expected an object"),
+    ("version_string", r"version is '1' \(str\), expected an integer"),
+    ("config_type", r"field 'config' is \[1, 2\] \(list\), expected dict"),
+    ("config_values", "field 'config' is not a valid TaskConfig"),
+    ("no_interactions", "field 'interactions' is missing"),
+    ("freq_shape", r"field 'interactions.freq' has shape \(2,\)"),
+])
+def test_calibration_loader_names_the_file_and_the_field(tmp_path, case, expected):
+    """Issue 11: an empty, truncated or wrongly shaped calibration raises ArtifactError (a ValueError)
+    naming the file, the field and what was expected -- never a bare JSONDecodeError or KeyError."""
+    from sortenv._io import ArtifactError
+    from sortenv.mujoco import calibration as cal
+
+    rec = json.loads(cal.CALIBRATION_PATH.read_text())
+    text = json.dumps(rec)
+    files = {"empty": "", "truncated": text[: len(text) // 2], "list": "[1, 2]",
+             "version_string": json.dumps(rec | {"version": "1"}),
+             "config_type": json.dumps(rec | {"config": [1, 2]}),
+             "config_values": json.dumps(rec | {"config": rec["config"] | {"n_balls": -3}}),
+             "no_interactions": json.dumps({k: v for k, v in rec.items() if k != "interactions"}),
+             "freq_shape": json.dumps(rec | {"interactions": {"freq": [1, 2]}})}
+    path = tmp_path / f"{case}.json"
+    path.write_text(files[case])
+    with pytest.raises(ArtifactError, match=expected) as err:
+        cal.load_calibration(path)
+    assert str(path) in str(err.value)
+    with pytest.raises(FileNotFoundError, match="ballsort calibrate"):
+        cal.load_calibration(tmp_path / "missing.json")
+    if case in ("empty", "truncated", "version_string"):
+        with pytest.raises(ArtifactError, match=str(path)):
+            cal.load_measured_durations(path)
 
 
 def test_physics_interaction_episodes_count_modelled_contexts():
-    from sortenv import mujoco_calibration as mc
+    """The one interaction-learning protocol at the physics table (the world supplies the joint step)."""
+    from solvers import ba_dec_mdp as bdm
+    from solvers.worlds import PhysicsSite
     from sortenv.task import TaskConfig
     from sortenv.team import OUTCOMES
 
-    out = mc.physics_learning_episodes(TaskConfig(n_balls=3), episodes=4, seed=0)
+    site = PhysicsSite(TaskConfig(n_balls=3, hold_interactions=True))
+    counts = bdm.InteractionCounts.empty(site.team.n_contexts)
+    out = bdm.learn_interactions(site, counts, episodes=4, rng=np.random.default_rng(0))
     ev = np.asarray(out["events"]).reshape(-1, 3)
-    assert out["interacting"] == len(ev) and out["steps"] >= len(ev)
+    assert out["interacting"] == len(ev) == counts.counts.sum() and out["steps"] >= len(ev)
     assert np.all((ev[:, 1] >= 0) & (ev[:, 1] < 15)) and np.all((ev[:, 2] >= 0) & (ev[:, 2] < len(OUTCOMES)))
+    with pytest.raises(ValueError, match="strategy='active' needs a site"):
+        bdm.learn_interactions(site, counts, episodes=1, strategy="active", rng=np.random.default_rng(0))
 
 
 def test_physics_readings_the_model_has_no_state_for_are_projected_to_a_near_one():
-    from sortenv.mujoco_calibration import project_team_vector
+    from sortenv.mujoco.abstraction import project_team_vector
     from sortenv.task import EXTENDED, RETRACTED, TaskConfig
     from sortenv.team import TeamModel
 

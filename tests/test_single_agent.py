@@ -11,13 +11,19 @@ from stable_baselines3.common.env_checker import check_env
 
 import sortenv  # noqa: F401 - registers the ids
 from solvers.agents import ExpertAgent
+from solvers.envs import ENTRY_POINT, LearnerRoleEnv, ensure_registered
 from solvers.evaluate import run_team
 from sortenv import discrete_team_v0
-from sortenv.single_agent import ActionMaskFromInfo, BallSortTeamEnv, OneHotObservation, SingleAgentView
+from sortenv.single_agent import ActionMaskFromInfo, OneHotObservation, SingleAgentView
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 
 SMALL = TaskConfig(n_balls=4)
+@pytest.fixture(scope="module", autouse=True)
+def team_id_from_the_solver_layer():
+    """``BallSortTeam-v0``'s env is :class:`solvers.envs.LearnerRoleEnv` (moved out of sortenv)."""
+    ensure_registered()  # a no-op once sortenv/registration.py names solvers.envs:LearnerRoleEnv
+    assert gym.spec("BallSortTeam-v0").entry_point == ENTRY_POINT
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -55,7 +61,7 @@ def test_sb3_check_env_passes_without_warnings(env_id, onehot):
 
 
 def test_team_env_spaces_and_info_are_the_learners(small_team, small_expert):
-    env = BallSortTeamEnv(SMALL, model=small_team, expert=small_expert)
+    env = LearnerRoleEnv(SMALL, model=small_team, expert=small_expert)
     penv = env.parallel_env
     assert env.observation_space is penv.observation_space("learner")
     assert env.action_space is penv.action_space("learner")
@@ -95,13 +101,13 @@ def test_the_expert_inside_is_the_true_expert(small_team, small_expert):
     assert n > 5
     # a fake expert cannot be slipped in
     with pytest.raises(ValueError, match="true expert"):
-        BallSortTeamEnv(SMALL, model=small_team, expert=ExpertAgent(SMALL, weights=-np.asarray(SMALL.weights)))
+        LearnerRoleEnv(SMALL, model=small_team, expert=ExpertAgent(SMALL, weights=-np.asarray(SMALL.weights)))
 
 
 def test_view_replays_run_team_exactly(small_team, small_expert):
     """The view with the true expert gives the same runs as solvers.evaluate.run_team."""
     naive = ExpertAgent(SMALL)  # the learner plays the solo policy: it collides, so the runs are varied
-    env = BallSortTeamEnv(SMALL, model=small_team, expert=small_expert)
+    env = LearnerRoleEnv(SMALL, model=small_team, expert=small_expert)
     times = set()
     for seed in range(6):
         ref = run_team(discrete_team_v0.parallel_env(SMALL, model=small_team), small_expert, naive, seed=seed)
@@ -121,7 +127,7 @@ def test_view_replays_run_team_exactly(small_team, small_expert):
 
 
 def test_reset_with_a_seed_repeats(small_team, small_expert):
-    env = BallSortTeamEnv(SMALL, model=small_team, expert=small_expert)
+    env = LearnerRoleEnv(SMALL, model=small_team, expert=small_expert)
 
     def roll(seed):
         obs, info = env.reset(seed=seed)
@@ -211,6 +217,7 @@ def test_adapter_works_for_a_pettingzoo_env_outside_the_suite():
 def test_make_stays_light():
     code = ("import sys, gymnasium as gym; gym.spec('BallSortTeam-v0'); "
             "heavy = [m for m in ('solvers', 'torch', 'stable_baselines3', 'mujoco') if m in sys.modules]; "
-            "assert not heavy, heavy; env = gym.make('BallSortTeam-v0'); "
+            "assert not heavy, heavy; from solvers.envs import ensure_registered; ensure_registered(); "
+            "env = gym.make('BallSortTeam-v0'); "
             "heavy = [m for m in ('torch', 'stable_baselines3', 'mujoco') if m in sys.modules]; assert not heavy, heavy")
     subprocess.run([sys.executable, "-c", code], check=True)

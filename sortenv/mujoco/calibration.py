@@ -1,30 +1,443 @@
-"""Measured skill durations: what one high-level action takes in the MuJoCo world, in seconds.
+"""Calibration of the discrete abstraction from MuJoCo physics: one module, one data file.
 
-:func:`measure_durations` runs the scripted solo sorter on a few seeds and averages the
-simulated duration of every skill that ran with its precondition met, per action kind, into a
-:class:`sortenv.task.ActionDurations`.  :func:`write_measured_durations` stores it as JSON
-(``sortenv/data/skill_durations.json``, written by ``python -m benchmarks.physics_throughput``);
-:func:`load_measured_durations` reads it back, so a discrete env configured with
-``TaskConfig(durations=load_measured_durations())`` keeps time as the physics does.
+Built only on the public surface of the MuJoCo envs (:mod:`sortenv.mujoco_solo`,
+:mod:`sortenv.mujoco_team_v0`): skills-mode rollouts, the observer's discrete task state, the
+skill log and the collision labels the physics reports; the joint steps come from
+:mod:`sortenv.mujoco.abstraction`.  Nothing here reads the discrete env's hidden truth, and
+nothing imports the solvers: whatever needs a policy takes it as an argument (the command
+``ballsort calibrate`` passes the expert, ``solvers.agents.ExpertAgent``).
+
+* :func:`measure_skills` -- solo skills-mode rollouts of a given policy (the expert's, with a small
+  share ``epsilon`` of random legal actions for coverage: mostly the expert's own path, which is
+  what the main job runs; far off it a skill can fail over and over from one state, and those
+  repeated, correlated failures would dominate a pooled rate).  A skill *succeeds* when the
+  observer's next state is one the skill's intended effect can produce
+  (:class:`sortenv.tabular.SoloModel` with ``success_prob = 1``); otherwise its failure is
+  classified (``no change``, the effect of another action, or ``other``).  Durations come from the
+  skill log, per action kind.
+* :func:`measure_interactions` -- targeted two-robot trials at the table: both robots drive to
+  the table, each sets up its precondition alone, then both start the two actions of one
+  context at once; the outcome is the worst collision label the physics reports until both
+  skills end (``none`` / ``minor`` / ``major``, the outcomes of :mod:`sortenv.team`).
+* :func:`calibrate` -- both, and the :class:`sortenv.task.TaskConfig` they give
+  (:func:`calibrated_config`); :func:`compare_discrete` -- the same rollouts in ``BallSort-v0``
+  configured by the calibration, per skill, with 95 % intervals.
+* :func:`save_calibration` / :func:`load_calibration` -- the record as versioned JSON
+  (:data:`CALIBRATION_PATH`, ``sortenv/data/physics_calibration.json``: the package's one data file),
+  read back through :func:`sortenv._io.read_json`, which names the file and the field on an empty,
+  truncated or wrongly shaped file.
+* :func:`measure_durations` -- the scripted solo sorter's mean skill durations
+  (``benchmarks.physics_throughput``); :func:`load_measured_durations` -- the durations of the
+  calibration (or of a file :func:`write_measured_durations` wrote) as
+  :class:`sortenv.task.ActionDurations`.
+
+Waiting (``noop``) is not measured: the physics' noop skill waits exactly what the config says.
+The calibration *chooses* it as long as the shortest arm action (0.5 s), so a waiting robot
+decides again as soon as the other can have finished an action; the 2.0 s the former
+``skill_durations.json`` held was the default config's wait echoed back (0 samples), not a
+measurement, and the calibrated 0.5 s is what the physics world plans and runs with.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-from collections.abc import Iterable
+import math
+import os
+import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from sortenv._io import write_json_atomic
-from sortenv.task import ActionDurations, TaskConfig
+from sortenv._io import ArtifactError, field, read_json, write_json_atomic
+from sortenv.mujoco.abstraction import TableEnvs, blink, drive_to_table, joint_step
+from sortenv.task import INTERACTION_KINDS, ActionDurations, Task, TaskConfig
+from sortenv.team import OUTCOMES, context_pairs, worse
 
-__all__ = ["DURATIONS_PATH", "load_measured_durations", "measure_durations", "write_measured_durations"]
+__all__ = [
+    "CALIBRATION_PATH",
+    "DURATIONS_PATH",
+    "FORMAT",
+    "HINT",
+    "VERSION",
+    "calibrate",
+    "calibrated_config",
+    "compare_discrete",
+    "load_calibration",
+    "load_measured_durations",
+    "mean_ci",
+    "measure_durations",
+    "measure_interactions",
+    "measure_skills",
+    "save_calibration",
+    "success_by_kind",
+    "wilson",
+    "write_measured_durations",
+]
 
-DURATIONS_PATH = Path(__file__).resolve().parents[1] / "data" / "skill_durations.json"
+FORMAT = "ballsort.physics_calibration"
+VERSION = 1
+CALIBRATION_PATH = Path(__file__).resolve().parents[1] / "data" / "physics_calibration.json"
+#: where :func:`write_measured_durations` writes by default: a result, not package data
+DURATIONS_PATH = Path("results") / "physics_throughput" / "skill_durations.json"
+DURATIONS_FORMAT = "ballsort.skill_durations"
+#: how to make a calibration again, in every error message that needs one
+HINT = "make one with `ballsort calibrate` (or pass the path of a file it wrote)"
+#: the contexts the physics trials measure: :class:`sortenv.team.TeamModel`'s with ``hold_interactions``
+_PAIRS = context_pairs(True)
+
+Policy = Callable[[np.ndarray], int]
 
 
+def _as_policy(agent) -> Policy:
+    act = getattr(agent, "act", None)
+    if callable(act):
+        return act
+    if callable(agent):
+        return agent
+    raise ValueError(f"policy must be a callable fields -> action or have act(fields), got {type(agent).__name__}")
+
+
+# ----------------------------------------------------------------------------- statistics
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / n`` (95 % by default); ``(0, 1)`` for ``n = 0``."""
+    if n <= 0:
+        return 0.0, 1.0
+    p = k / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return max(0.0, c - h), min(1.0, c + h)
+
+
+def mean_ci(x, z: float = 1.96) -> dict[str, float]:
+    """Mean, standard deviation, n and a normal 95 % interval of the mean."""
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if n == 0:
+        return {"mean": float("nan"), "std": float("nan"), "n": 0, "lo": float("nan"), "hi": float("nan")}
+    m = float(x.mean())
+    s = float(x.std(ddof=1)) if n > 1 else 0.0
+    h = z * s / math.sqrt(n) if n > 1 else 0.0
+    return {"mean": m, "std": s, "n": int(n), "lo": m - h, "hi": m + h}
+
+
+# ----------------------------------------------------------------------------- skill outcomes
+class _Effects:
+    """What each action's intended effect can produce from each solo state (success_prob = 1), an
+    action taken whole: a drive is one skill, however many steps the discrete model splits it into."""
+
+    def __init__(self, config: TaskConfig):
+        from sortenv.tabular import SoloModel
+
+        self.model = SoloModel(config.replace(success_prob=1.0, drive_steps=1), absorbing=False)
+        self.task = self.model.task
+        self.enc = self.model.codec.encode
+        S = self.model.n_states
+        self._P = [self.model.P[a * S:(a + 1) * S].tocsr() for a in range(self.model.n_actions)]
+
+    def classify(self, s: int, a: int, s2: int) -> str:
+        """``"success"``, ``"no change"``, ``"as <other action>"`` or ``"other"``."""
+        if self._P[a][s, s2] > 0:
+            return "success"
+        if s2 == s:
+            return "no change"
+        for b in range(self.model.n_actions):
+            if b != a and self._P[b][s, s2] > 0:
+                return f"as {self.task.actions[b]}"
+        return "other"
+
+
+def _rollouts(step_fn, reset_fn, policy, task: Task, effects: _Effects, *, episodes: int, epsilon: float,
+              rng: np.random.Generator, max_steps: int) -> dict[str, Any]:
+    """Shared rollout loop of both worlds: ``reset_fn(seed) -> fields``, ``step_fn(a) -> (fields, done, dur)``."""
+    samples: dict[str, dict[str, Any]] = {}
+    for _ in range(episodes):
+        fields = reset_fn(int(rng.integers(2**31)))
+        for _ in range(max_steps):
+            s = effects.enc(*fields.tolist())
+            legal = np.flatnonzero(effects.model.valid[s])
+            a = int(policy(fields))
+            if rng.random() < epsilon:
+                a = int(rng.choice(legal))
+            fields2, done, dur = step_fn(a)
+            if a != task.NOOP and effects.model.valid[s, a]:
+                kind = task.actions[a]
+                rec = samples.setdefault(kind, {"n": 0, "success": 0, "failures": {}, "durations": []})
+                out = effects.classify(s, a, effects.enc(*fields2.tolist()))
+                rec["n"] += 1
+                rec["success"] += out == "success"
+                if out != "success":
+                    rec["failures"][out] = rec["failures"].get(out, 0) + 1
+                if dur is not None:
+                    rec["durations"].append(float(dur))
+            fields = fields2
+            if done:
+                break
+    return samples
+
+
+def _summarise_skills(samples: dict) -> dict:
+    out = {}
+    for kind, rec in sorted(samples.items()):
+        lo, hi = wilson(rec["success"], rec["n"])
+        out[kind] = {"n": rec["n"], "success": rec["success"], "rate": rec["success"] / max(rec["n"], 1),
+                     "ci": [lo, hi], "failures": rec["failures"], "duration": mean_ci(rec["durations"])}
+    n = sum(r["n"] for r in samples.values())
+    k = sum(r["success"] for r in samples.values())
+    lo, hi = wilson(k, n)
+    return {"per_skill": out, "pooled": {"n": n, "success": k, "rate": k / max(n, 1), "ci": [lo, hi]}}
+
+
+def measure_skills(config: TaskConfig, *, policy, episodes: int = 8, epsilon: float = 0.05, seed: int = 0) -> dict:
+    """Per-skill success, failure outcomes and durations from solo skills-mode physics rollouts.
+
+    ``policy(fields) -> action`` (or an object with ``act``) on ``[location, arm, held, left...,
+    transit]``: the expert's optimal policy of ``config`` in the calibration; with probability
+    ``epsilon`` a random legal action is taken instead."""
+    from sortenv.mujoco_solo import BallSortMujocoEnv
+
+    env = BallSortMujocoEnv(config)
+    state: dict[str, Any] = {}
+
+    def reset_fn(s):
+        obs, _ = env.reset(seed=s)
+        state["log"] = 0
+        return obs["task"]
+
+    def step_fn(a):
+        obs, _, term, trunc, _ = env.step(a)
+        log = env.sim.skill_log
+        dur = log[-1][4] if len(log) > state["log"] else None
+        state["log"] = len(log)
+        return obs["task"], term or trunc, dur
+
+    t0 = time.perf_counter()
+    samples = _rollouts(step_fn, reset_fn, _as_policy(policy), env.task, _Effects(config), episodes=episodes,
+                        epsilon=epsilon, rng=np.random.default_rng(seed), max_steps=config.max_steps)
+    res = _summarise_skills(samples)
+    res["wall_seconds"] = time.perf_counter() - t0
+    res["settings"] = {"episodes": episodes, "epsilon": epsilon, "seed": seed}
+    return res
+
+
+def compare_discrete(config: TaskConfig, physics: dict, *, policy, episodes: int = 200, seed: int = 1) -> dict:
+    """The same rollouts (``policy``, the expert's of ``config``; same ``epsilon``) in ``BallSort-v0``
+    configured by ``config``, and, per skill, the physics' and the discrete env's success rates and
+    durations with their 95 % intervals, and whether each discrete rate lies in the physics interval."""
+    from sortenv.discrete_solo import BallSortEnv
+
+    env = BallSortEnv(config)
+    task = env.model.task
+
+    def reset_fn(s):
+        obs, _ = env.reset(seed=s)
+        return np.asarray(obs)
+
+    def step_fn(a):
+        obs, _, term, trunc, _ = env.step(a)
+        while obs[-1] > 0 and not (term or trunc):  # en route: the rest of the drive, as one physics skill
+            obs, _, term, trunc, _ = env.step(task.NOOP)
+        return np.asarray(obs), term or trunc, float(task.durations[a])
+
+    samples = _rollouts(step_fn, reset_fn, _as_policy(policy), task, _Effects(config), episodes=episodes,
+                        epsilon=physics["settings"]["epsilon"], rng=np.random.default_rng(seed),
+                        max_steps=config.max_steps)
+    disc = _summarise_skills(samples)
+    rows = {kind: _compare_row(config, task, kind, ph, disc["per_skill"].get(kind))
+            for kind, ph in physics["per_skill"].items()}
+    return {"per_skill": rows, "pooled": {"physics": physics["pooled"], "discrete": disc["pooled"]},
+            "discrete_episodes": episodes}
+
+
+def _compare_row(config: TaskConfig, task: Task, kind: str, ph: dict, d: dict | None) -> dict:
+    p = config.success_of(task.action_kinds[task.actions.index(kind)])
+    return {
+        "physics_rate": ph["rate"], "physics_ci": ph["ci"], "physics_n": ph["n"],
+        "discrete_rate": None if d is None else d["rate"], "discrete_ci": None if d is None else d["ci"],
+        "discrete_n": 0 if d is None else d["n"],
+        "config_success_prob": p,
+        "config_in_physics_ci": ph["ci"][0] - 1e-12 <= p <= ph["ci"][1] + 1e-12,
+        "physics_duration": ph["duration"], "discrete_duration": None if d is None else d["duration"],
+    }
+
+
+# ----------------------------------------------------------------------------- two robots
+def _setup(env, obs, infos, role: str, kind: str):
+    """Bring ``role`` alone (the other blinks) to where ``kind`` (an interaction kind) can be done:
+    extend -- nothing; close -- extend; pickup -- extend, close (a ball in hand); hold -- extend
+    (then the arm stays out while the robot waits)."""
+    t = env.task
+    other = "learner" if role == "expert" else "expert"
+    seq = {"extend": [], "close": [t.EXTEND], "pickup": [t.EXTEND, t.CLOSE], "hold": [t.EXTEND]}[kind]
+    worst = "none"
+    for a in seq:
+        if not env.agents:
+            break
+        obs, infos, lab, _ = joint_step(env, obs, infos, {role: a, other: blink(t, obs[other]["action_mask"])})
+        worst = worse(lab, worst)
+    return obs, infos, worst
+
+
+def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, seed: int = 0) -> dict:
+    """Outcome frequencies of each interaction context at the table, from targeted physics trials.
+
+    Returns ``{"counts": [[none, minor, major] per context], "freq": ..., "contexts": [...],
+    "discarded": trials whose set-up already collided, "wall_seconds"}``; context ``e * 4 + l``
+    for the expert doing ``INTERACTION_KINDS[e]`` against the learner's ``INTERACTION_KINDS[l]``
+    (a hold is a ``noop`` with the arm out), every pair but hold/hold."""
+    tables = TableEnvs(config)
+    t = Task(config)
+    rng = np.random.default_rng(seed)
+    counts = np.zeros((len(_PAIRS), len(OUTCOMES)))
+    discarded = 0
+    t0 = time.perf_counter()
+    act = {k: (t.NOOP if k == "hold" else t.actions.index(k)) for k in INTERACTION_KINDS}
+    for ctx, (e, l) in enumerate(_PAIRS):
+        kE, kL = INTERACTION_KINDS[e], INTERACTION_KINDS[l]
+        done = tries = 0
+        while done < trials_per_context and tries < 3 * trials_per_context:
+            tries += 1
+            env = tables.env(rng)
+            obs, infos, lab, _ = drive_to_table(env, int(rng.integers(2**31)))
+            obs, infos, l1 = _setup(env, obs, infos, "expert", kE)
+            obs, infos, l2 = _setup(env, obs, infos, "learner", kL)
+            if not (env.agents and lab == l1 == l2 == "none" and obs["expert"]["action_mask"][act[kE]]
+                    and obs["learner"]["action_mask"][act[kL]]):
+                discarded += 1
+                continue
+            _, _, worst, _ = joint_step(env, obs, infos, {"expert": act[kE], "learner": act[kL]})
+            counts[ctx, OUTCOMES.index(worst)] += 1
+            done += 1
+    n = counts.sum(axis=1, keepdims=True)
+    freq = np.divide(counts, n, out=np.full_like(counts, np.nan), where=n > 0)
+    return {"counts": counts.tolist(), "freq": freq.tolist(),
+            "contexts": [f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}" for e, l in _PAIRS],
+            "discarded": discarded, "trials_per_context": trials_per_context, "wall_seconds": time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------- the config
+def success_by_kind(base: TaskConfig, skills: dict) -> dict[str, float]:
+    """Each action kind's physics success rate (the maximum-likelihood value; the bins' drives
+    pooled into ``goto_bin``; a kind never tried gets the pooled rate of all skills)."""
+    t = Task(base)
+    k_n: dict[str, list[int]] = {}
+    for name, rec in skills["per_skill"].items():
+        kind = t.action_kinds[t.actions.index(name)]
+        acc = k_n.setdefault(kind, [0, 0])
+        acc[0] += rec["success"]
+        acc[1] += rec["n"]
+    pooled = float(skills["pooled"]["rate"]) if skills["pooled"]["n"] else 1.0
+    out = {}
+    for kind in dict.fromkeys(t.action_kinds):
+        if kind == "noop":
+            continue
+        k, n = k_n.get(kind, [0, 0])
+        out[kind] = min(1.0, max(k / n if n else pooled, 1e-6))
+    return out
+
+
+def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None) -> TaskConfig:
+    """``base`` with ``success_prob`` = each action kind's physics success rate
+    (:func:`success_by_kind`), durations = physics means,
+    ``drive_steps`` = a drive's mean duration over an arm action's (rounded), noop = the shortest
+    arm action (rounded to 0.1 s; the physics' noop skill waits what the config says), and, from
+    the interaction trials, ``collision_prob`` and ``major_fraction``."""
+    from sortenv.task import ActionDurations
+
+    d = base.durations.as_dict()
+    for kind, rec in skills["per_skill"].items():
+        k = Task(base).action_kinds[Task(base).actions.index(kind)]
+        if rec["duration"]["n"]:
+            d[k] = round(float(rec["duration"]["mean"]), 3)
+    if any(kind.startswith("goto_bin_") for kind in skills["per_skill"]):  # one goto_bin duration: pooled
+        bins = [r for kind, r in skills["per_skill"].items() if kind.startswith("goto_bin_") and r["duration"]["n"]]
+        tot = sum(r["duration"]["n"] for r in bins)
+        d["goto_bin"] = round(sum(r["duration"]["mean"] * r["duration"]["n"] for r in bins) / tot, 3)
+    # time: a drive is split into steps about as long as an arm action, and waiting (noop) lasts
+    # as long as the shortest action, so the discrete joint steps time two robots working at once
+    # as the asynchronous skills do (see sortenv.task)
+    arm = [d[k] for k in ("extend", "close", "pickup", "drop")]
+    drive_steps = max(1, int(round((d["goto_table"] + d["goto_bin"]) / 2 / (sum(arm) / len(arm)))))
+    d["noop"] = round(min(arm), 1) or min(arm)
+    changes: dict[str, Any] = {"success_prob": success_by_kind(base, skills), "durations": ActionDurations(**d),
+                               "drive_steps": drive_steps}
+    if interactions is not None:
+        c = np.asarray(interactions["counts"], dtype=float)
+        n = c.sum(axis=1)
+        coll = c[:, 1] + c[:, 2]
+        cp = np.array(base.collision_prob, dtype=float)  # hold/hold (never interacting) keeps the base value
+        for (e, l), ni, ci in zip(_PAIRS, n, coll):
+            if ni > 0:
+                cp[e, l] = round(float(ci / ni), 4)
+        changes["collision_prob"] = tuple(tuple(float(x) for x in row) for row in cp)
+        changes["hold_interactions"] = True  # physics measures a held arm as an obstacle
+        changes["major_fraction"] = float(round(c[:, 2].sum() / coll.sum(), 4)) if coll.sum() > 0 else 0.0
+    return base.replace(**changes)
+
+
+def calibrate(base: TaskConfig | None = None, *, expert: Callable[[TaskConfig], Any], episodes: int = 8,
+              epsilon: float = 0.05, trials_per_context: int = 20, discrete_episodes: int = 200, seed: int = 0,
+              log=print) -> dict:
+    """Measure skills and interactions in physics, build the calibrated config, compare the
+    discrete env configured by it with the physics.  Returns the JSON-ready calibration record.
+
+    ``expert(config)`` gives the policy the skills are measured with (a callable ``fields ->
+    action`` or an object with ``act``), once for ``base`` (the physics rollouts) and once for the
+    calibrated config (the discrete comparison): ``solvers.agents.ExpertAgent`` is one."""
+    base = base if base is not None else TaskConfig()
+    t0 = time.perf_counter()
+    skills = measure_skills(base, policy=expert(base), episodes=episodes, epsilon=epsilon, seed=seed)
+    log(f"skills: {skills['pooled']['success']}/{skills['pooled']['n']} succeeded in {episodes} physics episodes "
+        f"({skills['wall_seconds']:.1f} s)")
+    inter = measure_interactions(base, trials_per_context=trials_per_context, seed=seed + 1)
+    log(f"interactions: {trials_per_context} trials per context, {inter['discarded']} discarded "
+        f"({inter['wall_seconds']:.1f} s)")
+    cfg = calibrated_config(base, skills, inter)
+    cmp = compare_discrete(cfg, skills, policy=expert(cfg), episodes=discrete_episodes, seed=seed + 2)
+    return {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), "base_config": base.to_dict(),
+            "skills": skills, "interactions": inter, "comparison": cmp,
+            "summary_choice": "success_prob holds each action kind's physics success rate (maximum likelihood; "
+                              "the pooled rate of all skills for a kind never tried)",
+            "wall_seconds": time.perf_counter() - t0, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+# ----------------------------------------------------------------------------- files
+def save_calibration(record: dict, path: str | os.PathLike = CALIBRATION_PATH) -> Path:
+    """Write a calibration record as JSON, atomically."""
+    return write_json_atomic(path, record, indent=1)
+
+
+def _config_of(rec: dict, path, name: str = "config") -> TaskConfig:
+    d = field(rec, name, dict, path=path)
+    try:
+        return TaskConfig.from_dict(d)
+    except (TypeError, ValueError) as exc:
+        raise ArtifactError(f"{os.fspath(path)}: field {name!r} is not a valid TaskConfig ({exc})") from None
+
+
+def load_calibration(path: str | os.PathLike = CALIBRATION_PATH, n_balls: int | None = None) -> tuple[TaskConfig, dict]:
+    """``(calibrated TaskConfig, record)`` from a file written by :func:`save_calibration`, validated
+    (format, version, the config and the interaction frequencies; an :class:`~sortenv._io.ArtifactError`
+    names the file and the field).  ``n_balls`` replaces the ball count when given."""
+    rec = read_json(path, what="physics calibration", format=FORMAT, versions=(VERSION,), hint=HINT)
+    cfg = _config_of(rec, path)
+    inter = field(rec, "interactions", dict, path=path)
+    freq = field(inter, "freq", list, path=path, where="interactions")
+    try:
+        f = np.asarray(freq, dtype=float)
+    except (TypeError, ValueError):
+        f = np.empty(0)
+    if f.shape != (len(_PAIRS), len(OUTCOMES)):
+        raise ArtifactError(f"{os.fspath(path)}: field 'interactions.freq' has shape {f.shape}, expected "
+                            f"({len(_PAIRS)}, {len(OUTCOMES)}): one row of {OUTCOMES} frequencies per context")
+    if n_balls is not None and n_balls != cfg.n_balls:
+        cfg = cfg.replace(n_balls=n_balls)
+    return cfg, rec
+
+
+# ----------------------------------------------------------------------------- durations
 def measure_durations(seeds: Iterable[int] = range(5), config: TaskConfig | None = None) -> tuple[ActionDurations, dict]:
     """Mean simulated seconds per action kind over scripted solo sorts; also the raw statistics
     (``{kind: {"mean", "std", "n"}}``).  ``noop`` is the configured wait (the skill waits exactly that)."""
@@ -50,22 +463,31 @@ def measure_durations(seeds: Iterable[int] = range(5), config: TaskConfig | None
     return ActionDurations(**fields), stats
 
 
-def write_measured_durations(durations: ActionDurations, stats: dict | None = None, path: Path | str = DURATIONS_PATH) -> Path:
-    """Write ``durations`` (the fields of :class:`ActionDurations`) as JSON, atomically."""
-    payload = {"durations": durations.as_dict(), "stats": stats or {},
+def write_measured_durations(durations: ActionDurations, stats: dict | None = None,
+                             path: Path | str = DURATIONS_PATH) -> Path:
+    """Write ``durations`` (the fields of :class:`ActionDurations`) as versioned JSON, atomically
+    (by default under ``results/``: the package's durations are the calibration's)."""
+    payload = {"format": DURATIONS_FORMAT, "version": 1, "durations": durations.as_dict(), "stats": stats or {},
                "note": "mean simulated seconds per skill of the scripted solo sorter in the MuJoCo world"}
     return write_json_atomic(path, payload, sort_keys=True)
 
 
-def load_measured_durations(path: Path | str = DURATIONS_PATH) -> ActionDurations:
-    """The measured :class:`ActionDurations` (validated; unknown fields are an error)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no measured skill durations at {path}: run `python -m benchmarks.physics_throughput`")
-    data = json.loads(path.read_text())
-    d = data.get("durations", data)
+def load_measured_durations(path: Path | str = CALIBRATION_PATH) -> ActionDurations:
+    """The measured :class:`ActionDurations`: by default the calibration's (each skill's mean on the
+    expert's path, drives whole; ``noop`` the calibration's chosen wait), or those of a file
+    :func:`write_measured_durations` wrote.  Validated: unknown fields are an error."""
+    rec = read_json(path, what="measured skill durations", hint=HINT)
+    if rec.get("format") == FORMAT:
+        read_json(path, what="physics calibration", format=FORMAT, versions=(VERSION,), hint=HINT)
+        return _config_of(rec, path).durations
+    read_json(path, what="measured skill durations", format=DURATIONS_FORMAT, versions=(1,))
+    d = field(rec, "durations", dict, path=path)
     known = {f.name for f in dataclasses.fields(ActionDurations)}
     bad = set(d) - known
     if bad:
-        raise ValueError(f"{path}: unknown ActionDurations fields {sorted(bad)}; allowed: {sorted(known)}")
-    return ActionDurations(**d)
+        raise ArtifactError(f"{os.fspath(path)}: field 'durations' has unknown ActionDurations fields {sorted(bad)}; "
+                            f"allowed: {sorted(known)}")
+    try:
+        return ActionDurations(**d)
+    except (TypeError, ValueError) as exc:
+        raise ArtifactError(f"{os.fspath(path)}: field 'durations' is not valid ({exc})") from None

@@ -1,0 +1,131 @@
+"""The MuJoCo world read as the discrete abstraction: joint states and synchronous joint steps.
+
+The team env in skills mode is asynchronous (a step returns when either robot's skill ends);
+the discrete model of :mod:`sortenv.team` is synchronous (both robots start an action at
+once).  This module is the one bridge between them, built on the env's public surface only
+(``obs[a]["task"]``, ``obs[a]["action_mask"]``, ``infos[a]["busy"]``,
+``infos[a]["collision"]``, ``infos[a]["robots_in_contact"]``):
+
+* :func:`blink` -- an action whose precondition fails for a robot (it ends after one control
+  step), so a robot that is done early can wait for the other without starting anything;
+* :func:`joint_step` -- start one action per robot at once and step until both skills ended
+  and the robots are apart: the discrete model's joint step, with the worst collision label
+  the physics reported meanwhile;
+* :class:`TableEnvs` / :func:`drive_to_table` -- two-robot episodes that start with both robots
+  at the table and a random number of balls on it (interaction trials and learning episodes);
+* :func:`project_team_vector` / :func:`joint_state` -- the (nearest valid) joint state index
+  of :class:`sortenv.team.TeamModel` from a robot's team task vector read by the observer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sortenv.task import RETRACTED, Task, TaskConfig
+from sortenv.team import worse
+
+__all__ = ["TableEnvs", "blink", "drive_to_table", "joint_state", "joint_step", "project_team_vector"]
+
+
+def blink(task: Task, mask) -> int:
+    """An action whose precondition fails for this robot (ends after one control step), else noop."""
+    bad = np.flatnonzero(np.asarray(mask) == 0)
+    return int(bad[0]) if bad.size else int(task.NOOP)
+
+
+def joint_step(env, obs, infos, actions: dict[str, int], *, settle: float = 1.5):
+    """Start ``actions`` (a dict with an action for each free robot) and step until no robot is busy
+    and the robots are out of contact (at most ``settle`` extra simulated seconds); a robot that is
+    done early blinks (:func:`blink`).  Returns ``(obs, infos, worst collision label, steps)``."""
+    task = env.task
+    worst = "none"
+    first = True
+    n = 0
+    t_end = None
+    while env.agents:
+        if first:
+            act = dict(actions)
+            first = False
+        else:
+            busy = {a: infos[a]["busy"] for a in env.agents}
+            if not any(busy.values()):
+                if not infos["expert"]["robots_in_contact"]:
+                    break
+                t_end = infos["expert"]["elapsed_time"] if t_end is None else t_end
+                if infos["expert"]["elapsed_time"] - t_end > settle:
+                    break
+            act = {a: (task.NOOP if busy[a] else blink(task, obs[a]["action_mask"])) for a in env.agents}
+        obs, _, _, _, infos = env.step(act)
+        n += 1
+        worst = worse(infos["expert"]["collision"], worst)
+    return obs, infos, worst, n
+
+
+def project_team_vector(team, task_vector) -> np.ndarray:
+    """The nearest valid joint state of ``team`` to a per-agent team task vector read from physics.
+
+    The observer reads each field on its own, so a reading can be one the discrete model has no
+    state for: ``lock`` set while a major contact lasts although the arms are not both extended
+    with empty hands (the discrete locked configuration), or, with sensor noise, the other robot
+    read as holding a ball the table count already has, or a robot read driving with its arm out
+    (knocked while it drives off).  In that order: ``lock`` is cleared, a driving robot's arm is
+    read retracted, balls left are lowered to what the hands leave, the other robot's hand is read
+    empty."""
+    v = np.asarray(task_vector, dtype=np.int64).copy()
+    if _valid(team, v):
+        return v
+    t = team.task
+    C = t.n_colors
+    v[6 + C] = 0
+    for loc, arm, tr in ((0, 1, 7 + C), (3, 4, 8 + C)):
+        if v[tr] > 0:
+            if v[loc] == t.HOME:
+                v[tr] = 0
+            v[arm] = RETRACTED
+    for c in range(C):
+        v[6 + c] = max(0, min(v[6 + c], t.counts[c] - int(v[2] == 1 + c) - int(v[5] == 1 + c)))
+    for fix in (None, 5, 2):
+        if fix is not None:
+            v[fix] = t.NOTHING
+        if _valid(team, v):
+            return v
+    raise ValueError(f"task vector {np.asarray(task_vector).tolist()} has no valid joint state near it")
+
+
+def _valid(team, v: np.ndarray) -> bool:
+    try:
+        team.codec.encode(*v.tolist())
+    except ValueError:
+        return False
+    return True
+
+
+def joint_state(team, task_vector) -> int:
+    """Joint state index of ``team`` for the *expert's* team task vector (projected if needed)."""
+    return int(team.codec.encode(*project_team_vector(team, task_vector).tolist()))
+
+
+class TableEnvs:
+    """Skills-mode team envs by ball count: an episode at the table starts with ``k`` balls, ``k``
+    uniform in ``1..n_balls``, so the interaction states met in a sort (many balls left, down to the
+    last one, which both robots reach for) are all sampled; the joint state is encoded in the full
+    config's codec (fewer balls of each color fit its radices)."""
+
+    def __init__(self, config: TaskConfig, noise=None):
+        self.config, self.noise = config, noise
+        self.envs: dict = {}
+
+    def env(self, rng: np.random.Generator):
+        from sortenv.mujoco_team_v0 import parallel_env
+
+        k = int(rng.integers(1, self.config.n_balls + 1))
+        if k not in self.envs:
+            self.envs[k] = parallel_env(config=self.config.replace(n_balls=k), noise=self.noise)
+        return self.envs[k]
+
+
+def drive_to_table(env, seed: int):
+    """Reset ``env`` with ``seed`` and drive both robots to the table (one :func:`joint_step`)."""
+    t = env.task
+    obs, infos = env.reset(seed=seed)
+    return joint_step(env, obs, infos, {"expert": t.GOTO_TABLE, "learner": t.GOTO_TABLE})
