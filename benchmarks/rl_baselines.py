@@ -2,7 +2,7 @@
 
 The reference agents learn the teammate role from *one demonstration* (MaxEnt IRL) plus
 short *interaction-learning* episodes (the BA-Dec-MDP's Dirichlet counts), then plan
-(:func:`benchmarks.solo_vs_team.plan`).  The baselines learn it from reward alone, by trial and
+(:func:`solvers.method.plan`).  The baselines learn it from reward alone, by trial and
 error: PPO, DQN and MaskablePPO from stable-baselines3 / sb3-contrib (:mod:`solvers.baselines`)
 on ``BallSort-v0`` (one robot, true reward) and ``BallSortTeam-v0`` (the learner's role, the
 true expert inside, team reward), several seeds each.
@@ -55,7 +55,7 @@ class Settings:
     """Envs to train on."""
     seeds: tuple = (0, 1, 2)
     """Training seeds (each run also seeds its envs)."""
-    balls: int = 12
+    n_balls: int = 12
     """Balls on the table."""
     curve_points: int = 15
     """Evaluations along each learning curve (plus one before training)."""
@@ -103,14 +103,14 @@ class Settings:
 
 
 def quick(cfg: Settings) -> Settings:
-    return dataclasses.replace(cfg, balls=4, budget=min(cfg.budget, 6_000), seeds=cfg.seeds[:1], curve_points=4,
+    return dataclasses.replace(cfg, n_balls=4, budget=min(cfg.budget, 6_000), seeds=cfg.seeds[:1], curve_points=4,
                                eval_episodes=4, final_episodes=10, learning_episodes=100)
 
 
 def task_config(cfg: Settings):
     from sortenv.task import TaskConfig
 
-    return TaskConfig(n_balls=cfg.balls)
+    return TaskConfig(n_balls=cfg.n_balls)
 
 
 def eval_seeds(cfg: Settings) -> list[int]:
@@ -126,7 +126,8 @@ def run_key(cfg: Settings, env_id: str, algo: str, seed: int) -> str:
     from solvers.baselines import ALGOS
 
     spec = dataclasses.asdict(ALGOS[algo])
-    d = {"env": env_id, "algo": algo, "seed": seed, "spec": spec, "budget": cfg.budget, "balls": cfg.balls,
+    # "balls": the key of the hash before the setting was renamed n_balls (finished runs stay valid)
+    d = {"env": env_id, "algo": algo, "seed": seed, "spec": spec, "budget": cfg.budget, "balls": cfg.n_balls,
          "curve_points": cfg.curve_points, "eval_episodes": cfg.eval_episodes,
          "final_episodes": cfg.final_episodes, "master": cfg.seed, "format": 1}
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -134,7 +135,7 @@ def run_key(cfg: Settings, env_id: str, algo: str, seed: int) -> str:
 
 # ----------------------------------------------------------------------------- reference agents
 def references_key(cfg: Settings) -> str:
-    d = {"balls": cfg.balls, "seed": cfg.seed, "learning_episodes": cfg.learning_episodes,
+    d = {"balls": cfg.n_balls, "seed": cfg.seed, "learning_episodes": cfg.learning_episodes,
          "final_episodes": cfg.final_episodes, "eval_episodes": cfg.eval_episodes, "format": 1}
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -158,36 +159,32 @@ def cached_references(cfg: Settings, out: Path, log=print) -> dict:
 def references(cfg: Settings, log=print) -> dict:
     """The reference agents, evaluated in the same single-agent envs and on the same seeds
     as the baselines (and checked against :func:`solvers.evaluate.run_team` / ``run_solo``)."""
-    from benchmarks import solo_vs_team
-    from solvers import ba_dec_mdp as bdm
-    from solvers.agents import ExpertAgent
     from solvers.baselines import evaluate_agent_runs, summarise_runs
+    from solvers.envs import LearnerRoleEnv
     from solvers.evaluate import run_solo, run_team
+    from solvers.method import plan
+    from solvers.worlds import DiscreteWorld, build_agents
     from sortenv.discrete_solo import BallSortEnv
     from sortenv.discrete_team_v0 import parallel_env
-    from sortenv.single_agent import BallSortTeamEnv, SingleAgentView
+    from sortenv.single_agent import SingleAgentView
     from sortenv.tabular import SoloModel
     from sortenv.team import TeamModel
 
     tc = task_config(cfg)
-    # max_active_episodes=0: skip solo_vs_team's measurement of the active episodes to an L-inf target
-    p = solo_vs_team.plan(solo_vs_team.Settings(balls=cfg.balls, seed=cfg.seed, learning_episodes=cfg.learning_episodes,
-                                                max_active_episodes=0, progress=False), log=log)
-    demo = int(p["demo_steps"])
-    learn = int(p["learning_steps"]["random"])
+    p = plan(DiscreteWorld(tc), seed=cfg.seed, episodes=cfg.learning_episodes, log=log)  # as the main job plans
+    demo = int(p.info["demo_steps"])
+    learn = int(p.info["learning_steps"]["random"])
     solo, team = SoloModel(tc), TeamModel(tc)
-    expert = ExpertAgent(solo)
-    naive = ExpertAgent(solo, weights=p["weights"])
-    br = bdm.JointPolicyAgent(team, p["br_policy"], role="learner")
-    orc_E = bdm.JointPolicyAgent(team, p["oracle_policy"], role="expert", joint_actions=True)
-    orc_L = bdm.JointPolicyAgent(team, p["oracle_policy"], role="learner", joint_actions=True)
+    ref = build_agents(p, team, solo)
+    expert, br, naive = ref["solo"][0], ref["team"][1], ref["naive"][1]
+    orc_E, orc_L = ref["oracle"]
 
     class Idle:
         def act(self, obs):
             return solo.task.NOOP
 
     seeds = eval_seeds(cfg)
-    team_env = BallSortTeamEnv(tc, model=team, expert=expert)
+    team_env = LearnerRoleEnv(tc, model=team, expert=expert)
     agents = {
         SOLO: {
             "expert (true reward)": (expert, 0, "plans on the true model and reward"),
@@ -220,8 +217,8 @@ def references(cfg: Settings, log=print) -> dict:
                     raise AssertionError(f"{name}: the single-agent env and the reference runner disagree: {r} vs {c}")
             out[env_id][name] = {"env_steps": steps, "steps_from": how, "runs": recs,
                                  "final": summarise_runs(recs), "curve_subset": summarise_runs(recs[:cfg.eval_episodes])}
-    out["plan"] = {"demo_steps": demo, "learning_steps": learn, "ile": p["ile"], "divergence": p["divergence"],
-                   "weights": np.asarray(p["weights"]).tolist()}
+    out["plan"] = {"demo_steps": demo, "learning_steps": learn, "ile": p.info["ile"], "divergence": p.info["divergence"],
+                   "weights": np.asarray(p.weights).tolist()}
     return out
 
 
@@ -327,7 +324,7 @@ def reached(curve: list[dict], ref: dict, cfg: Settings) -> int | None:
     t, c = ref["time_mean"], ref["correct_mean"]
     for p in curve:
         if p["finished"] == p["episodes"] and p["time_mean"] <= (1 + cfg.tolerance) * t \
-                and p["correct_mean"] >= c - cfg.tolerance * cfg.balls:
+                and p["correct_mean"] >= c - cfg.tolerance * cfg.n_balls:
             return int(p["steps"])
     return None
 
@@ -366,7 +363,7 @@ def _steps_text(steps: list, budget: int) -> str:
 
 def markdown(cfg: Settings, refs: dict, summ: dict, wall: float, kept: int = 0) -> str:
     n = cfg.final_episodes
-    lines = [f"# RL baselines against watching once: {cfg.balls} balls", "",
+    lines = [f"# RL baselines against watching once: {cfg.n_balls} balls", "",
              f"Command: `python -m benchmarks.rl_baselines {' '.join(sys.argv[1:])}`".rstrip(), "",
              f"{len(cfg.seeds)} seeds x {cfg.budget:,} env steps per run; final evaluation: the reloaded model, "
              f"{n} episodes (deterministic actions) on the seeds the reference agents ran on. "
@@ -388,7 +385,7 @@ def markdown(cfg: Settings, refs: dict, summ: dict, wall: float, kept: int = 0) 
                          f"{s['final_finished']}/{s['final_episodes']}"])
         ret = "team return" if env_id == TEAM else "return"
         lines += [f"## {env_id}", "", table(rows, ["agent", "env steps used", f"steps to reach the {target}'s time",
-                                                   "task time (s)", f"correct (of {cfg.balls})", ret, "finished"]), ""]
+                                                   "task time (s)", f"correct (of {cfg.n_balls})", ret, "finished"]), ""]
     plan = refs["plan"]
     lines += [f"The reference agents' env steps: the demonstration ({plan['demo_steps']} steps of BallSort-v0) and, "
               f"for the best response, {plan['learning_steps']:,} steps of interaction learning "
@@ -396,7 +393,7 @@ def markdown(cfg: Settings, refs: dict, summ: dict, wall: float, kept: int = 0) 
               "A baseline reaches a reference at the first curve point (every "
               f"{max(1, cfg.budget // cfg.curve_points):,} steps, {cfg.eval_episodes} episodes) where its mean time is at "
               f"most {1 + cfg.tolerance:g} x the reference's, its mean correct sorts at least the reference's"
-              f"{f' minus {cfg.tolerance * cfg.balls:g}' if cfg.tolerance else ''} and every episode finished. "
+              f"{f' minus {cfg.tolerance * cfg.n_balls:g}' if cfg.tolerance else ''} and every episode finished. "
               "An unfinished episode counts the time at truncation (500 steps).", "",
               "Plot: `learning_curves.png`."]
     return "\n".join(lines) + "\n"
@@ -436,7 +433,7 @@ def plot(out: Path, cfg: Settings, refs: dict, runs: dict) -> str:
             ax.set_title(f"{env_id}: {label}")
             ax.grid(alpha=0.3)
         axes[i, 0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"Learning from reward against watching once ({cfg.balls} balls).\nCurves: mean over seeds, band "
+    fig.suptitle(f"Learning from reward against watching once ({cfg.n_balls} balls).\nCurves: mean over seeds, band "
                  f"min-max, {cfg.eval_episodes} episodes per point; lines: the reference agents on the same "
                  f"{cfg.eval_episodes} seeds, markers at the env steps each consumed", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))

@@ -1,4 +1,23 @@
-"""The expert: the optimal policy of the single-robot MDP under the true weights, as an agent.
+"""Agents: the protocol every teammate follows, and the expert (the optimal single-robot policy).
+
+**The agent protocol** (:class:`TeamAgent`).  An agent is an object with
+
+* ``act(observation) -> int`` -- its action for its own observation: in the two-robot envs the
+  per-agent ``MultiDiscrete`` fields ``[own location, own arm, own held, other location, other
+  arm, other held, left_<color>..., lock, own transit, other transit]`` (in MuJoCo the observer's
+  reading of them, ``obs[agent]["task"]``, projected to the nearest valid joint state); alone,
+  the ``BallSort-v0`` fields;
+* optionally ``reset()`` -- called at the start of every evaluated run;
+* optionally ``observe(prev_infos, actions, infos)`` -- called after every joint step of a
+  discrete run (``prev_infos["expert"]["state"]`` is the joint state the step started from,
+  ``infos["expert"]["collision"]`` its outcome); in MuJoCo once per interacting joint step, with
+  the same two fields.
+
+The reference agents (:class:`ExpertAgent`, :class:`solvers.ba_dec_mdp.JointPolicyAgent`,
+:class:`solvers.ba_dec_mdp.ReplanningLearner`) follow it; so must a user's learner evaluated
+beside them (``ballsort solo-vs-team --learner module:factory``, :func:`load_factory`).
+
+**The expert.**
 
 :class:`ExpertAgent` answers ``act(observation) -> action`` for
 
@@ -25,13 +44,59 @@ action index).
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
 import numpy as np
 
 from solvers import mdp
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 
-__all__ = ["ExpertAgent"]
+__all__ = ["ExpertAgent", "TeamAgent", "check_agent", "load_factory"]
+
+
+@runtime_checkable
+class TeamAgent(Protocol):
+    """What the run loops call on a teammate (see the module docstring): ``act`` is required,
+    ``reset()`` and ``observe(prev_infos, actions, infos)`` are used when present."""
+
+    def act(self, observation: Any) -> int: ...
+
+
+def check_agent(agent: Any, where: str) -> Any:
+    """``agent`` if it follows the protocol, else a ``TypeError`` that says what is missing."""
+    if not callable(getattr(agent, "act", None)):
+        raise TypeError(f"{where} returned a {type(agent).__name__}, which has no act(observation) -> int: "
+                        "a teammate is an object with act(observation) and optionally reset() and "
+                        "observe(prev_infos, actions, infos) (solvers.agents.TeamAgent)")
+    return agent
+
+
+def load_factory(spec: str) -> Callable[..., Any]:
+    """The callable named by ``"package.module:attribute"`` (imported now).
+
+    A learner factory is called as ``factory(team, plan)`` with the joint model
+    (:class:`sortenv.team.TeamModel` of the configuration the learner plans with) and the
+    :class:`solvers.method.Plan` (learned weights, the expert's learned policy, the interaction
+    counts, ...), and returns a :class:`TeamAgent` acting as the learner."""
+    module, sep, attr = str(spec).partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"learner {spec!r} is invalid: expected 'module:factory', e.g. 'my_learner:make'")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"learner {spec!r}: cannot import module {module!r} ({exc}); is it on sys.path "
+                         "(PYTHONPATH, or the current folder)?") from None
+    obj = mod
+    for part in attr.split("."):
+        obj = getattr(obj, part, None)
+        if obj is None:
+            raise ValueError(f"learner {spec!r}: module {module!r} has no attribute {attr!r}")
+    if not callable(obj):
+        raise ValueError(f"learner {spec!r}: {attr!r} is a {type(obj).__name__}, not a callable factory")
+    return obj
 
 
 class ExpertAgent:

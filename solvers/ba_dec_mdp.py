@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -45,7 +46,9 @@ from sortenv.team import MAJOR, MINOR, NONE, OUTCOMES, TeamModel
 
 __all__ = [
     "BestResponse",
+    "DiscreteSite",
     "InteractionCounts",
+    "InteractionSite",
     "JointModel",
     "JointPolicyAgent",
     "LEARNING_ACTIONS",
@@ -54,6 +57,7 @@ __all__ = [
     "expert_joint_policy",
     "learn_interactions",
     "oracle",
+    "oracle_agents",
 ]
 
 #: actions the robots take in interaction-learning episodes (the paper's Fig. 3 protocol)
@@ -306,82 +310,163 @@ def _learning_action_ids(task) -> np.ndarray:
     return np.array([task.actions.index(a) for a in LEARNING_ACTIONS])
 
 
-def learn_interactions(env, counts: InteractionCounts, *, episodes: int, rng: np.random.Generator,
+class InteractionSite(Protocol):
+    """Where interaction-learning episodes run: the world's joint step behind one surface.
+
+    ``team`` is the joint model whose states and contexts the site reports; ``begin(rng)`` is
+    called once, ``start(rng, target)`` begins an episode in an interaction state (``target``: a
+    context to make triable, for active exploration; sites that cannot choose have ``reachable =
+    None`` and ignore it), ``state()`` is the joint state index now, ``masks()`` the two robots'
+    action masks, ``step(aE, aL)`` starts both actions at once and returns the worst collision label
+    (``"none"``, ``"minor"``, ``"major"``) until both ended, and ``done`` says the episode is over."""
+
+    team: TeamModel
+    reachable: np.ndarray | None
+
+    def begin(self, rng: np.random.Generator) -> None: ...
+
+    def start(self, rng: np.random.Generator, target: int | None = None) -> None: ...
+
+    def state(self) -> int: ...
+
+    def masks(self) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def step(self, aE: int, aL: int) -> str: ...
+
+    @property
+    def done(self) -> bool: ...
+
+
+class DiscreteSite:
+    """The two-robot discrete env as an :class:`InteractionSite`: an episode starts in a random
+    interaction state (both robots at the table, arms free) set by ``reset(options={"state": s})``,
+    or, for a ``target`` context, in one where that context can be tried."""
+
+    def __init__(self, env, interaction_states: np.ndarray | None = None):
+        team: TeamModel = env.model
+        self.env, self.team = env, team
+        acts = _learning_action_ids(team.task)
+        if interaction_states is None:
+            interaction_states = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
+        st = self.states = np.asarray(interaction_states)
+        # which contexts each interaction state offers with allowed learning actions: avail[s_idx, ctx]
+        allowed = [team.action_masks[r][st][:, acts] for r in range(2)]
+        ctx3 = team.contexts(st[:, None, None], acts[None, :, None], acts[None, None, :])
+        ctx3 = np.where(allowed[0][:, :, None] & allowed[1][:, None, :], ctx3, -1)
+        self._avail = np.stack([(ctx3 == c).any(axis=(1, 2)) for c in range(team.n_contexts)], axis=1)
+        #: contexts an episode can be started for
+        self.reachable = self._avail.any(axis=0)
+        self._infos: dict = {}
+
+    def begin(self, rng: np.random.Generator) -> None:
+        self.env.reset(seed=int(rng.integers(2**63)))  # the env's own stream, from the caller's rng
+
+    def start(self, rng: np.random.Generator, target: int | None = None) -> None:
+        pool = self.states if target is None else self.states[self._avail[:, target]]
+        _, self._infos = self.env.reset(options={"state": int(rng.choice(pool))})
+
+    def state(self) -> int:
+        return int(self._infos["expert"]["state"])
+
+    def masks(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._infos["expert"]["action_mask"], self._infos["learner"]["action_mask"]
+
+    def step(self, aE: int, aL: int) -> str:
+        _, _, _, _, self._infos = self.env.step({"expert": aE, "learner": aL})
+        return self._infos["expert"]["collision"]
+
+    @property
+    def done(self) -> bool:
+        return not self.env.agents
+
+
+def learn_interactions(site, counts: InteractionCounts, *, episodes: int, rng: np.random.Generator,
                        horizon: int = 3, strategy: str = "random", true_prob: np.ndarray | None = None,
                        interaction_states: np.ndarray | None = None) -> dict:
-    """Learn the interaction counts from episodes in the two-robot env (the paper's Fig. 3).
+    """Learn the interaction counts from episodes at the table (the paper's Fig. 3), in either world.
 
-    Each episode starts in a random interaction state (both robots at the table, arms free),
-    lasts ``horizon`` steps or until a collision, and the robots take actions among
-    :data:`LEARNING_ACTIONS`.  Every interacting transition adds its observed outcome
-    (``info["collision"]``) to ``counts``.  ``strategy="random"`` draws each robot's action
-    uniformly among those of :data:`LEARNING_ACTIONS` its action mask allows (a robot does not
-    try to close a gripper that is already closed); ``strategy="active"`` starts each episode
-    where the least-known context can be tried and, at each step, takes the allowed pair of
-    learning actions whose context's outcome probabilities have the largest posterior standard
-    deviation (random actions where no pair interacts).
+    ``site`` is an :class:`InteractionSite` (the world supplies its joint step: :class:`DiscreteSite`,
+    or the physics' in :mod:`solvers.worlds`), or a two-robot discrete env, wrapped in a
+    :class:`DiscreteSite` (``interaction_states``: where its episodes may start).  Each episode
+    starts in an interaction state and lasts ``horizon`` joint steps or until a collision; the robots
+    take actions among :data:`LEARNING_ACTIONS`.  Every interacting transition
+    (:meth:`sortenv.team.TeamModel.interacting` on the joint state) adds its observed outcome to
+    ``counts``.  ``strategy="random"`` draws each robot's action uniformly among those of
+    :data:`LEARNING_ACTIONS` its action mask allows (a robot does not try to close a gripper that is
+    already closed); ``strategy="active"`` starts each episode where the least-known context can be
+    tried and, at each step, takes the allowed pair of learning actions whose context's outcome
+    probabilities have the largest posterior standard deviation (random actions where no pair
+    interacts); it needs a site that can start anywhere (``site.reachable`` not ``None``).
 
-    ``true_prob`` (evaluation only) gives the L-infinity curve after every episode.
-    Returns ``{"linf": [...], "steps": env steps taken, "interacting": transitions counted}``.
+    ``true_prob`` (evaluation only) gives the L-infinity curve after every episode (contexts with a
+    NaN row are left out).  Returns ``{"linf": [...], "steps": joint steps taken, "interacting":
+    transitions counted, "unmodelled": collisions in transitions no context models, "events":
+    [[episode, context, outcome], ...], "episodes"}``.
     """
     if strategy not in ("random", "active"):
         raise ValueError(f"strategy={strategy!r} is invalid: allowed 'random' or 'active'")
     if episodes < 0 or horizon < 1:
         raise ValueError(f"episodes={episodes} must be >= 0 and horizon={horizon} >= 1")
-    team: TeamModel = env.model
-    t = team.task
-    acts = _learning_action_ids(t)
-    if interaction_states is None:
-        interaction_states = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
-    # which contexts each interaction state offers with allowed learning actions: avail[s_idx, ctx]
-    st = interaction_states
-    allowed = [team.action_masks[r][st][:, acts] for r in range(2)]
-    ctx3 = team.contexts(st[:, None, None], acts[None, :, None], acts[None, None, :])
-    ctx3 = np.where(allowed[0][:, :, None] & allowed[1][:, None, :], ctx3, -1)
-    avail = np.stack([(ctx3 == c).any(axis=(1, 2)) for c in range(team.n_contexts)], axis=1)
-    curve, steps, counted = [], 0, 0
-    env.reset(seed=int(rng.integers(2**63)))  # the env's own stream, from the caller's rng
-    for _ in range(episodes):
+    if not hasattr(site, "start"):
+        site = DiscreteSite(site, interaction_states)
+    if strategy == "active" and getattr(site, "reachable", None) is None:
+        raise ValueError("strategy='active' needs a site that can start an episode in any context; "
+                         f"{type(site).__name__} cannot (use strategy='random', the paper's protocol)")
+    team: TeamModel = site.team
+    acts = _learning_action_ids(team.task)
+    ok = None if true_prob is None else ~np.isnan(np.asarray(true_prob, dtype=float)).any(axis=1)
+    curve, tally = [], {"events": [], "steps": 0, "unmodelled": 0}
+    site.begin(rng)
+    for ep in range(episodes):
+        target = None
         if strategy == "active":
             unc = counts.std().max(axis=1)
-            unc[~avail.any(axis=0)] = -1.0
+            unc[~site.reachable] = -1.0
             target = int(np.argmax(unc))
-            s = int(rng.choice(interaction_states[avail[:, target]]))
-        else:
-            s = int(rng.choice(interaction_states))
-        _, infos = env.reset(options={"state": s})
-        for _h in range(horizon):
-            s = infos["expert"]["state"]
-            if strategy == "active":
-                ok = (infos["expert"]["action_mask"][acts][:, None] == 1) & (infos["learner"]["action_mask"][acts][None, :] == 1)
-                ctx2 = np.where(ok, team.contexts(s, acts[:, None], acts[None, :]), -1)
-                if (ctx2 >= 0).any():
-                    unc = np.where(ctx2 >= 0, counts.std().max(axis=1)[np.maximum(ctx2, 0)], -1.0)
-                    i, j = np.unravel_index(int(np.argmax(unc)), unc.shape)
-                    aE, aL = int(acts[i]), int(acts[j])
-                else:
-                    aE, aL = _random_pair(infos, acts, rng)
-            else:
-                aE, aL = _random_pair(infos, acts, rng)
-            interacting = bool(team.interacting(s, aE, aL))
-            _, _, term, trunc, infos = env.step({"expert": aE, "learner": aL})
-            steps += 1
-            outcome = infos["expert"]["collision"]
-            if interacting:
-                counts.update(team.context(s, aE, aL), OUTCOMES.index(outcome))
-                counted += 1
-            if outcome != "none" or not env.agents:
-                break
-        if true_prob is not None:
-            curve.append(counts.linf(true_prob))
-    return {"linf": curve, "steps": steps, "interacting": counted}
+        site.start(rng, target)
+        _episode(site, team, counts, ep, horizon=horizon, acts=acts, strategy=strategy, rng=rng, tally=tally)
+        if ok is not None:
+            curve.append(float(np.abs(counts.mean() - true_prob)[ok].max()) if ok.any() else float("nan"))
+    return {"linf": curve, "steps": tally["steps"], "interacting": len(tally["events"]),
+            "unmodelled": tally["unmodelled"], "events": tally["events"], "episodes": episodes}
 
 
-def _random_pair(infos, acts: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
+def _episode(site, team: TeamModel, counts: InteractionCounts, ep: int, *, horizon: int, acts: np.ndarray,
+             strategy: str, rng: np.random.Generator, tally: dict) -> None:
+    """Up to ``horizon`` joint steps of one learning episode (ends early on a collision)."""
+    for _h in range(horizon):
+        if site.done:
+            break
+        s = site.state()
+        aE, aL = _pick_pair(team, s, site.masks(), acts, counts, strategy, rng)
+        interacting = bool(team.interacting(s, aE, aL))
+        outcome = site.step(aE, aL)
+        tally["steps"] += 1
+        if interacting:
+            tally["events"].append([ep, int(team.context(s, aE, aL)), OUTCOMES.index(outcome)])
+            counts.update(tally["events"][-1][1], tally["events"][-1][2])
+        elif outcome != "none":
+            tally["unmodelled"] += 1
+        if outcome != "none" or site.done:
+            break
+
+
+def _pick_pair(team: TeamModel, s: int, masks, acts: np.ndarray, counts: InteractionCounts, strategy: str,
+               rng: np.random.Generator) -> tuple[int, int]:
+    if strategy == "active":
+        ok = (masks[0][acts][:, None] == 1) & (masks[1][acts][None, :] == 1)
+        ctx2 = np.where(ok, team.contexts(s, acts[:, None], acts[None, :]), -1)
+        if (ctx2 >= 0).any():
+            unc = np.where(ctx2 >= 0, counts.std().max(axis=1)[np.maximum(ctx2, 0)], -1.0)
+            i, j = np.unravel_index(int(np.argmax(unc)), unc.shape)
+            return int(acts[i]), int(acts[j])
+    return _random_pair(masks, acts, rng)
+
+
+def _random_pair(masks, acts: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
     pair = []
-    for agent in ("expert", "learner"):
-        allowed = acts[infos[agent]["action_mask"][acts] == 1]
-        pair.append(int(rng.choice(allowed)))
+    for mask in masks:
+        pair.append(int(rng.choice(acts[np.asarray(mask)[acts] == 1])))
     return pair[0], pair[1]
 
 
@@ -413,6 +498,13 @@ class JointPolicyAgent:
             A = self.team.n_actions
             return a // A if self.role == "expert" else a % A
         return a
+
+
+def oracle_agents(team: TeamModel, policy: np.ndarray) -> tuple[JointPolicyAgent, JointPolicyAgent]:
+    """The oracle's pair of agents ``(expert, learner)``: its joint policy over joint actions,
+    each robot acting its own part."""
+    return (JointPolicyAgent(team, policy, role="expert", joint_actions=True),
+            JointPolicyAgent(team, policy, role="learner", joint_actions=True))
 
 
 class ReplanningLearner(JointPolicyAgent):

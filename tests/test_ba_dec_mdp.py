@@ -15,7 +15,7 @@ from solvers.evaluate import run_team
 from sortenv.discrete_team_v0 import parallel_env
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
-from sortenv.team import NONE, OUTCOMES, TeamModel
+from sortenv.team import OUTCOMES, TeamModel
 
 SMALL = TaskConfig(n_balls=4)
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,18 +72,30 @@ def test_every_row_of_the_planning_mdps_is_a_distribution(small):
     np.testing.assert_allclose(np.asarray(P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
 
 
-def test_learner_never_reads_the_hidden_truth(small):
-    team, _, _, piE = small
-    hidden = team.outcome_prob
-    try:
-        team.outcome_prob = None  # any read would fail
-        counts = bdm.InteractionCounts.empty(team.n_contexts)
-        br = bdm.best_response(bdm.JointModel(team, team.task.weights * 3.0), piE, counts)
-        env = parallel_env(SMALL, model=TeamModel(SMALL))
-        bdm.learn_interactions(env, counts, episodes=50, rng=np.random.default_rng(1))
-    finally:
-        team.outcome_prob = hidden
-    assert br.policy.shape == (team.n_states,) and counts.counts.sum() > 0
+class _Hidden:
+    """Stands for the hidden truth: any read of it fails."""
+
+    def _fail(self, *args, **kwargs):
+        raise AssertionError("the learner read the hidden interaction model")
+
+    __array__ = __getitem__ = __getattr__ = __len__ = __iter__ = _fail
+
+
+def test_learner_never_reads_the_hidden_truth():
+    """The learner plans (best response) and learns (interaction episodes) with the very team model
+    whose truth is poisoned; only the env, which sampled its outcomes from the truth when it was
+    made, keeps using it.  The oracle, which is given the truth, must trip the guard: it is live."""
+    team = TeamModel(SMALL)
+    env = parallel_env(SMALL, model=team)  # the world's sampler, built from the truth
+    piE = bdm.expert_joint_policy(team, ExpertAgent(SMALL).policy)
+    team.outcome_prob = _Hidden()
+    counts = bdm.InteractionCounts.empty(team.n_contexts)
+    out = bdm.learn_interactions(env, counts, episodes=200, rng=np.random.default_rng(1))
+    br = bdm.best_response(bdm.JointModel(team, team.task.weights * 3.0), piE, counts)
+    assert br.policy.shape == (team.n_states,) and counts.counts.sum() == out["interacting"] > 0
+    assert counts.counts[:, 1:].sum() > 0, "the env still collides: its outcomes come from the truth"
+    with pytest.raises(AssertionError, match="hidden interaction model"):
+        bdm.oracle(team)
 
 
 def test_counts_converge_to_the_true_interaction_probabilities():
@@ -207,7 +219,12 @@ def test_bad_arguments_are_named(small):
         bdm.learn_interactions(parallel_env(SMALL, model=team), bdm.InteractionCounts.empty(9), episodes=1,
                                strategy="smart", rng=np.random.default_rng())
     assert jm.weights[team.task.ACTION_PENALTY] == -1.0  # normalised by the action penalty
-    assert np.all(team.outcome_prob[:, NONE] <= 1)
+    # outcome rows that are not distributions are refused, whatever their shape
+    bad = np.tile([0.5, 0.5, 0.5], (team.n_contexts, 1))
+    with pytest.raises(ValueError, match="rows of probabilities"):
+        jm.best_response_mdp(piE, bad)
+    with pytest.raises(ValueError, match="rows of probabilities"):
+        jm.joint_mdp(np.tile([1.2, -0.1, -0.1], (team.n_contexts, 1)))
 
 
 def _bench(out: Path, *extra: str) -> dict:

@@ -137,7 +137,7 @@ def test_benchmark_smoke_and_resume(tmp_path):
 def test_reached_is_the_first_point_meeting_the_reference():
     from benchmarks.rl_baselines import Settings, reached
 
-    cfg = Settings(balls=4)
+    cfg = Settings(n_balls=4)
     ref = {"time_mean": 40.0, "correct_mean": 4.0}
     pt = lambda steps, t, c, fin: {"steps": steps, "time_mean": t, "correct_mean": c, "finished": fin, "episodes": 2}  # noqa: E731
     curve = [pt(0, 1000, 0, 0), pt(10, 39, 3.5, 2), pt(20, 38, 4, 1), pt(30, 40, 4, 2), pt(40, 30, 4, 2)]

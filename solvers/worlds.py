@@ -1,0 +1,473 @@
+"""The two worlds the method runs in, behind one protocol: the discrete envs and the MuJoCo world.
+
+A :class:`World` answers
+
+* ``task_config()`` -- the configuration the learner plans with (discrete: the one given;
+  MuJoCo: the physics calibration, :mod:`sortenv.mujoco.calibration`);
+* ``demonstration(solo, expert, seed, noise, rng)`` -- the expert sorts the table once while the
+  learner's observer records it (a :class:`solvers.demos.Demonstrations` over solo states);
+* ``learn_interactions(team, counts, strategy, episodes, seeds)`` -- the one interaction-learning
+  protocol (:func:`solvers.ba_dec_mdp.learn_interactions`) run at the world's table (discrete:
+  :class:`~solvers.ba_dec_mdp.DiscreteSite`; MuJoCo: :class:`PhysicsSite`, whose joint step is
+  :func:`sortenv.mujoco.abstraction.joint_step`), with the L-infinity curve against
+  ``reference_prob(team)`` (discrete: the hidden truth, for the curve only; MuJoCo: the
+  physics-measured frequencies of the calibration);
+* ``run_trials(plan, trials, seed, learner, replan_every)`` -- evaluation runs of the agents
+  (:data:`REFERENCE_AGENTS`, and a user's learner as ``"custom"``), ``{agent: [record, ...]}``
+  (:mod:`solvers.evaluate`'s records); MuJoCo runs them in a process pool, one task per trial.
+
+The agents of a run are built in one place, :func:`build_agents`.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from solvers import ba_dec_mdp as bdm
+from solvers.agents import ExpertAgent, check_agent, load_factory
+from solvers.evaluate import run_physics_solo, run_physics_team, run_solo, run_team
+from sortenv.tabular import SoloModel
+from sortenv.task import TaskConfig
+from sortenv.team import TeamModel
+
+__all__ = ["CUSTOM", "REFERENCE_AGENTS", "DiscreteWorld", "MujocoWorld", "PhysicsSite", "World", "build_agents",
+           "deployed_learner", "trial_seeds"]
+
+#: the reference agents every world evaluates: the expert alone, the team (true expert + best
+#: response), the naive teammate (the learner runs the expert's learned solo policy), the oracle
+REFERENCE_AGENTS = ("solo", "team", "naive", "oracle")
+#: the name under which a user's learner (``learner=``) is evaluated with the true expert
+CUSTOM = "custom"
+
+
+class World(Protocol):
+    """What :func:`solvers.method.plan` and the main job need of a world (module docstring)."""
+
+    name: str
+    strategies: tuple[str, ...]
+
+    def task_config(self) -> TaskConfig: ...
+
+    def demonstration(self, solo: SoloModel, expert, *, seed: int, noise, rng: np.random.Generator): ...
+
+    def reference_prob(self, team: TeamModel) -> np.ndarray: ...
+
+    def learn_interactions(self, team: TeamModel, counts: bdm.InteractionCounts, *, strategy: str, episodes: int,
+                           seeds) -> dict: ...
+
+    def plan_extras(self, demo, learned: dict) -> dict: ...
+
+    def agents(self, learner=None) -> tuple[str, ...]: ...
+
+    def run_trials(self, plan, trials: int, *, seed: int = 0, learner=None, replan_every: int = 0,
+                   done: dict | None = None, on_done: Callable | None = None) -> dict[str, list[dict]]: ...
+
+
+def trial_seeds(seed: int, trials: int, stream: int = 1) -> np.ndarray:
+    """The seed of each evaluation run (``stream`` 1: the main job's runs; 3: the MuJoCo world's
+    discrete prediction)."""
+    return np.random.SeedSequence([seed, stream]).generate_state(trials)
+
+
+# ----------------------------------------------------------------------------- agents, once
+def deployed_learner(plan, team: TeamModel, replan_every: int = 0):
+    """The deployed learner: the plan's best response, re-planning every ``replan_every``
+    interacting transitions while deployed (0: never)."""
+    if not replan_every:
+        return bdm.JointPolicyAgent(team, plan.br_policy, role="learner")
+    jm = bdm.JointModel(team, plan.weights, collision_cost=plan.collision_cost)
+    initial = bdm.BestResponse(policy=plan.br_policy, V=plan.br_V, Q=np.empty((0, 0)), states=team.n_states,
+                               nonzeros=0, build_seconds=0.0, solve_seconds=0.0, iterations=0)
+    return bdm.ReplanningLearner(jm, plan.expert_learned, plan.interaction_counts(), initial, replan_every=replan_every)
+
+
+def _factory(learner) -> Callable:
+    return load_factory(learner) if isinstance(learner, str) else learner
+
+
+def build_agents(plan, team: TeamModel, solo: SoloModel, *, learner=None, replan_every: int = 0,
+                 names=None) -> dict[str, tuple[Any, Any]]:
+    """``{agent name: (expert-side agent, learner-side agent)}`` (``"solo"``: ``(expert, None)``):
+    the true expert alone; with the deployed best response; with the naive teammate; the oracle's
+    pair (:func:`solvers.ba_dec_mdp.oracle_agents`); with ``learner`` (a ``"module:factory"`` string
+    or a callable ``factory(team, plan) -> TeamAgent``) as :data:`CUSTOM`."""
+    names = tuple(names) if names is not None else REFERENCE_AGENTS + ((CUSTOM,) if learner else ())
+    expert = ExpertAgent(solo)  # the true expert, in every run
+    make = {
+        "solo": lambda: (expert, None),
+        "team": lambda: (expert, deployed_learner(plan, team, replan_every)),
+        "naive": lambda: (expert, ExpertAgent(solo, weights=plan.weights)),
+        "oracle": lambda: bdm.oracle_agents(team, plan.oracle_policy),
+        CUSTOM: lambda: (expert, check_agent(_factory(learner)(team, plan), f"learner factory {learner!r}")),
+    }
+    unknown = set(names) - set(make)
+    if unknown or (CUSTOM in names and not learner):
+        raise ValueError(f"agents {sorted(unknown) or [CUSTOM]} cannot be built: known {sorted(make)} "
+                         f"({CUSTOM!r} needs learner='module:factory')")
+    return {n: make[n]() for n in names}
+
+
+class _Trials:
+    """The evaluation loop both worlds share: which runs are left, their seeds, the records."""
+
+    def agents(self, learner=None) -> tuple[str, ...]:
+        return REFERENCE_AGENTS + ((CUSTOM,) if learner else ())
+
+    def run_trials(self, plan, trials: int, *, seed: int = 0, learner=None, replan_every: int = 0,
+                   done: dict | None = None, on_done: Callable | None = None, agents=None,
+                   stream: int = 1) -> dict[str, list[dict]]:
+        """``trials`` runs of each agent (``agents``; default :meth:`agents`), skipping those in
+        ``done`` (``{(agent, trial): record}``), calling ``on_done(agent, trial, record)`` as each
+        ends.  Returns ``{agent: [record of trial 0, 1, ...]}``."""
+        if trials < 1:
+            raise ValueError(f"trials={trials} is invalid: expected at least 1")
+        agents = tuple(agents) if agents is not None else self.agents(learner)
+        done = dict(done or {})
+        seeds = trial_seeds(seed, trials, stream)
+        todo = [(a, i, int(seeds[i])) for i in range(trials) for a in agents if (a, i) not in done]
+
+        def finish(agent, i, rec):
+            done[(agent, i)] = rec
+            if on_done is not None:
+                on_done(agent, i, rec)
+
+        if todo:
+            self._run(plan, todo, finish, learner=learner, replan_every=replan_every,
+                      names=sorted({a for a, _, _ in todo}))
+        return {a: [done[(a, i)] for i in range(trials)] for a in agents}
+
+
+# ============================================================================ discrete
+class DiscreteWorld(_Trials):
+    """The tabular envs: ``BallSort-v0`` for the demonstration and the expert alone, the two-robot
+    parallel env for interaction learning and the team runs; the learner plans with ``config``."""
+
+    name = "discrete"
+    strategies = ("random", "active")
+
+    def __init__(self, config: TaskConfig | None = None):
+        self.config = config if config is not None else TaskConfig()
+        self.calibration = None
+
+    def task_config(self) -> TaskConfig:
+        return self.config
+
+    def demonstration(self, solo, expert, *, seed: int, noise, rng):
+        from solvers.demos import record_demonstration
+        from sortenv.discrete_solo import BallSortEnv
+
+        return record_demonstration(BallSortEnv(solo.config, model=solo), expert, seed=seed, n_episodes=1, noise=noise,
+                                    rng=rng)
+
+    def reference_prob(self, team):
+        return team.outcome_prob  # the hidden truth, read only to draw the curves
+
+    def learn_interactions(self, team, counts, *, strategy: str, episodes: int, seeds) -> dict:
+        from sortenv.discrete_team_v0 import parallel_env
+
+        seed = seeds.learn if strategy == "random" else seeds.active
+        return bdm.learn_interactions(parallel_env(team.config, model=team), counts, episodes=episodes,
+                                      strategy=strategy, rng=np.random.default_rng(seed), true_prob=team.outcome_prob)
+
+    def plan_extras(self, demo, learned) -> dict:
+        return {}
+
+    def _run(self, plan, todo, finish, *, learner, replan_every, names) -> None:
+        from sortenv.discrete_solo import BallSortEnv
+        from sortenv.discrete_team_v0 import parallel_env
+
+        tc = plan.config
+        solo, team = SoloModel(tc), TeamModel(tc)
+        agents = build_agents(plan, team, solo, learner=learner, replan_every=replan_every, names=names)
+        solo_env, team_env = BallSortEnv(tc, model=solo), parallel_env(tc, model=team)
+        for agent, i, s in todo:
+            e, l = agents[agent]
+            finish(agent, i, run_solo(solo_env, e, seed=s) if l is None else run_team(team_env, e, l, seed=s))
+
+
+# ============================================================================ MuJoCo
+class PhysicsSite:
+    """The MuJoCo table as a :class:`solvers.ba_dec_mdp.InteractionSite`: per episode both robots
+    drive to the table (:class:`sortenv.mujoco.abstraction.TableEnvs`: 1..n_balls balls), each takes
+    up to ``max_preroll`` random learning actions alone (so episodes start in varied interaction
+    states), then joint steps start both robots' actions at once
+    (:func:`sortenv.mujoco.abstraction.joint_step`); the joint state is the observer's reading."""
+
+    reachable = None  # physics cannot be put in a chosen state: random play only
+
+    def __init__(self, config: TaskConfig, *, max_preroll: int = 2):
+        from sortenv.mujoco.abstraction import TableEnvs
+
+        self.team = TeamModel(config)
+        self.tables, self.max_preroll = TableEnvs(config), max_preroll
+        self.acts = np.array([self.team.task.actions.index(a) for a in bdm.LEARNING_ACTIONS])
+        self.env = self.obs = self.infos = None
+
+    def begin(self, rng) -> None:
+        pass
+
+    def start(self, rng, target=None) -> None:
+        from sortenv.mujoco.abstraction import blink, drive_to_table, joint_step
+
+        env = self.env = self.tables.env(rng)
+        obs, infos, _, _ = drive_to_table(env, int(rng.integers(2**31)))
+        for role, other in (("expert", "learner"), ("learner", "expert")):
+            for _ in range(int(rng.integers(self.max_preroll + 1))):
+                if not env.agents:
+                    break
+                a = int(rng.choice(self.acts[obs[role]["action_mask"][self.acts] == 1]))
+                obs, infos, _, _ = joint_step(env, obs, infos, {role: a, other: blink(env.task, obs[other]["action_mask"])})
+        self.obs, self.infos = obs, infos
+
+    def state(self) -> int:
+        from sortenv.mujoco.abstraction import joint_state
+
+        return joint_state(self.team, self.obs["expert"]["task"])
+
+    def masks(self):
+        return self.obs["expert"]["action_mask"], self.obs["learner"]["action_mask"]
+
+    def step(self, aE: int, aL: int) -> str:
+        from sortenv.mujoco.abstraction import joint_step
+
+        self.obs, self.infos, worst, _ = joint_step(self.env, self.obs, self.infos, {"expert": aE, "learner": aL})
+        return worst
+
+    @property
+    def done(self) -> bool:
+        return not self.env.agents
+
+
+def _learning_chunk(args) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    cfg_d, n, seed = args
+    site = PhysicsSite(TaskConfig.from_dict(cfg_d))
+    t0 = time.perf_counter()
+    out = bdm.learn_interactions(site, bdm.InteractionCounts.empty(site.team.n_contexts), episodes=n,
+                                 rng=np.random.default_rng(seed))
+    return out | {"wall_seconds": time.perf_counter() - t0}
+
+
+def _pool(n: int, spec: dict | None = None):
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    if spec is None:
+        return ctx.Pool(n)
+    return ctx.Pool(n, initializer=_init_worker, initargs=(spec,))
+
+
+class MujocoWorld(_Trials):
+    """The MuJoCo world: physics demonstration, interaction learning and runs; the learner plans
+    over the calibrated abstraction (``calibration``: a file of :func:`sortenv.mujoco.calibration.save_calibration`,
+    default the package's), with ``config``'s ball count and the flat ``interaction_penalty``.
+
+    Args:
+        config: the ball count (and, for a calibration made here, the task) -- default 12 balls.
+        calibration: the calibration file; missing and ``calibrate_into`` given: calibrate now into it.
+        interaction_penalty: the flat team reward per step in interaction states (-2 in physics).
+        sensor_noise: the observer's probability of misreading each field of the other robot and its action.
+        workers: processes for learning and runs (0: ``os.cpu_count()``).
+    """
+
+    name = "mujoco"
+    strategies = ("random",)
+
+    def __init__(self, config: TaskConfig | None = None, *, calibration=None, interaction_penalty: float = -2.0,
+                 sensor_noise: float = 0.0, workers: int = 0, calibrate_into=None, seed: int = 0, quick: bool = False,
+                 log=print):
+        self.base = config if config is not None else TaskConfig()
+        self.calibration_path = calibration
+        self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
+        self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
+        self._tc: TaskConfig | None = None
+        self.calibration: dict | None = None
+
+    # ----------------------------------------------------------------- calibration
+    def task_config(self) -> TaskConfig:
+        if self._tc is None:
+            from sortenv.mujoco import calibration as cal
+
+            path = Path(self.calibration_path) if self.calibration_path else cal.CALIBRATION_PATH
+            if not path.is_file() and self.calibrate_into is not None:
+                path = Path(self.calibrate_into)
+                if not path.is_file():
+                    self.log(f"no physics calibration found: calibrating now into {path}")
+                    q = self.quick
+                    rec = cal.calibrate(self.base.replace(interaction_penalty=self.interaction_penalty), expert=ExpertAgent,
+                                        episodes=2 if q else 8, trials_per_context=4 if q else 20,
+                                        discrete_episodes=50 if q else 200, seed=self.seed, log=self.log)
+                    cal.save_calibration(rec, path)
+            tc, rec = cal.load_calibration(path, n_balls=self.base.n_balls)
+            self._tc = tc.replace(interaction_penalty=self.interaction_penalty)
+            self.calibration = rec | {"path": str(path)}
+        return self._tc
+
+    def n_workers(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
+    # ----------------------------------------------------------------- phases
+    def demonstration(self, solo, expert, *, seed: int, noise, rng):
+        from gymnasium.wrappers import TimeLimit
+
+        from solvers.demos import record_physics_demonstration
+        from sortenv.mujoco_solo import BallSortMujocoEnv
+
+        # the solo MuJoCo env truncates only on instability: a skill that keeps failing would record forever
+        env = TimeLimit(BallSortMujocoEnv(solo.config), max_episode_steps=solo.config.max_steps)
+        return record_physics_demonstration(env, expert, seed=seed, n_episodes=1, noise=noise, rng=rng)
+
+    def reference_prob(self, team):
+        """Physics-measured outcome frequencies of the calibration (contexts never tried: NaN)."""
+        self.task_config()
+        return np.asarray(self.calibration["interactions"]["freq"], dtype=float)
+
+    def learn_interactions(self, team, counts, *, strategy: str, episodes: int, seeds) -> dict:
+        """The protocol at the physics table, ``episodes`` split over the workers (chunk seeds from
+        ``[seeds.master, 7]``); the counts are added episode by episode in chunk order."""
+        if strategy != "random":
+            raise ValueError("the MuJoCo world learns interactions by random play only (the paper's protocol)")
+        ref = self.reference_prob(team)
+        ok = ~np.isnan(ref).any(axis=1)
+        workers = max(1, min(self.n_workers(), episodes))
+        chunks = [len(c) for c in np.array_split(np.arange(episodes), workers) if len(c)]
+        chunk_seeds = np.random.SeedSequence([seeds.master, 7]).generate_state(len(chunks))
+        t0 = time.perf_counter()
+        args = [(self.task_config().to_dict(), int(n), int(s)) for n, s in zip(chunks, chunk_seeds)]
+        if len(args) == 1:
+            results = [_learning_chunk(args[0])]
+        else:
+            with _pool(len(args)) as pool:
+                results = pool.map(_learning_chunk, args)
+        curve = []
+        for r in results:
+            by_ep: dict[int, list] = {}
+            for ep, ctx, o in r["events"]:
+                by_ep.setdefault(ep, []).append((ctx, o))
+            for ep in range(r["episodes"]):
+                for ctx, o in by_ep.get(ep, []):
+                    counts.update(ctx, o)
+                curve.append(float(np.abs(counts.mean() - ref)[ok].max()) if ok.any() else float("nan"))
+        return {"linf": curve, "steps": sum(r["steps"] for r in results),
+                "interacting": sum(r["interacting"] for r in results),
+                "unmodelled": sum(r["unmodelled"] for r in results), "wall_seconds": time.perf_counter() - t0}
+
+    def plan_extras(self, demo, learned) -> dict:
+        return {"unmodelled_collisions": learned["random"][1]["unmodelled"],
+                "demo_true_states_match": float(np.mean(demo.states == demo.true_states))}
+
+    # ----------------------------------------------------------------- runs
+    def _spec(self, plan, learner=None, replan_every: int = 0, names=None) -> dict:
+        """What a worker needs to rebuild the agents: the plan, plain settings, never envs."""
+        return {"plan": plan, "sensor_noise": self.sensor_noise, "learner": learner, "replan_every": replan_every,
+                "names": names}
+
+    def _run(self, plan, todo, finish, *, learner, replan_every, names) -> None:
+        spec = self._spec(plan, learner, replan_every, names)
+        n = max(1, min(self.n_workers(), len(todo)))
+        if n == 1:
+            _init_worker(spec)
+            for t in todo:
+                finish(*_physics_trial(t))
+            return
+        with _pool(n, spec) as pool:
+            for agent, i, rec in pool.imap_unordered(_physics_trial, todo):
+                finish(agent, i, rec)
+
+    def discrete_prediction(self, plan, trials: int, seed: int) -> dict:
+        """The discrete env configured by the calibration: the expert alone, the team (same best
+        response) and the oracle, ``trials`` runs each: the abstraction's prediction.
+
+        The calibrated config splits each drive into ``drive_steps`` steps about as long as an arm
+        action (:func:`sortenv.mujoco.calibration.calibrated_config`), so the synchronous joint
+        steps time two robots working at once as the asynchronous physics skills do."""
+        tc = plan.config
+        runs = DiscreteWorld(tc).run_trials(plan, trials, seed=seed, stream=3, agents=("solo", "team", "oracle"))
+        out: dict[str, Any] = {
+            a: {"time_mean": float(np.mean([r["time"] for r in rs])),
+                "all_sorted_correctly": int(sum(r["sorted_correctly"] == tc.n_balls for r in rs)),
+                "major_collisions": int(sum(r["collisions_major"] for r in rs)),
+                "minor_collisions": int(sum(r["collisions_minor"] for r in rs))} for a, rs in runs.items()}
+        solo_t = out["solo"]["time_mean"]
+        out["oracle_reduction"] = 1.0 - out["oracle"]["time_mean"] / solo_t
+        out["team_reduction"] = 1.0 - out["team"]["time_mean"] / solo_t
+        out["drive_steps"] = tc.drive_steps
+        return out
+
+    def video(self, plan, seed: int, path: Path) -> str | None:
+        """One team run rendered headless, written as MP4 (imageio-ffmpeg) or GIF."""
+        import imageio.v2 as imageio
+
+        w = _Worker(self._spec(plan, names=("team",)), render=True)
+        sim = w.team_env.sim
+        every = max(1, int(round(0.5 / sim.dt)))
+        frames: list[np.ndarray] = []
+        ticks = [0]
+
+        def grab():
+            ticks[0] += 1
+            if ticks[0] % every == 0:
+                frames.append(sim.render())
+
+        sim.tick_callback = grab
+        rec = w.run("team", seed)
+        frames.append(sim.render())
+        try:
+            import imageio_ffmpeg  # noqa: F401
+
+            out = path.with_suffix(".mp4")
+            imageio.mimsave(out, frames, fps=10)
+        except ImportError:
+            out = path.with_suffix(".gif")
+            imageio.mimsave(out, frames, duration=0.1, loop=0)
+        self.log(f"video of one team run ({rec['time']:.1f} simulated s, {rec['sorted_correctly']} sorted correctly): {out}")
+        return out.name
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(spec: dict) -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    _WORKER["w"] = _Worker(spec)
+
+
+def _physics_trial(task) -> tuple[str, int, dict]:
+    agent, i, seed = task
+    return agent, i, _WORKER["w"].run(agent, seed)
+
+
+class _Worker:
+    """One process's envs and agents for physics evaluation runs (after a major collision the
+    MuJoCo env itself makes both robots let go and retract, as the discrete model releases its
+    locked arms)."""
+
+    def __init__(self, spec: dict, render: bool = False):
+        from sortenv.mujoco.observer import NoiseModel as SensorNoise
+        from sortenv.mujoco_solo import BallSortMujocoEnv
+        from sortenv.mujoco_team_v0 import parallel_env
+
+        plan = spec["plan"]
+        tc = plan.config
+        self.team = TeamModel(tc)
+        self.agents = build_agents(plan, self.team, SoloModel(tc), learner=spec["learner"],
+                                   replan_every=spec["replan_every"], names=spec["names"])
+        s = spec["sensor_noise"]
+        noise = SensorNoise(state_error=s, action_error=s) if s > 0 else None
+        kw = {"render_mode": "rgb_array", "width": 320, "height": 240} if render else {}
+        self.team_env = parallel_env(config=tc, noise=noise, **kw)
+        self.solo_env = None if render else BallSortMujocoEnv(tc)
+
+    def run(self, agent: str, seed: int) -> dict:
+        t0 = time.perf_counter()
+        e, l = self.agents[agent]
+        rec = run_physics_solo(self.solo_env, e, seed=seed) if l is None else \
+            run_physics_team(self.team_env, self.team, e, l, seed=seed)
+        rec["wall_seconds"] = time.perf_counter() - t0
+        return rec
