@@ -52,12 +52,19 @@ def test_observation_names_match_the_space():
 def _sort(seed: int, config: TaskConfig | None = None):
     env = BallSortMujocoEnv(config)
     obs, info = env.reset(seed=seed)
-    total, terms = 0.0, 0.0
+    t = env.task
+    total = 0.0
+    before = dict(info)
     for _ in range(500):
-        obs, r, term, trunc, info = env.step(sort_policy(env.task, obs["task"]))
+        a = sort_policy(t, obs["task"])
+        obs, r, term, trunc, info = env.step(a)
         total += r
-        terms += sum(info["reward_terms"].values())
-        assert r == pytest.approx(sum(info["reward_terms"].values()))
+        # the reward is what physics did this step: +10 per ball that came to rest in its own bin,
+        # -10 per ball in another bin, -1 for the (non-noop) skill started
+        right = info["sorted_correctly"] - before["sorted_correctly"]
+        wrong = info["sorted_wrongly"] - before["sorted_wrongly"]
+        assert r == 10.0 * right - 10.0 * wrong - (a != t.NOOP), (a, right, wrong, info["reward_terms"])
+        before = info
         assert sum(info["balls"].values()) == env.task.config.n_balls and info["balls"]["lost"] == 0
         if term or trunc:
             break

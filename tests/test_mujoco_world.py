@@ -31,8 +31,24 @@ def test_two_prefixed_robots_balls_and_bins_from_config():
     for c in cfg.colors:
         model.body(f"bin_{c}")
     assert layout.ball_color == (0, 0, 0, 1, 1, 1, 2, 2, 2)
-    assert model.key("home").id >= 0
     assert model.ncam >= 2
+
+
+def test_the_home_keyframe_parks_each_robot_at_home_in_robot_xmls_home_pose():
+    model, layout = build_model(TaskConfig())
+    robot = mujoco.MjModel.from_xml_path(str(asset_dir() / "robot.xml"))
+    rkey = robot.key("home")
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    for role in ROLES:
+        for j in range(robot.njnt):
+            name = robot.joint(j).name
+            want = dict(zip(("base_x", "base_y", "base_yaw"), layout.anchors[role][0])).get(
+                name, rkey.qpos[robot.joint(j).qposadr[0]])
+            assert data.qpos[model.joint(f"{role}/{name}").qposadr[0]] == want, (role, name)
+        for a in range(robot.nu):
+            assert data.ctrl[model.actuator(f"{role}/{robot.actuator(a).name}").id] == rkey.ctrl[a]
+    assert rkey.qpos[robot.joint("elbow").qposadr[0]] > 1.0  # retracted: the elbow folded, not the zero pose
 
 
 def test_every_element_is_named():

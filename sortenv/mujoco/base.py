@@ -5,7 +5,7 @@ rendering once, and joins the parts that each own one responsibility (dm_control
 split):
 
 * :mod:`~sortenv.mujoco.physics` -- named queries over the simulation (ball places, contacts,
-  poses, actuator set points); nothing else reads ``data.contact`` or ``qpos`` offsets;
+  poses, actuator set points); nothing else reads the raw contact array or joint offsets;
 * :mod:`~sortenv.mujoco.skills` -- the closed-loop skill controllers;
 * :mod:`~sortenv.mujoco.events` -- reward events, falls, the collision state machine;
 * :mod:`~sortenv.mujoco.observer` and :mod:`~sortenv.mujoco.observation` -- physics to the
