@@ -83,6 +83,7 @@ class TeamEnv(ParallelEnv):
         self._kindE = m.kind[0].astype(np.int64).ravel().tolist()
         self._kindL = m.kind[1].astype(np.int64).ravel().tolist()
         self._ctx_of = m.ctx_of_kinds.tolist()
+        self._ctx_offset = m.ctx_offset.tolist()
         self._outcome_cum = np.cumsum(m.outcome_prob, axis=1).tolist()
         self._interaction = m.interaction.tolist()
         self._locked = m.locked.tolist()
@@ -143,6 +144,7 @@ class TeamEnv(ParallelEnv):
             ctx = self._ctx_of[self._kindE[k + aE]][self._kindL[k + aL]]
             drawn = 0
             if ctx >= 0:
+                ctx += self._ctx_offset[s]
                 drawn = bisect_right(self._outcome_cum[ctx], rand(), 0, 2)
             if drawn == MINOR:
                 s2 = s

@@ -46,6 +46,7 @@ __all__ = [
     "ActionDurations",
     "Task",
     "TaskConfig",
+    "long_table_task",
 ]
 
 #: Arm positions, by index.
@@ -185,6 +186,22 @@ class TaskConfig:
     drive_steps: int = 1
     """Steps a drive (``goto_table``, ``goto_bin``) takes; between them the robot is en route
     (see the module docstring).  1: a drive is one step like every other action."""
+    long_table: bool = False
+    """Team env: ``False`` is the paper's compact table, where a reaching pair collides with its
+    ``collision_prob`` however many balls are left.  ``True`` is a long table with the balls at
+    random places along it, a new layout every task (every episode): each robot reaches for the
+    ball nearest its own end, and two arms reaching at once get in each other's way only when
+    those two balls lie within ``reach_clearance`` of each other (the same ball, when one is
+    left).  With ``n`` balls left at uniform places that happens with probability
+    ``near(n) = n c^(n-1) - (n-1) c^n`` (``c`` the clearance, ``near(0) = 0``), so a pair
+    collides with ``collision_prob[e][l] * near(n)``: rarely while the table is full, nearly
+    always for the last ball.  The interaction contexts then carry how many balls are left
+    (``spread_levels``); the learner cannot know in advance which are safe."""
+    reach_clearance: float = 0.3
+    """Long table: the share of the table's length within which two reaching arms interfere, in (0, 1]."""
+    spread_levels: int = 5
+    """Long table: contexts for 0, 1, ..., ``spread_levels - 2`` balls left and one for more (its
+    collision probability is that of its fewest balls, the most crowded of the pooled layouts)."""
 
     def __post_init__(self) -> None:
         colors = tuple(self.colors) if isinstance(self.colors, Sequence) and not isinstance(self.colors, str) else None
@@ -236,8 +253,21 @@ class TaskConfig:
         if not _is_int(self.drive_steps) or not 1 <= self.drive_steps <= 50:
             raise _fail("drive_steps", self.drive_steps, "an integer from 1 to 50")
         object.__setattr__(self, "drive_steps", int(self.drive_steps))
+        self._check_table()
         if len(self.counts) != len(colors):  # pragma: no cover - guarded above
             raise AssertionError
+
+    def _check_table(self) -> None:
+        if not isinstance(self.long_table, (bool, np.bool_)):
+            raise _fail("long_table", self.long_table, "True or False")
+        object.__setattr__(self, "long_table", bool(self.long_table))
+        c = self.reach_clearance
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < c <= 1.0:
+            raise _fail("reach_clearance", c, "a share of the table's length in (0, 1]")
+        object.__setattr__(self, "reach_clearance", float(c))
+        if not _is_int(self.spread_levels) or not 2 <= self.spread_levels <= 1001:
+            raise _fail("spread_levels", self.spread_levels, "an integer from 2 to 1001")
+        object.__setattr__(self, "spread_levels", int(self.spread_levels))
 
     def success_of(self, kind: str) -> float:
         """Success probability of action kind ``kind`` (noop: 1, it never slips)."""
@@ -294,6 +324,17 @@ class TaskConfig:
         if "collision_prob" in kw and isinstance(kw["collision_prob"], list):
             kw["collision_prob"] = tuple(tuple(r) for r in kw["collision_prob"])
         return cls(**kw)
+
+
+def long_table_task(**changes: Any) -> TaskConfig:
+    """The long-table variant (a processing line): balls at random places along a long table
+    (:attr:`TaskConfig.long_table`, reach clearance 0.15 of its length, contexts for 0-4 and 5+
+    balls left), bins at the line's ends so that drives and drops take 1 s against the arm's 2 s at
+    the table.  Working at the table beside the other robot then pays where it is safe, and only a
+    learner that has learned which interactions are safe can do it.  ``changes`` override fields."""
+    base = {"long_table": True, "reach_clearance": 0.15, "spread_levels": 6,
+            "durations": ActionDurations(goto_table=1.0, goto_bin=1.0, drop=1.0, noop=1.0)}
+    return TaskConfig(**(base | changes))
 
 
 _SLIP_KINDS = tuple(k for k in ACTION_KINDS if k != "noop")
@@ -419,6 +460,28 @@ class Task:
         slip[self.NOOP] = 0.0
         slip[self.NOOP, self.NOOP] = 1.0
         self.slip = slip
+
+    def spread_level(self, n_left):
+        """Interaction-context level of a table with ``n_left`` balls (array or int): always 0 on
+        the compact table; on the long table ``min(n_left, spread_levels - 1)``."""
+        if not self.config.long_table:
+            return np.zeros_like(np.asarray(n_left))
+        return np.minimum(n_left, self.config.spread_levels - 1)
+
+    @property
+    def n_spread_levels(self) -> int:
+        return self.config.spread_levels if self.config.long_table else 1
+
+    def near(self, level) -> np.ndarray:
+        """Probability that two arms reaching at once on a table at ``level`` go for balls within
+        the reach clearance (1 on the compact table; ``near(n)`` of :attr:`TaskConfig.long_table`)."""
+        n = np.asarray(level, dtype=float)
+        if not self.config.long_table:
+            return np.ones_like(n)
+        c = self.config.reach_clearance
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = n * c ** (n - 1) - (n - 1) * c ** n
+        return np.where(n <= 0, 0.0, np.clip(p, 0.0, 1.0))
 
     def _fields(self) -> None:
         """The named fields of one robot's state and of the joint state."""

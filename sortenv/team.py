@@ -143,18 +143,25 @@ class TeamModel:
         self.lock_next = np.where(self.locked, self.codec.encode_fields(cd), np.arange(S))
 
     def _interaction_model(self) -> None:
-        """The interacting pairs of kinds, their contexts and the hidden true outcome probabilities."""
-        K = len(INTERACTION_KINDS)
+        """The interacting pairs of kinds, their contexts and the hidden true outcome probabilities.
+
+        A context is a pair of kinds at a spread level (:meth:`sortenv.task.Task.spread_level`:
+        always 0 on the compact table): ``context = level * n_pairs + pair``."""
+        K, t = len(INTERACTION_KINDS), self.task
         #: the interacting pairs (expert kind, learner kind), in context order (:func:`context_pairs`)
         self.context_pairs = context_pairs(self.config.hold_interactions)
-        self.n_contexts = len(self.context_pairs)
-        #: ctx_of_kinds[kind_E, kind_L]: the context of a pair of kinds, -1 if it does not interact
+        n_pairs, n_levels = len(self.context_pairs), t.n_spread_levels
+        self.n_contexts = n_pairs * n_levels
+        #: ctx_of_kinds[kind_E, kind_L]: the pair's index, -1 if it does not interact
         #: (row and column K, also reached by index -1, stand for "no kind")
         self.ctx_of_kinds = np.full((K + 1, K + 1), -1, dtype=np.int64)
         for i, (e, l) in enumerate(self.context_pairs):
             self.ctx_of_kinds[e, l] = i
+        #: first context of each joint state's spread level
+        self.ctx_offset = (t.spread_level(self.left.sum(axis=1)) * n_pairs).astype(np.int64)
         #: the hidden true interaction model: outcome_prob[context, outcome]
-        cp = np.array([self.task.collision_prob[e, l] for e, l in self.context_pairs])
+        pair_p = np.array([t.collision_prob[e, l] for e, l in self.context_pairs])
+        cp = (t.near(np.arange(n_levels))[:, None] * pair_p[None, :]).ravel()
         m = self.config.major_fraction
         self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
 
@@ -222,7 +229,8 @@ class TeamModel:
     def contexts(self, s, aE, aL) -> np.ndarray:
         """Interaction context of the joint transitions ``(s, aE, aL)`` (arrays broadcast), -1 where
         they are not interacting."""
-        return self.ctx_of_kinds[self.kind[0, s, aE], self.kind[1, s, aL]]
+        pair = self.ctx_of_kinds[self.kind[0, s, aE], self.kind[1, s, aL]]
+        return np.where(pair >= 0, pair + self.ctx_offset[s], -1)
 
     def context(self, s: int, aE: int, aL: int) -> int:
         """Interaction context of one joint transition, or -1 if it is not interacting."""
@@ -233,9 +241,15 @@ class TeamModel:
         return self.contexts(s, aE, aL) >= 0
 
     def context_name(self, ctx: int) -> str:
-        """``"<expert kind>/<learner kind>"`` of a context index."""
-        e, l = self.context_pairs[ctx]
-        return f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}"
+        """``"<expert kind>/<learner kind>"`` of a context index (long table: ``"... @ <n> left"``,
+        ``"@ <n>+ left"`` for the pooled level)."""
+        level, pair = divmod(int(ctx), len(self.context_pairs))
+        e, l = self.context_pairs[pair]
+        name = f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}"
+        if not self.config.long_table:
+            return name
+        top = self.task.n_spread_levels - 1
+        return f"{name} @ {level}{'+' if level == top else ''} left"
 
     def team_reward(self, s, aE, aL, *, R_local=None, penalty=None):
         """Team reward: the two robots' rewards summed outside S_I, the flat penalty inside."""

@@ -1,0 +1,241 @@
+"""Does what the learner learns change what it does?  Team time against interaction-learning episodes
+on the long table, where some interactions are safe and the learner cannot know which in advance.
+
+The world (:func:`sortenv.task.long_table_task`): a processing line with the balls at random places
+along a long table, a new layout every task; two arms reaching at once interfere only when their
+balls lie close together, which is rare while the table is full and near certain for the last ball
+(``TaskConfig.long_table``).  The interaction contexts carry how many balls are left, the learner's
+Dirichlet prior is uniform, so before learning every interaction looks as dangerous as any other.
+Drives and drops are short next to the arm's work at the table, so working at the table at once
+pays where it is safe.
+
+For each number of learning episodes (the paper's Fig. 3 protocol, random play) the whole method
+runs (:func:`solvers.method.plan`: watch once, IRL, learn the interactions, best-respond) and the
+team (true expert + best response) sorts the table ``--trials`` times.  References on the same
+seeds: the expert alone, the best response planned on the true interaction model (what learning can
+reach at most), and the oracle (both robots central, true model).  Goals (issue 13): team time
+improves by at least 10 % from 0 to 1,000 episodes, is within 3 % of the oracle by 1,000 episodes,
+with 0 major collisions in 100 runs.
+
+Run: ``python -m benchmarks.learning_matters`` (``--quick``, ``--help``).  Each finished point is
+appended to ``points.jsonl`` in ``--out`` (an interrupted run resumes; ``--fresh`` starts over);
+``results.json``, ``summary.md`` and ``learning_matters.png`` are written at the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._common import goal, goal_lines, parse_settings, save_png_atomic, table, versions, write_json_atomic
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Team time and collisions against interaction-learning episodes on the long table."""
+
+    episodes: tuple[int, ...] = (0, 30, 100, 300, 1000, 3000)
+    """Interaction-learning episodes at each point of the curve."""
+    trials: int = 100
+    """Team runs per point (and runs of each reference)."""
+    n_balls: int = 12
+    """Balls on the table."""
+    reach_clearance: float = 0.15
+    """Share of the table's length within which two reaching arms interfere."""
+    spread_levels: int = 6
+    """Contexts for 0 .. spread_levels - 2 balls left and one for more."""
+    exploration: str = "random"
+    """How the counts are gathered: 'random' (the paper's protocol) or 'active'."""
+    seed: int = 0
+    """Master seed (the same demonstration, learning streams and trial seeds at every point)."""
+    out: str = "results/learning_matters"
+    """Output folder."""
+    fresh: bool = False
+    """Discard finished points in --out and start over."""
+    quick: bool = False
+    """Tiny settings for a smoke run (4 balls, 10 trials, 0 and 100 episodes)."""
+
+    def __post_init__(self):
+        if self.trials < 1 or any(e < 0 for e in self.episodes) or not self.episodes:
+            raise ValueError(f"--trials={self.trials} must be >= 1 and --episodes={list(self.episodes)} non-negative")
+        if self.exploration not in ("random", "active"):
+            raise ValueError(f"--exploration={self.exploration!r} is invalid: allowed 'random' or 'active'")
+
+    def task_config(self):
+        from sortenv.task import long_table_task
+
+        return long_table_task(n_balls=self.n_balls, reach_clearance=self.reach_clearance,
+                               spread_levels=self.spread_levels)
+
+
+def _key(cfg: Settings) -> str:
+    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("episodes", "out", "fresh", "quick")}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def summarise_runs(runs: list[dict], n_balls: int) -> dict:
+    t = np.array([r["time"] for r in runs])
+    return {"time_mean": float(t.mean()), "time_std": float(t.std()), "n": len(runs),
+            "all_correct": int(sum(r["sorted_correctly"] == n_balls for r in runs)),
+            "finished": int(sum(r["finished"] for r in runs)),
+            "minor": int(sum(r.get("collisions_minor", 0) for r in runs)),
+            "major": int(sum(r.get("collisions_major", 0) for r in runs))}
+
+
+def point(cfg: Settings, world, episodes: int, log=print) -> dict:
+    """The whole method with ``episodes`` learning episodes, and the team's runs."""
+    from solvers.method import plan
+
+    t0 = time.perf_counter()
+    p = plan(world, seed=cfg.seed, episodes=episodes, exploration=cfg.exploration, log=lambda *a: None)
+    runs = world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("team",))["team"]
+    rec = {"episodes": episodes, "team": summarise_runs(runs, cfg.n_balls), "seconds": time.perf_counter() - t0,
+           "interacting": p.info["interacting"].get(cfg.exploration, 0),
+           "linf": (p.info["curves"].get(cfg.exploration) or [float("nan")])[-1]}
+    log(f"  {episodes:>5} episodes: team {rec['team']['time_mean']:.1f} s, {rec['team']['major']} major, "
+        f"{rec['team']['minor']} minor collisions ({rec['seconds']:.1f} s)")
+    return rec
+
+
+def references(cfg: Settings, world, log=print) -> dict:
+    """The expert alone, the oracle and the best response to the learned expert under the true model."""
+    import dataclasses as dc
+
+    from solvers import ba_dec_mdp as bdm
+    from solvers.method import best_respond, plan
+    from sortenv.team import TeamModel
+
+    p = plan(world, seed=cfg.seed, episodes=0, log=lambda *a: None)
+    runs = world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("solo", "oracle"))
+    team = TeamModel(p.config)
+    truth = bdm.InteractionCounts(team.outcome_prob * 1e9, 1.0)  # a posterior mean equal to the truth
+    br, _ = best_respond(team, p.weights, p.irl_policy, truth)
+    p_truth = dc.replace(p, counts=truth.counts, br_policy=br.policy, br_V=br.V)
+    runs["team_true_model"] = world.run_trials(p_truth, cfg.trials, seed=cfg.seed, agents=("team",))["team"]
+    out = {k: summarise_runs(v, cfg.n_balls) for k, v in runs.items()}
+    log("references: " + ", ".join(f"{k} {v['time_mean']:.1f} s ({v['major']} major)" for k, v in out.items()))
+    return out
+
+
+def _read(path: Path, key: str) -> dict:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(rec, dict) and rec.get("key") == key:
+                done[rec["name"]] = rec["value"]
+    return done
+
+
+def run(cfg: Settings, out: Path, log=print) -> dict:
+    from solvers.worlds import DiscreteWorld
+
+    key, path = _key(cfg), out / "points.jsonl"
+    out.mkdir(parents=True, exist_ok=True)
+    if cfg.fresh and path.exists():
+        path.unlink()
+    done = _read(path, key)
+    if done:
+        log(f"resuming: {len(done)} finished parts read back from {path}")
+    world = DiscreteWorld(cfg.task_config())
+
+    def keep(name, value):
+        with open(path, "a") as fh:
+            fh.write(json.dumps({"key": key, "name": name, "value": value}) + "\n")
+        done[name] = value
+
+    if "references" not in done:
+        keep("references", references(cfg, world, log))
+    for n in cfg.episodes:
+        if f"episodes={n}" not in done:
+            keep(f"episodes={n}", point(cfg, world, n, log))
+    return {"references": done["references"], "points": [done[f"episodes={n}"] for n in cfg.episodes]}
+
+
+def summarise(cfg: Settings, res: dict) -> dict:
+    pts = {p["episodes"]: p["team"] for p in res["points"]}
+    orc = res["references"]["oracle"]["time_mean"]
+    goals = []
+    if 0 in pts and 1000 in pts:
+        gain = 100 * (pts[0]["time_mean"] - pts[1000]["time_mean"]) / pts[0]["time_mean"]
+        goals.append(goal("team time saved by 1,000 learning episodes against none", gain, 10.0,
+                          higher_is_better=True, unit=" %"))
+    if 1000 in pts:
+        goals.append(goal("team time / oracle time at 1,000 episodes", pts[1000]["time_mean"] / orc, 1.03,
+                          higher_is_better=False))
+        goals.append(goal("major collisions in the team's runs at 1,000 episodes", pts[1000]["major"], 0.0,
+                          higher_is_better=False))
+    return {"goals": goals}
+
+
+def markdown(cfg: Settings, res: dict, summ: dict) -> str:
+    ref = res["references"]
+    rows = [[f"{p['episodes']:,}", f"{p['team']['time_mean']:.1f} +- {p['team']['time_std']:.1f}",
+             f"{p['team']['time_mean'] / ref['oracle']['time_mean']:.3f}", f"{p['team']['all_correct']}/{p['team']['n']}",
+             p["team"]["minor"], p["team"]["major"], f"{p['linf']:.3f}"] for p in res["points"]]
+    names = {"solo": "expert alone", "team_true_model": "best response, true interaction model", "oracle": "oracle"}
+    rrows = [[names[k], f"{v['time_mean']:.1f} +- {v['time_std']:.1f}", f"{v['all_correct']}/{v['n']}", v["minor"],
+              v["major"]] for k, v in ref.items()]
+    return (f"# Learning matters: team time against learning episodes on the long table ({cfg.n_balls} balls, "
+            f"clearance {cfg.reach_clearance}, {cfg.trials} runs per point, exploration {cfg.exploration})\n\n"
+            + table(rows, ["learning episodes", "team time (s)", "/ oracle", "all sorted", "minor", "major", "L-inf"])
+            + "\n\n" + table(rrows, ["reference", "time (s)", "all sorted", "minor", "major"]) + "\n\n"
+            + goal_lines(summ["goals"]) + "\n")
+
+
+def plot(out: Path, cfg: Settings, res: dict) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = res["points"]
+    x = [max(p["episodes"], 1) for p in pts]
+    fig, ax = plt.subplots(figsize=(5.8, 3.6))
+    ax.errorbar(x, [p["team"]["time_mean"] for p in pts], yerr=[p["team"]["time_std"] for p in pts], marker="o",
+                capsize=3, label="team (learned best response)")
+    styles = {"solo": ("expert alone", ":"), "team_true_model": ("best response, true model", "--"),
+              "oracle": ("oracle", "-.")}
+    for k, (label, ls) in styles.items():
+        ax.axhline(res["references"][k]["time_mean"], ls=ls, color="gray", label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("interaction-learning episodes (0 drawn at 1)")
+    ax.set_ylabel("task time (s)")
+    ax.set_title("Long table: what is learned decides what is done")
+    ax.legend(fontsize=8)
+    path = save_png_atomic(fig, out / "learning_matters.png")
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> dict:
+    cfg = parse_settings(Settings, argv, description=__doc__.split("\n\n")[0])
+    if cfg.quick:
+        cfg = dataclasses.replace(cfg, n_balls=4, trials=10, episodes=(0, 100))
+    out = Path(cfg.out)
+    t0 = time.perf_counter()
+    res = run(cfg, out)
+    summ = summarise(cfg, res)
+    text = markdown(cfg, res, summ)
+    print(text)
+    from sortenv._io import atomic_write
+
+    result = {"settings": dataclasses.asdict(cfg), "versions": versions(), "config": cfg.task_config().to_dict(),
+              **res, "summary": summ, "wall_seconds": time.perf_counter() - t0}
+    write_json_atomic(out / "results.json", result)
+    atomic_write(out / "summary.md", lambda fh: fh.write(text))
+    plot(out, cfg, res)
+    print(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'learning_matters.png'}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
