@@ -308,3 +308,53 @@ def test_plain_array_export_matches_the_sparse_model():
     assert arrays["start"][m.start] == 1.0 and arrays["start"].sum() == 1.0
     with pytest.raises(ValueError, match=r"weights have shape \(2,\), expected \(5,\)"):
         m.reward([1.0, 2.0])
+
+
+# ---------------------------------------------------------------------- the long table
+def test_near_is_the_chance_that_the_balls_reached_from_both_ends_lie_within_the_clearance():
+    from sortenv.task import Task
+
+    t = Task(TaskConfig(long_table=True, reach_clearance=0.2, spread_levels=8))
+    rng = np.random.default_rng(0)
+    for n in range(1, 8):
+        x = rng.random((200_000, n))  # a fresh layout per task: each robot reaches the ball nearest its end
+        mc = float(((x.max(axis=1) - x.min(axis=1)) < 0.2).mean())
+        assert abs(float(t.near(n)) - mc) < 0.005, n
+    assert float(t.near(0)) == 0.0 and float(t.near(1)) == 1.0
+    assert np.all(Task(TaskConfig()).near(np.arange(5)) == 1.0)  # the compact table: every pair as configured
+
+
+def test_long_table_contexts_carry_the_balls_left_and_the_compact_table_is_unchanged():
+    compact = TeamModel(TaskConfig(n_balls=4))
+    assert compact.n_contexts == 9 and np.all(compact.ctx_offset == 0)
+    long = TeamModel(TaskConfig(n_balls=4, long_table=True, spread_levels=3))
+    assert long.n_contexts == 27
+    assert np.allclose(long.outcome_prob[:9], [1.0, 0.0, 0.0])  # no ball left: nothing to reach for
+    assert np.allclose(long.outcome_prob[9:18], compact.outcome_prob)  # the last ball: as on the compact table
+    t = long.task
+    both = np.flatnonzero(long.interaction & ~long.locked & ~long.terminal)
+    for s in both[:200]:
+        n_left = int(long.left[s].sum())
+        c = long.context(int(s), t.CLOSE, t.CLOSE)
+        if c >= 0:
+            assert c // 9 == min(n_left, 2) and long.context_name(c).startswith("close/close @ ")
+
+
+def test_the_env_draws_long_table_collisions_by_the_balls_left():
+    from sortenv.task import long_table_task
+
+    cfg = long_table_task(n_balls=4, spread_levels=3)
+    model = TeamModel(cfg)
+    env = parallel_env(cfg, model=model)
+    t = model.task
+    f = dict(location_E=t.TABLE, arm_E=1, held_E=0, location_L=t.TABLE, arm_L=1, held_L=0, lock=0,
+             transit_E=0, transit_L=0)
+    for left, expected in (((1, 0), model.outcome_prob[9 + 4]), ((2, 2), model.outcome_prob[18 + 4])):
+        s = model.codec.encode(**f, left_red=left[0], left_green=left[1])
+        assert model.context(s, t.CLOSE, t.CLOSE) % 9 == 4  # close/close
+        out = []
+        for i in range(3000):
+            env.reset(seed=i, options={"state": s})
+            out.append(env.step({"expert": t.CLOSE, "learner": t.CLOSE})[4]["expert"]["collision"])
+        freq = np.array([out.count(k) for k in ("none", "minor", "major")]) / len(out)
+        assert np.abs(freq - expected).max() < 0.03, (left, freq, expected)
