@@ -156,7 +156,7 @@ def random_irl_problem(rng, S, A, k, K, discount, n_episodes, steps):
     P, _, _ = random_mdp(rng, S, A, k, discount)
     f = (rng.random((S, K)) < 0.3).astype(float)
     phi = np.broadcast_to(f[:, None, :], (S, A, K)).copy()
-    soft = mdp.soft_value_iteration(P, phi @ rng.normal(size=K), discount=discount)
+    soft = mdp.soft_value_iteration(P, phi @ rng.normal(size=K), discount=discount, method="sweep")  # no LU fill-in
     cum = np.cumsum(soft.policy, axis=1)
     Pc = P.tocsr()
     episodes = []
