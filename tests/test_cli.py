@@ -129,6 +129,6 @@ def test_a_learner_of_ones_own_is_evaluated_beside_the_reference_agents(tmp_path
 def test_summary_lists_each_missed_goal_once(tmp_path):
     res = run(Settings(quick=True, trials=2, out=str(tmp_path), progress=False, max_active_episodes=0))
     md = (tmp_path / "summary.md").read_text()
-    for goal, g in res["summary"]["goals"].items():
+    for goal in res["summary"]["goals"]:
         assert md.count(goal) == 1, goal
     assert json.loads((tmp_path / "results.json").read_text())["settings"]["n_balls"] == 4
