@@ -156,6 +156,16 @@ def cached_references(cfg: Settings, out: Path, log=print) -> dict:
     return json.loads(path.read_text())["references"]  # the same types on a fresh run as on a resumed one
 
 
+class _Idle:
+    """A learner that only waits (the expert sorts alone)."""
+
+    def __init__(self, noop: int):
+        self.noop = noop
+
+    def act(self, obs):
+        return self.noop
+
+
 def references(cfg: Settings, log=print) -> dict:
     """The reference agents, evaluated in the same single-agent envs and on the same seeds
     as the baselines (and checked against :func:`solvers.evaluate.run_team` / ``run_solo``)."""
@@ -179,10 +189,6 @@ def references(cfg: Settings, log=print) -> dict:
     expert, br, naive = ref["solo"][0], ref["team"][1], ref["naive"][1]
     orc_E, orc_L = ref["oracle"]
 
-    class Idle:
-        def act(self, obs):
-            return solo.task.NOOP
-
     seeds = eval_seeds(cfg)
     team_env = LearnerRoleEnv(tc, model=team, expert=expert)
     agents = {
@@ -194,7 +200,7 @@ def references(cfg: Settings, log=print) -> dict:
             "best response (IRL + BA-Dec-MDP)": (br, demo + learn, "demonstration + interaction learning"),
             "naive teammate (IRL solo policy)": (naive, demo, "demonstration"),
             "oracle (true model)": (orc_L, 0, "plans jointly on the true model"),
-            "idle learner (expert alone)": (Idle(), 0, "does nothing"),
+            "idle learner (expert alone)": (_Idle(solo.task.NOOP), 0, "does nothing"),
         },
     }
     out: dict = {SOLO: {}, TEAM: {}}

@@ -16,7 +16,7 @@ MaxEnt IRL, metrics, the BA-Dec-MDP best response, the two worlds and the main j
 """
 
 from solvers.agents import ExpertAgent
-from solvers.demos import DemoNoise, Demonstrations, NoiseModel, record_demonstration
+from solvers.demos import DemoNoise, Demonstrations, record_demonstration, record_physics_demonstration
 from solvers.irl import IRLResult, maxent_irl
 from solvers.mdp import (
     SoftVIResult,
@@ -39,7 +39,6 @@ __all__ = [
     "Demonstrations",
     "ExpertAgent",
     "IRLResult",
-    "NoiseModel",
     "SoftVIResult",
     "VIResult",
     "finite_horizon_value_iteration",
@@ -54,6 +53,7 @@ __all__ = [
     "q_values",
     "reachable_states",
     "record_demonstration",
+    "record_physics_demonstration",
     "soft_value_iteration",
     "state_visitation",
     "value_iteration",
