@@ -12,7 +12,7 @@ simulation (:meth:`sortenv.mujoco.physics.Physics.ball_places` on a new contact 
 A step where any of them disagrees is a violation (goal: 0).  Skills mode plays random actions
 from the action mask; low-level mode plays smooth random targets (a new one every 20 steps).
 
-    python -m benchmarks.physics_soak --soak-steps 100000     # about an hour on 2 cores
+    python -m benchmarks.physics_soak --soak-steps 100000 --skills-share 0.1   # about 20 min on a free core
     python -m benchmarks.physics_soak --quick                 # a few seconds
 """
 
@@ -86,7 +86,8 @@ def _skills_actions(env, obs, rng) -> dict:
     return {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
 
 
-def soak(mode: str, steps: int, *, seed: int = 0, max_steps: int = 2000, stop_at_first: bool = False) -> dict:
+def soak(mode: str, steps: int, *, seed: int = 0, max_steps: int = 2000, stop_at_first: bool = False,
+         progress: int = 0) -> dict:
     """Random two-robot play of ``steps`` env steps in ``mode``; violations of the ball accounting."""
     from sortenv import mujoco_team_v0
     from sortenv.task import TaskConfig
@@ -110,6 +111,9 @@ def soak(mode: str, steps: int, *, seed: int = 0, max_steps: int = 2000, stop_at
             acts = targets
         obs, _, term, trunc, infos = env.step(acts)
         terminated += bool(term["expert"])
+        if progress and (i + 1) % progress == 0:
+            print(f"{mode}: {i + 1}/{steps} steps, {episodes + 1} episodes, {violations} violations, "
+                  f"{time.perf_counter() - t0:.0f} s", flush=True)
         bad = recount_violations(env, obs, infos)
         if bad:
             violations += 1
@@ -127,9 +131,10 @@ def main(s: Settings) -> dict:
         s = dataclasses.replace(s, soak_steps=200, max_steps=100)
     n_skills = int(round(s.soak_steps * s.skills_share))
     res: dict = {"settings": dataclasses.asdict(s), "versions": versions("mujoco")}
-    res["skills"] = soak("skills", n_skills, seed=s.seed, max_steps=s.max_steps) if n_skills else None
+    every = 0 if s.quick else 1000
+    res["skills"] = soak("skills", n_skills, seed=s.seed, max_steps=s.max_steps, progress=every) if n_skills else None
     n_low = s.soak_steps - n_skills
-    res["low_level"] = soak("low_level", n_low, seed=s.seed, max_steps=s.max_steps) if n_low else None
+    res["low_level"] = soak("low_level", n_low, seed=s.seed, max_steps=s.max_steps, progress=10 * every) if n_low else None
     runs = [r for r in (res["skills"], res["low_level"]) if r]
     res["steps"] = sum(r["steps"] for r in runs)
     res["episodes"] = sum(r["episodes"] for r in runs)

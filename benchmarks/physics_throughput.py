@@ -9,8 +9,13 @@ Goals (ratios measured in this one run): env overhead over the physics it steps 
 the skills mode; a low-level step is one 0.05 s control step, where the per-step Python of a
 PettingZoo/Gymnasium step is of the order of the physics -- Pusher-v5 is measured alongside),
 real-time factor of the two-robot scene >= 100x on one core, solo success >= 98 % of seeds.
-Writes ``<out>/physics_throughput.json`` and, with ``--write-durations``, the measured skill
-durations to ``sortenv/data/skill_durations.json`` (:func:`sortenv.mujoco.calibration.load_measured_durations`).
+Writes ``<out>/physics_throughput.json`` and the skill durations measured by
+:func:`sortenv.mujoco.calibration.measure_durations` to ``<out>/skill_durations.json``; it writes
+into the package (``sortenv/data/skill_durations.json``) only with ``--write-package-data``.
+
+Overhead is the env's time in ``step`` over the time of the physics it stepped, where that
+physics is replayed alone afterwards (:class:`PhysicsReplay`: the recorded controls, the same
+``mj_step`` calls, timed once), in wall-clock and in CPU seconds.
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ import numpy as np
 
 from benchmarks._common import parse_settings, table, write_json_atomic
 from benchmarks._common import versions as _versions
+
+#: where --write-package-data puts the measured durations
+PACKAGE_DURATIONS = Path(__file__).resolve().parents[1] / "sortenv" / "data" / "skill_durations.json"
 
 
 @dataclasses.dataclass
@@ -42,10 +50,11 @@ class Settings:
     """Frames rendered (640x480, rgb_array) to measure frames per second; 0 skips rendering."""
     pusher: bool = True
     """Measure Gymnasium's Pusher-v5 as a reference."""
-    write_durations: bool = True
-    """Write the measured mean skill durations to sortenv/data/skill_durations.json."""
+    write_package_data: bool = False
+    """Also write the measured skill durations into the package (sortenv/data/skill_durations.json); by default
+    they go only to <out>/skill_durations.json."""
     quick: bool = False
-    """Tiny settings for a smoke test (overrides the counts above; never writes durations)."""
+    """Tiny settings for a smoke test (overrides the counts above; never writes package data)."""
     seed: int = 0
     """First seed."""
     out: str = "results/physics_throughput"
@@ -68,19 +77,16 @@ def raw_step_rate(model, data, n_steps: int) -> float:
 
 
 def low_level_run(env_factory, sim_seconds: float, seed: int, team: bool) -> dict:
-    """Smooth random low-level play: env steps/s and overhead over the physics stepped."""
+    """Smooth random low-level play: env steps/s and overhead over the physics stepped (replayed alone)."""
     env = env_factory()
     rng = np.random.default_rng(seed)
-    if team:
-        env.reset(seed=seed)
-        space = env.action_space("expert")
-        agents = list(env.agents)
-    else:
-        env.reset(seed=seed)
-        space = env.action_space
+    env.reset(seed=seed)
+    space = env.action_space("expert") if team else env.action_space
+    agents = list(env.agents) if team else []
     sim = env.sim if team else env.unwrapped.sim
+    replay = PhysicsReplay(sim)
+    replay.start_episode()
     n = max(1, int(sim_seconds / sim.dt))
-    sim.physics_seconds = sim.physics_cpu_seconds = 0.0
     t, c = time.perf_counter(), time.process_time()
     for i in range(n):
         if i % 20 == 0:
@@ -88,10 +94,61 @@ def low_level_run(env_factory, sim_seconds: float, seed: int, team: bool) -> dic
         out = env.step(target)
         if team and not env.agents or not team and (out[2] or out[3]):
             env.reset(seed=seed + i + 1)
+            replay.start_episode()
     wall, cpu = time.perf_counter() - t, time.process_time() - c
-    return {"env_steps_per_s": n / wall, "overhead": (wall - sim.physics_seconds) / sim.physics_seconds,
-            "rtf": n * sim.dt / wall, "physics_steps_per_s": n * sim.frame_skip / sim.physics_seconds,
-            "cpu_overhead": (cpu - sim.physics_cpu_seconds) / sim.physics_cpu_seconds, "cpu_rtf": n * sim.dt / cpu}
+    phys, phys_cpu, ticks = replay.replay()
+    return {"env_steps_per_s": n / wall, "overhead": (wall - phys) / phys, "rtf": n * sim.dt / wall,
+            "physics_steps_per_s": ticks * sim.frame_skip / phys, "cpu_overhead": (cpu - phys_cpu) / phys_cpu,
+            "cpu_rtf": n * sim.dt / cpu}
+
+
+class PhysicsReplay:
+    """Records every control step's ``ctrl`` (through ``sim.tick_callback``) and each episode's
+    start state, then replays the same ``mj_step`` calls on a fresh ``MjData`` with nothing else
+    running, timing them once in wall-clock and CPU seconds: the physics those env steps contain,
+    timed alone (as for Pusher-v5 below).  Reading the process CPU clock around every control step
+    instead costs a system call each (10 us to over 1 ms on a loaded VM) and would be billed to the
+    env."""
+
+    def __init__(self, sim):
+        import mujoco
+
+        self.sim, self.mujoco = sim, mujoco
+        self.kind = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.episodes: list[tuple[np.ndarray, list[np.ndarray]]] = []
+
+    def start_episode(self) -> None:
+        m, d = self.sim.model, self.sim.data
+        state = np.empty(self.mujoco.mj_stateSize(m, self.kind))
+        self.mujoco.mj_getState(m, d, state, self.kind)
+        ctrls: list[np.ndarray] = []
+        self.episodes.append((state, ctrls))
+        self.sim.tick_callback = lambda: ctrls.append(d.ctrl.copy())
+
+    def replay(self) -> tuple[float, float, int]:
+        """``(wall s, CPU s, control steps)`` of the recorded physics alone."""
+        self.sim.tick_callback = None
+        mj, m = self.mujoco, self.sim.model
+        d = mj.MjData(m)
+        n = 0
+        t, c = time.perf_counter(), time.process_time()
+        for state, ctrls in self.episodes:
+            mj.mj_setState(m, d, state, self.kind)
+            for u in ctrls:
+                d.ctrl[:] = u
+                mj.mj_step(m, d, self.sim.frame_skip)
+            n += len(ctrls)
+        return time.perf_counter() - t, time.process_time() - c, n
+
+
+def _rates_of(walls, cpus, in_env_wall, in_env_cpu, sims, steps, replay: PhysicsReplay) -> dict:
+    phys, phys_cpu, ticks = replay.replay()
+    wall = sum(walls)
+    return {"episodes": len(walls), "wall_per_sort_s": float(np.mean(walls)), "sim_per_sort_s": float(np.mean(sims)),
+            "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall, "overhead": (in_env_wall - phys) / phys,
+            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (in_env_cpu - phys_cpu) / phys_cpu,
+            "cpu_per_sort_s": float(np.mean(cpus)), "raw_physics_rtf": sum(sims) / phys,
+            "raw_physics_cpu_rtf": sum(sims) / phys_cpu, "control_steps": ticks}
 
 
 def skills_solo(seeds) -> dict:
@@ -100,37 +157,32 @@ def skills_solo(seeds) -> dict:
 
     env = BallSortMujocoEnv()
     t = env.task
-    ok, walls, sims, steps, phys, logs, fails = 0, [], [], 0, 0.0, [], []
-    cpus, phys_cpu, in_env = [], 0.0, 0.0
+    replay = PhysicsReplay(env.sim)
+    ok, walls, cpus, sims, steps, fails = 0, [], [], [], 0, []
+    in_env, in_env_wall = 0.0, 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
+        replay.start_episode()
         w, c = time.perf_counter(), time.process_time()
         for _ in range(t.config.max_steps):
             a = sort_policy(t, obs["task"])
-            c1 = time.process_time()
+            w1, c1 = time.perf_counter(), time.process_time()
             obs, _, term, trunc, info = env.step(a)
             in_env += time.process_time() - c1
+            in_env_wall += time.perf_counter() - w1
             steps += 1
             if term or trunc:
                 break
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
-        phys += env.sim.physics_seconds
-        phys_cpu += env.sim.physics_cpu_seconds
         sims.append(info["elapsed_time"])
         good = bool(term and info["sorted_correctly"] == t.config.n_balls and info["sorted_wrongly"] == 0)
         ok += good
         if not good:
             fails.append({"seed": int(seed), "balls": info["balls"], "sorted_correctly": info["sorted_correctly"],
                           "sorted_wrongly": info["sorted_wrongly"], "reason": info.get("truncated_reason")})
-        logs.extend((t.action_kinds[a], d) for _, a, valid, _, d in env.sim.skill_log if valid)
-    wall = sum(walls)
-    return {"success_rate": ok / len(walls), "episodes": len(walls), "failures": fails,
-            "wall_per_sort_s": float(np.mean(walls)), "sim_per_sort_s": float(np.mean(sims)),
-            "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall, "overhead": (wall - phys) / phys,
-            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (in_env - phys_cpu) / phys_cpu,
-            "cpu_per_sort_s": float(np.mean(cpus)), "skill_samples": logs}
+    res = _rates_of(walls, cpus, in_env_wall, in_env, sims, steps, replay)
+    return {"success_rate": ok / len(walls), "failures": fails, **res}
 
 
 def skills_team(seeds) -> dict:
@@ -139,32 +191,28 @@ def skills_team(seeds) -> dict:
 
     env = parallel_env()
     t = env.task
-    walls, sims, ok, steps, phys, coll = [], [], 0, 0, 0.0, 0
-    cpus, phys_cpu, in_env = [], 0.0, 0.0
+    replay = PhysicsReplay(env.sim)
+    walls, cpus, sims, ok, steps, coll = [], [], [], 0, 0, 0
+    in_env, in_env_wall = 0.0, 0.0
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
-        env.sim.physics_seconds = env.sim.physics_cpu_seconds = 0.0
+        replay.start_episode()
         w, c = time.perf_counter(), time.process_time()
         while env.agents:
             acts = {a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner") for a in env.agents}
-            c1 = time.process_time()
+            w1, c1 = time.perf_counter(), time.process_time()
             obs, _, term, trunc, info = env.step(acts)
             in_env += time.process_time() - c1
+            in_env_wall += time.perf_counter() - w1
             steps += 1
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
-        phys += env.sim.physics_seconds
-        phys_cpu += env.sim.physics_cpu_seconds
         i = info["expert"]
         sims.append(i["elapsed_time"])
         ok += bool(term["expert"] and i["sorted_correctly"] == t.config.n_balls)
         coll += i["collisions_minor"] + i["collisions_major"]
-    wall = sum(walls)
-    return {"success_rate": ok / len(walls), "episodes": len(walls), "wall_per_sort_s": float(np.mean(walls)),
-            "sim_per_sort_s": float(np.mean(sims)), "env_steps_per_s": steps / wall, "rtf": sum(sims) / wall,
-            "overhead": (wall - phys) / phys, "collisions": coll, "raw_physics_rtf": sum(sims) / phys,
-            "cpu_rtf": sum(sims) / sum(cpus), "cpu_overhead": (in_env - phys_cpu) / phys_cpu,
-            "cpu_per_sort_s": float(np.mean(cpus)), "raw_physics_cpu_rtf": sum(sims) / phys_cpu}
+    return {"success_rate": ok / len(walls), "collisions": coll,
+            **_rates_of(walls, cpus, in_env_wall, in_env, sims, steps, replay)}
 
 
 def render_fps(env, frames: int) -> float | None:
@@ -219,14 +267,13 @@ def main(s: Settings) -> dict:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
-    from sortenv.mujoco.calibration import write_measured_durations
+    from sortenv.mujoco.calibration import measure_durations, write_measured_durations
     from sortenv.mujoco_solo import BallSortMujocoEnv
     from sortenv.mujoco_team_v0 import parallel_env
-    from sortenv.task import ActionDurations
 
     if s.quick:
         s = dataclasses.replace(s, seconds=2.0, episodes=1, team_episodes=1, render_frames=min(s.render_frames, 3),
-                                write_durations=False, repeats=1)
+                                write_package_data=False, repeats=1)
     res: dict = {"settings": dataclasses.asdict(s), "versions": versions(), "loadavg_before": os.getloadavg()}
     team = parallel_env()
     team.reset(seed=s.seed)
@@ -244,22 +291,14 @@ def main(s: Settings) -> dict:
     res["low_level_solo"] = best(lambda: low_level_run(lambda: BallSortMujocoEnv(action_mode="low_level"), s.seconds,
                                                        s.seed, False), "env_steps_per_s")
     seeds = range(s.seed, s.seed + s.episodes)
-    solo = skills_solo(seeds)
-    samples = solo.pop("skill_samples")
-    res["skills_solo"] = solo
+    res["skills_solo"] = skills_solo(seeds)
     res["skills_team"] = best(lambda: skills_team(range(s.seed, s.seed + s.team_episodes)), "rtf")
-    by_kind: dict[str, list[float]] = {}
-    for k, dur in samples:
-        by_kind.setdefault(k, []).append(dur)
-    stats = {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)} for k, v in by_kind.items()}
-    noop = float(team.task.config.durations.noop)
-    stats.setdefault("noop", {"mean": noop, "std": 0.0, "n": 0})
-    defaults = ActionDurations().as_dict()
-    durations = ActionDurations(**{k: round(stats[k]["mean"], 3) if k in stats else v for k, v in defaults.items()})
+    durations, stats = measure_durations(seeds, team.config)  # the one duration measurement
     res["skill_durations"] = durations.as_dict()
     res["skill_duration_stats"] = stats
-    if s.write_durations:
-        res["durations_written_to"] = str(write_measured_durations(durations, stats))
+    res["durations_written_to"] = [str(write_measured_durations(durations, stats, Path(s.out) / "skill_durations.json"))]
+    if s.write_package_data:
+        res["durations_written_to"].append(str(write_measured_durations(durations, stats, PACKAGE_DURATIONS)))
     rteam = parallel_env(render_mode="rgb_array")
     rteam.reset(seed=s.seed)
     res["render_fps_640x480"] = render_fps(rteam, s.render_frames)
@@ -313,7 +352,8 @@ def report(res: dict) -> str:
                  ["Pusher-v5 env (steps/s)", p["env_steps_per_s"], _rates(p)],
                  ["Pusher-v5 render (frames/s)", p["render_fps"] if p["render_fps"] is not None else "n/a", ""]]
     out = table(rows, ["measurement", "value", "notes"])
-    out += "\n\n" + table([[k, v, res["skill_duration_stats"][k]["std"], res["skill_duration_stats"][k]["n"]]
+    st = res["skill_duration_stats"]
+    out += "\n\n" + table([[k, v, st.get(k, {}).get("std", "-"), st.get(k, {}).get("n", 0)]
                            for k, v in res["skill_durations"].items()], ["skill", "mean s", "std s", "n"])
     out += f"\n\nload average before/after: {res['loadavg_before']} / {res['loadavg_after']}"
     out += "\ngoals: " + ", ".join(f"{k}={'met' if v else 'MISSED'}" for k, v in res["goals"].items())

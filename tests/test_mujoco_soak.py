@@ -21,3 +21,26 @@ def test_random_low_level_play_keeps_every_ball_placed_right():
     r = soak("low_level", 1500, seed=0, max_steps=700)
     assert r["episodes"] >= 2  # episodes end at the step limit and start again
     assert r["violations"] == 0, r["first_violations"]
+
+
+def test_soak_benchmark_quick_writes_its_figures_with_versions(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-m", "benchmarks.physics_soak", "--quick", "--out", str(tmp_path)], cwd=root,
+                         env=dict(os.environ, PYTHONPATH=str(root)), capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "physics_soak.json").read_text())
+    assert res["steps"] == 200 and res["violations"] == 0 and res["episodes"] >= 2 and res["versions"]["mujoco"]
+    assert "violations" in out.stdout
+
+
+def test_throughput_benchmark_writes_package_data_only_when_asked():
+    from benchmarks.physics_throughput import PACKAGE_DURATIONS, Settings
+
+    assert Settings().write_package_data is False and Settings().out.startswith("results/")
+    assert PACKAGE_DURATIONS.parent.name == "data" and PACKAGE_DURATIONS.parent.parent.name == "sortenv"

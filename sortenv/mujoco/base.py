@@ -100,9 +100,13 @@ class BallSortSim:
         #: the task vector's entry names and radices (:mod:`sortenv.mujoco.observation`)
         self.task_fields, self.task_radices = self.obs.fields, self.obs.radices
         self._build_spaces()
-        #: wall-clock and CPU seconds spent inside mj_step (for the overhead benchmark)
+        #: wall-clock seconds spent inside mj_step (for the overhead benchmark); CPU seconds too when
+        #: ``measure_cpu`` is set (off by default: reading the process CPU clock is a system call that
+        #: costs 10 us to over 1 ms on a loaded VM, twice per control step; the benchmark times the
+        #: physics' CPU by replaying the recorded controls instead)
         self.physics_seconds = 0.0
         self.physics_cpu_seconds = 0.0
+        self.measure_cpu = False
         self._masks: dict = {}  # action masks by (role, busy, local state): the rules are fixed
         #: called after every control step when set (e.g. to record video frames inside long skills)
         self.tick_callback = None
@@ -174,10 +178,13 @@ class BallSortSim:
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:
         """Step ``frame_skip`` physics steps, then read the events; returns this tick's collision label."""
-        t0, c0 = time.perf_counter(), time.process_time()
+        if self.measure_cpu:
+            c0 = time.process_time()
+        t0 = time.perf_counter()
         mujoco.mj_step(self.model, self.data, self.frame_skip)
         self.physics_seconds += time.perf_counter() - t0
-        self.physics_cpu_seconds += time.process_time() - c0
+        if self.measure_cpu:
+            self.physics_cpu_seconds += time.process_time() - c0
         self.time += self.dt
         s = self._summary = self.phys.contacts()
         label = self.events.update(s, self._reclassify(s), phi)
