@@ -308,7 +308,8 @@ def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, 
     summ = report.summarise(cfg, pj, runs)
     files = report.plots(out, cfg, pj, runs, summ)
     if world.name == "mujoco" and cfg.video:
-        v = world.video(p, int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]), out / "team_run")
+        v = world.video(p, int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]), out / "team_run",
+                        replan_every=cfg.replan_every)
         if v:
             files.append(v)
     wall = time.perf_counter() - t_all
@@ -321,7 +322,7 @@ def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, 
            "learned_weights": np.asarray(p.weights).tolist(), "runs": runs, "plots": files,
            "evaluation_seconds": eval_seconds, "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
-    md = report.markdown(cfg, pj, summ, command=command)
+    md = report.markdown(cfg, pj, summ, command=command, files=files)
     atomic_write(out / "summary.md", lambda fh: fh.write(md))
     log(md)
     log(f"wrote {out / 'results.json'}, {out / 'summary.md'} and {', '.join(files)} in {wall:.1f} s")

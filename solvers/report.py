@@ -142,7 +142,7 @@ def plots(out: Path, cfg, p: dict, runs: dict, summ: dict) -> list[str]:
     return files
 
 
-def markdown(cfg, p: dict, summ: dict, command: str = "ballsort solo-vs-team") -> str:
+def markdown(cfg, p: dict, summ: dict, command: str = "ballsort solo-vs-team", files=None) -> str:
     """The summary: the agents' table, the phases' figures, each goal once (met or MISSED)."""
     A = summ["agents"]
     n = cfg.trials
@@ -185,8 +185,8 @@ def markdown(cfg, p: dict, summ: dict, command: str = "ballsort solo-vs-team") -
                   "makes every step an informative one."]
     if missed:
         lines += ["", "Per-run records of every goal: `results.json`."]
-    plots_ = "`balls_sorted.png`, `task_time.png`, `linf.png`" + (", `team_run.gif`" if world == "mujoco" else "")
-    lines += ["", f"Plots: {plots_}."]
+    files = files if files is not None else ["balls_sorted.png", "task_time.png", "linf.png"]
+    lines += ["", f"Plots: {', '.join(f'`{f}`' for f in files)}."]
     return "\n".join(lines) + "\n"
 
 

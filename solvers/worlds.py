@@ -400,11 +400,11 @@ class MujocoWorld(_Trials):
         out["drive_steps"] = tc.drive_steps
         return out
 
-    def video(self, plan, seed: int, path: Path) -> str | None:
+    def video(self, plan, seed: int, path: Path, *, replan_every: int = 0) -> str | None:
         """One team run rendered headless, written as MP4 (imageio-ffmpeg) or GIF."""
         import imageio.v2 as imageio
 
-        w = _Worker(self._spec(plan, names=("team",)), render=True)
+        w = _Worker(self._spec(plan, replan_every=replan_every, names=("team",)), render=True)
         sim = w.team_env.sim
         every = max(1, int(round(0.5 / sim.dt)))
         frames: list[np.ndarray] = []
