@@ -171,6 +171,8 @@ class BallSortSim:
         self._summary = p.contacts()
         self._places = p.ball_places(self._summary)
         self._was_awake = p.balls_awake()
+        self._any_was_awake = bool(self._was_awake.any())
+        self._any_gripper = bool((self._places == GRIPPER).any())
         self._lost = bool((self._places == LOST).any())
         self._states = self._read_states()
         self.ready = True
@@ -199,6 +201,9 @@ class BallSortSim:
         ``(ball, bin footprint, bin it rests in)`` of each, for the events."""
         p, places = self.phys, self._places
         awake = p.balls_awake()
+        any_awake = awake.any()
+        if not (any_awake or self._any_was_awake or s.n_held or self._any_gripper):
+            return []  # every ball asleep, none held nor recorded as held: nothing can have moved
         stale = (places == GRIPPER) != (s.held_by >= 0)
         out = []
         for i in np.flatnonzero(awake | self._was_awake | stale).tolist():
@@ -207,12 +212,13 @@ class BallSortSim:
             if place == LOST:
                 self._lost = True
             out.append((i, inside, rest))
-        self._was_awake = awake
+        self._was_awake, self._any_was_awake = awake, any_awake
+        self._any_gripper = bool((places == GRIPPER).any())
         return out
 
     def _check_stable(self) -> None:
         # mj_step's own checks (mj_checkPos/Vel/Acc) raise a warning on any NaN/inf or huge value
-        warn = self.phys.warnings() if self.data.warning.number.any() else None
+        warn = self.phys.warnings() if self.phys.warned() else None
         if warn:
             self.unstable = (f"simulation unstable at t={self.time:.3f} s: {', '.join(warn)}; likely cause: an "
                              "extreme action or a numerical blow-up; the episode is truncated")
@@ -365,6 +371,7 @@ class BallSortSim:
         """Each robot's discrete state by the observer (a robot driving is en route, see :mod:`.observer`)."""
         t = self.task
         out = {}
+        left = self.observer.left(self._summary, places)  # the same table for both robots
         for r in self.roles:
             run = self.runners[r]
             drive = None
@@ -372,7 +379,7 @@ class BallSortSim:
             if a is not None and t.action_kinds[a] in ("goto_table", "goto_bin") and self._started.get(r, (a, False))[1]:
                 dest = t.TABLE if a == t.GOTO_TABLE else t.bin_location(a - 1)
                 drive = (dest, run.elapsed / t.durations[a])
-            out[r] = self.observer.local_state(r, self._summary, places, drive)
+            out[r] = self.observer.local_state(r, self._summary, places, drive, left)
         return out
 
     # --- observation, mask, reward ----------------------------------------------------------

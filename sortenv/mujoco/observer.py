@@ -104,15 +104,17 @@ class Observer:
             return 0
         return int(min(ds - 1, max(1, ds - math.floor(drive[1] * ds))))
 
-    def local_state(self, role: str, summary: ContactSummary | None = None,
-                    places: np.ndarray | None = None, drive: tuple[int, float] | None = None) -> np.ndarray:
+    def local_state(self, role: str, summary: ContactSummary | None = None, places: np.ndarray | None = None,
+                    drive: tuple[int, float] | None = None, left: np.ndarray | None = None) -> np.ndarray:
         """``[location, arm, held, left_<color>..., transit]`` of ``role``, noise-free (clipped to the
-        task's radices); ``places`` (:meth:`Physics.ball_places`) may be passed when already known;
+        task's radices); ``places`` (:meth:`Physics.ball_places`) and ``left`` (:meth:`left`) may be
+        passed when already known;
         ``drive``: ``(destination, share of the drive's duration gone)`` while ``role`` drives."""
         s = self.phys.contacts() if summary is None else summary
         tr = self.transit(drive)
         loc = drive[0] if tr else self.location(role)
-        out = np.array([loc, self.arm(role), self.held(role, s), *self.left(s, places).tolist(), tr])
+        left = self.left(s, places) if left is None else left
+        out = np.array([loc, self.arm(role), self.held(role, s), *left.tolist(), tr])
         return np.minimum(out, self._top)
 
     def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: NoiseModel | None,

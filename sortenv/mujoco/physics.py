@@ -181,6 +181,7 @@ class Physics:
         self.grip_closed = float(m.actuator_ctrlrange[finger, 0])
         self.grip_open = float(m.actuator_ctrlrange[finger, 1])
         self._home_key = key.id
+        self._warning_counts = self.data.warning.number  # a view into MjData: stays current
 
     # --- robots ----------------------------------------------------------------------
     def base_pose(self, role: str) -> np.ndarray:
@@ -352,6 +353,8 @@ class Physics:
     def gripper_holds(self, role: str, summary: ContactSummary | None = None) -> int:
         """Index of the ball both fingers of ``role`` touch, or -1."""
         s = self.contacts() if summary is None else summary
+        if not s.n_held:
+            return -1
         k = self.roles.index(role)
         idx = np.flatnonzero(s.held_by == k)
         return int(idx[0]) if len(idx) else -1
@@ -359,6 +362,10 @@ class Physics:
     def robots_in_contact(self, summary: ContactSummary | None = None) -> bool:
         s = self.contacts() if summary is None else summary
         return s.robots_touch
+
+    def warned(self) -> bool:
+        """Whether MuJoCo raised any warning since the last reset (cheap: one view of the counters, kept)."""
+        return bool(self._warning_counts.any())
 
     def warnings(self) -> list[str]:
         """Names of MuJoCo warnings raised since the last reset (``data.warning`` counters)."""
