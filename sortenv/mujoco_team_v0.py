@@ -27,7 +27,8 @@ fields.
 
 The observation vector is, per agent: own base pose and velocity, arm joint positions and
 velocities, finger positions, each ball's position and color (one-hot), and the other robot's
-pose (:func:`sortenv.mujoco.base.observation_names` names every entry).
+pose (:func:`sortenv.mujoco.observation.observation_names` names every entry; the ``task`` fields are
+``env.sim.task_fields``).
 
 Reward of each agent: ``phi @ weights`` with the task's features read from physics events
 (a ball coming to rest in a bin fires ``<Color>In<Bin>`` for the robot that last held it;
