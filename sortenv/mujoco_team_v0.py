@@ -11,8 +11,8 @@ prefixes).  ``action_mode`` is chosen at construction:
   each a closed-loop controller over many physics steps (:mod:`sortenv.mujoco.skills`).  Both
   robots' skills run at once; ``step`` advances until at least one robot's skill ends.  A robot
   still busy has ``info[agent]["busy"]`` true and its ``action_mask`` allows only noop; its action
-  for that step must still be a valid action of its space (it is checked, then ignored).  Observation: ``Dict(observation=Box, task=MultiDiscrete,
-  action_mask=Box(int8))`` where ``task`` is the discrete team env's observation
+  for that step must still be a valid action of its space (it is checked, then ignored).
+  Observation: ``Dict(observation=Box, task=MultiDiscrete, action_mask=Box(int8))`` where ``task`` is the discrete team env's observation
   ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
   read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
 
