@@ -13,7 +13,8 @@ prefixes).  ``action_mode`` is chosen at construction:
   still busy has ``info[agent]["busy"]`` true and its ``action_mask`` allows only noop; its action
   for that step must still be a valid action of its space (it is checked, then ignored).
   Observation: ``Dict(observation=Box, task=MultiDiscrete, action_mask=Box(int8))`` where
-  ``task`` is the discrete team env's observation ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
+  ``task`` is the discrete team env's observation
+  ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
   read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
 
 Actions: ``step`` takes a dict with exactly one action for every live agent, in both modes (as
