@@ -16,10 +16,13 @@ import numpy as np
 
 from solvers.settings import table
 
-__all__ = ["markdown", "plots", "summarise"]
+__all__ = ["markdown", "plots", "run_stats", "summarise"]
 
 
-def _per_agent(rs: list[dict], N: int, n: int) -> dict:
+def run_stats(rs: list[dict], N: int) -> dict:
+    """One agent's figures over its runs (``N`` balls): time, runs sorting all (and all but two)
+    correctly, wrong sorts, collisions, balls on the floor, unfinished runs, the histogram."""
+    n = len(rs)
     t = np.array([r["time"] for r in rs])
     c = np.array([r["sorted_correctly"] for r in rs])
     out = {
@@ -68,7 +71,7 @@ def summarise(cfg, p: dict, runs: dict[str, list[dict]]) -> dict:
     from scipy import stats
 
     n = cfg.trials
-    per = {a: _per_agent(rs, cfg.n_balls, n) for a, rs in runs.items()}
+    per = {a: run_stats(rs, cfg.n_balls) for a, rs in runs.items()}
     ts, tt = np.array([r["time"] for r in runs["solo"]]), np.array([r["time"] for r in runs["team"]])
     welch = stats.ttest_ind(ts, tt, equal_var=False) if n > 1 else None
     mw = stats.mannwhitneyu(ts, tt, alternative="greater") if n > 1 else None

@@ -389,11 +389,11 @@ class MujocoWorld(_Trials):
         steps time two robots working at once as the asynchronous physics skills do."""
         tc = plan.config
         runs = DiscreteWorld(tc).run_trials(plan, trials, seed=seed, stream=3, agents=("solo", "team", "oracle"))
-        out: dict[str, Any] = {
-            a: {"time_mean": float(np.mean([r["time"] for r in rs])),
-                "all_sorted_correctly": int(sum(r["sorted_correctly"] == tc.n_balls for r in rs)),
-                "major_collisions": int(sum(r["collisions_major"] for r in rs)),
-                "minor_collisions": int(sum(r["collisions_minor"] for r in rs))} for a, rs in runs.items()}
+        from solvers.report import run_stats
+
+        keep = ("time_mean", "all_sorted_correctly", "major_collisions", "minor_collisions")
+        out: dict[str, Any] = {a: {k: v for k, v in run_stats(rs, tc.n_balls).items() if k in keep}
+                               for a, rs in runs.items()}
         solo_t = out["solo"]["time_mean"]
         out["oracle_reduction"] = 1.0 - out["oracle"]["time_mean"] / solo_t
         out["team_reduction"] = 1.0 - out["team"]["time_mean"] / solo_t
