@@ -318,8 +318,6 @@ class Physics:
                                          int(summary.bin_contact[i]), self.geometry, _where_scalar)
         return int(place), int(inside), int(rest)
 
-    classify_ball = classify
-
     def inside_bin(self) -> np.ndarray:
         """Index of the bin whose footprint (inside its walls, below 0.75 m) holds each ball, or -1."""
         return self.classify_all(self._no_contacts)[1]
