@@ -5,9 +5,10 @@ robot's success rate over many seeds and the measured mean duration of every ski
     python -m benchmarks.physics_throughput            # full run (~5 min on 2 cores)
     python -m benchmarks.physics_throughput --quick    # smoke run (seconds)
 
-Goals (ratios measured in this one run): env overhead over the physics it steps <= 15 % (met by
-the skills mode; a low-level step is one 0.05 s control step, where the per-step Python of a
-PettingZoo/Gymnasium step is of the order of the physics -- Pusher-v5 is measured alongside),
+Goals (ratios measured in this one run): env overhead over the physics it steps <= 15 % (a
+low-level step is one 0.05 s control step, where the per-step Python of a PettingZoo/Gymnasium
+step is of the order of the physics -- Pusher-v5 is measured alongside; timings are only
+meaningful on a quiet machine: the load average is recorded before and after),
 real-time factor of the two-robot scene >= 100x on one core, solo success >= 98 % of seeds.
 Writes ``<out>/physics_throughput.json`` and the skill durations measured by
 :func:`sortenv.mujoco.calibration.measure_durations` to ``<out>/skill_durations.json``; it writes
@@ -15,7 +16,8 @@ into the package (``sortenv/data/skill_durations.json``) only with ``--write-pac
 
 Overhead is the env's time in ``step`` over the time of the physics it stepped, where that
 physics is replayed alone afterwards (:class:`PhysicsReplay`: the recorded controls, the same
-``mj_step`` calls, timed once), in wall-clock and in CPU seconds.
+``mj_step`` calls, timed once), in wall-clock and in CPU seconds.  The replay is bit-exact
+(same final state), so it does exactly the env's physics work.
 """
 
 from __future__ import annotations
