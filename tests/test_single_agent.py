@@ -215,7 +215,7 @@ def test_adapter_works_for_a_pettingzoo_env_outside_the_suite():
 
 
 def test_make_stays_light():
-    code = ("import sys, gymnasium as gym; gym.spec('BallSortTeam-v0'); "
+    code = ("import sys, gymnasium as gym, sortenv; gym.spec('BallSortTeam-v0'); "  # import sortenv registers
             "heavy = [m for m in ('solvers', 'torch', 'stable_baselines3', 'mujoco') if m in sys.modules]; "
             "assert not heavy, heavy; from solvers.envs import ensure_registered; ensure_registered(); "
             "env = gym.make('BallSortTeam-v0'); "
