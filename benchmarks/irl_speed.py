@@ -150,10 +150,9 @@ def random_irl_problem(rng, S, A, k, K, discount, n_episodes, steps):
     """Random sparse MDP with binary *state* features ``phi[s, a] = f[s]`` (so it is in
     imitation's state-only form as it is) and demonstrations from the soft-optimal policy of
     a random reward.  Returns ``(P, phi (S, A, K), episodes)``."""
-    from benchmarks.solver_speed import random_mdp
     from solvers import mdp
 
-    P, _, _ = random_mdp(rng, S, A, k, discount)
+    P, _ = mdp.random_mdp(rng, S, A, k)
     f = (rng.random((S, K)) < 0.3).astype(float)
     phi = np.broadcast_to(f[:, None, :], (S, A, K)).copy()
     soft = mdp.soft_value_iteration(P, phi @ rng.normal(size=K), discount=discount, method="sweep")  # no LU fill-in

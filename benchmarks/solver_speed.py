@@ -42,7 +42,6 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-import scipy.sparse as sp  # noqa: E402
 
 from benchmarks._common import (  # noqa: E402
     goal,
@@ -53,6 +52,7 @@ from benchmarks._common import (  # noqa: E402
     versions,
     write_json_atomic,
 )
+from solvers.mdp import random_mdp  # noqa: E402
 
 
 @dataclasses.dataclass
@@ -88,21 +88,6 @@ class Settings:
 
 
 # ----------------------------------------------------------------------------- problems
-def random_mdp(rng, S, A, k, discount):
-    """Random sparse MDP: CSR (A*S, S) with k distinct successors per row, rewards (S, A)."""
-    n = A * S
-    first = rng.integers(S, size=n)
-    gaps = rng.integers(1, max(2, S // k), size=(n, k - 1))
-    cols = (first[:, None] + np.concatenate([np.zeros((n, 1), dtype=np.int64), np.cumsum(gaps, axis=1)], axis=1)) % S
-    cols.sort(axis=1)
-    probs = rng.exponential(size=(n, k))
-    probs /= probs.sum(axis=1, keepdims=True)
-    P = sp.csr_matrix((probs.ravel(), cols.ravel().astype(np.int32), np.arange(0, n * k + 1, k, dtype=np.int32)),
-                      shape=(n, S))
-    R = rng.normal(size=(S, A))
-    return P, R, discount
-
-
 def solo_mdp(n_balls):
     from sortenv.tabular import SoloModel
     from sortenv.task import TaskConfig
@@ -242,7 +227,8 @@ def main(cfg: Settings) -> dict:
         rows.append(solve_both(f"solo {n} balls", P, R, g, cfg, exact=True))
         print(f"done: solo {n} balls", flush=True)
     for S in cfg.random_states:
-        P, R, g = random_mdp(rng, S, cfg.n_actions, cfg.successors, cfg.discount)
+        P, R = random_mdp(rng, S, cfg.n_actions, cfg.successors)
+        g = cfg.discount
         rows.append(solve_both(f"random {S}", P, R, g, cfg, exact=False))
         del P, R
         gc.collect()

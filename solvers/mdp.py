@@ -50,6 +50,7 @@ __all__ = [
     "evaluate_iterative",
     "finite_horizon_value_iteration",
     "greedy_policy",
+    "random_mdp",
     "policy_evaluation",
     "policy_iteration",
     "policy_reward",
@@ -638,3 +639,22 @@ def state_visitation(P, policy, start, *, discount: float | None = None, horizon
         x = PT @ x
         w *= g
     return d
+
+
+def random_mdp(rng: np.random.Generator, n_states: int, n_actions: int, successors: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """A random sparse MDP for benchmarks: ``(P, R)`` with ``P`` CSR ``(A*S, S)`` (action-major),
+    ``successors`` distinct successors per row with exponential-distributed probabilities, and
+    standard normal rewards ``R`` ``(S, A)``; every draw from ``rng``."""
+    S, A, k = int(n_states), int(n_actions), int(successors)
+    if S < 1 or A < 1 or not 1 <= k <= S:
+        raise ValueError(f"random_mdp needs n_states >= 1, n_actions >= 1 and 1 <= successors <= n_states; got {S}, {A}, {k}")
+    n = A * S
+    first = rng.integers(S, size=n)
+    gaps = rng.integers(1, max(2, S // k), size=(n, k - 1))
+    cols = (first[:, None] + np.concatenate([np.zeros((n, 1), dtype=np.int64), np.cumsum(gaps, axis=1)], axis=1)) % S
+    cols.sort(axis=1)
+    probs = rng.exponential(size=(n, k))
+    probs /= probs.sum(axis=1, keepdims=True)
+    P = sp.csr_matrix((probs.ravel(), cols.ravel().astype(np.int32), np.arange(0, n * k + 1, k, dtype=np.int32)),
+                      shape=(n, S))
+    return P, rng.normal(size=(S, A))
