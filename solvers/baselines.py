@@ -128,9 +128,8 @@ def make_env(env_id: str, *, config=None, onehot: bool = False, masked: bool = F
     guaranteed if ``masked``; ``shared``: :func:`env_kwargs` already built (else built here)."""
     import gymnasium as gym
 
-    from solvers.envs import ensure_registered
+    import sortenv  # noqa: F401 - registers the suite's ids
 
-    ensure_registered()  # registers the ids (BallSortTeam-v0: solvers.envs.LearnerRoleEnv)
     _check_env_id(env_id)
     env = gym.make(env_id, **(shared if shared is not None else env_kwargs(env_id, config)))
     return _wrapper(onehot, masked)(env)

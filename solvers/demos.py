@@ -3,8 +3,8 @@
 :func:`record_demonstration` runs an agent in ``BallSort-v0`` and records, per step, the flat
 state the robot was in (``info["state"]``) and the action it chose (the *intended* action;
 slips are part of the dynamics the learner knows).  An optional :class:`DemoNoise` makes
-the observer misread some of them (``NoiseModel`` is its former name, kept as an alias; the MuJoCo
-observer's sensor noise is another thing, :class:`sortenv.mujoco.observer.NoiseModel`).
+the observer misread some of them (the MuJoCo observer's sensor noise in team play is another
+thing, :class:`sortenv.mujoco.observer.SensorNoise`).
 :func:`record_physics_demonstration` does the same in ``BallSortMujoco-v0``, reading the physics
 observer's discrete state, so one IRL reads demonstrations from either world.
 
@@ -305,7 +305,3 @@ def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, 
     # the bare env class has no TimeLimit (gym.make adds one): stop at the configured step limit
     return record_episodes(env, lambda obs: agent.act(obs["task"]), lambda obs, info: enc(*obs["task"].tolist()), model,
                            seed=seed, n_episodes=n_episodes, noise=noise, rng=rng, max_steps=base.config.max_steps)
-
-
-#: the former name of :class:`DemoNoise` (kept so existing code runs; new code says DemoNoise)
-NoiseModel = DemoNoise

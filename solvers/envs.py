@@ -12,7 +12,7 @@ action ``Discrete(A)``; reward: the team reward; ``info``: the learner's info of
 env (``action_mask``, ``collision``, ``sorted_correctly``, ``elapsed_time``, ``balls`` ...).
 
 Registered as ``BallSortTeam-v0`` by the string entry point ``"solvers.envs:LearnerRoleEnv"``
-(:func:`ensure_registered` makes sure the registry holds that one).
+(``sortenv.registration`` registers the id with that entry point, as a string: nothing is imported).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from solvers.agents import ExpertAgent
 from sortenv.single_agent import SingleAgentView
 
-__all__ = ["ENTRY_POINT", "LearnerRoleEnv", "ensure_registered"]
+__all__ = ["ENTRY_POINT", "LearnerRoleEnv"]
 
 #: the Gymnasium entry point of ``BallSortTeam-v0``
 ENTRY_POINT = "solvers.envs:LearnerRoleEnv"
@@ -61,16 +61,3 @@ class LearnerRoleEnv(SingleAgentView):
     def expert(self):
         """The expert acting inside the env (the true :class:`solvers.agents.ExpertAgent`)."""
         return self.others["expert"]
-
-
-def ensure_registered() -> None:
-    """Make ``BallSortTeam-v0`` point at :data:`ENTRY_POINT` (registering it if needed; a no-op once
-    ``sortenv.registration`` names it, as it should: the env moved here from ``sortenv.single_agent``)."""
-    from gymnasium.envs.registration import register, registry
-
-    import sortenv  # noqa: F401 - registers the suite's ids
-
-    spec = registry.get("BallSortTeam-v0")
-    if spec is None or spec.entry_point != ENTRY_POINT:
-        registry.pop("BallSortTeam-v0", None)
-        register(id="BallSortTeam-v0", entry_point=ENTRY_POINT)

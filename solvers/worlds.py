@@ -449,7 +449,7 @@ class _Worker:
     locked arms)."""
 
     def __init__(self, spec: dict, render: bool = False):
-        from sortenv.mujoco.observer import NoiseModel as SensorNoise
+        from sortenv.mujoco.observer import SensorNoise
         from sortenv.mujoco_solo import BallSortMujocoEnv
         from sortenv.mujoco_team_v0 import parallel_env
 

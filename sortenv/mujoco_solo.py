@@ -20,7 +20,7 @@ from typing import Any
 import gymnasium as gym
 
 from sortenv.mujoco.base import BallSortSim
-from sortenv.mujoco.observer import NoiseModel
+from sortenv.mujoco.observer import SensorNoise
 from sortenv.task import TaskConfig
 
 __all__ = ["BallSortMujocoEnv"]
@@ -32,7 +32,7 @@ class BallSortMujocoEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
     def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
-                 noise: NoiseModel | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
+                 noise: SensorNoise | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
                  camera: str = "perspective"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")

@@ -54,7 +54,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from sortenv.mujoco.base import BallSortSim
-from sortenv.mujoco.observer import NoiseModel
+from sortenv.mujoco.observer import SensorNoise
 from sortenv.task import TaskConfig
 
 __all__ = ["MujocoTeamEnv", "env", "parallel_env", "raw_env"]
@@ -69,7 +69,7 @@ class MujocoTeamEnv(ParallelEnv):
                 "is_parallelizable": True}
 
     def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
-                 noise: NoiseModel | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
+                 noise: SensorNoise | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
                  camera: str = "perspective"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
@@ -137,6 +137,15 @@ class MujocoTeamEnv(ParallelEnv):
             self.render()
         return obs, rew, term, trunc, infos
 
+    def check_action(self, agent: str, action):
+        """``action`` of ``agent`` checked as :meth:`step` checks it (the AEC version asks at once);
+        ``ValueError`` names the agent and what is allowed."""
+        if agent not in AGENTS:
+            raise ValueError(f"unknown agent {agent!r}; the agents are {list(AGENTS)}")
+        if self.action_mode == "skills":
+            return self.task.check_action(action, who=f"robot {agent!r}")
+        return self.sim.check_low_level(agent, action)[0]
+
     @property
     def state_space(self) -> spaces.MultiDiscrete:
         """The joint discrete state's space (the discrete team model's radices), one object."""
@@ -163,7 +172,8 @@ def parallel_env(**kwargs) -> MujocoTeamEnv:
 
 
 def env(**kwargs):
-    """The AEC version (PettingZoo's ``parallel_to_aec`` of :func:`parallel_env`), as versioned modules export."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC version (PettingZoo's parallel-to-AEC conversion of :func:`parallel_env`; an invalid
+    action raises in the ``step()`` that gives it), as versioned modules export."""
+    from sortenv._aec import CheckedAEC
 
-    return parallel_to_aec(MujocoTeamEnv(**kwargs))
+    return CheckedAEC(MujocoTeamEnv(**kwargs))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sortenv import mujoco_team_v0
-from sortenv.mujoco.observer import NoiseModel
+from sortenv.mujoco.observer import SensorNoise
 from sortenv.mujoco_solo import BallSortMujocoEnv
 from sortenv.task import TaskConfig
 
@@ -80,19 +80,19 @@ def test_observer_noise_misreads_with_the_given_probability():
     obsv = env.sim.observer
     rng = np.random.default_rng(1)
     truth = obsv.local_state("expert")
-    always = [obsv.observe("expert", 3, rng=rng, noise=NoiseModel(1.0, 1.0)) for _ in range(50)]
+    always = [obsv.observe("expert", 3, rng=rng, noise=SensorNoise(1.0, 1.0)) for _ in range(50)]
     assert all((s[:-1] != truth[:-1]).all() and a != 3 for s, a in always)  # transit has one value: nothing to misread
     assert all((s >= 0).all() and (s < obsv.radices).all() and 0 <= a < env.task.n_actions for s, a in always)
-    never = [obsv.observe("expert", 3, rng=rng, noise=NoiseModel(0.0, 0.0)) for _ in range(10)]
+    never = [obsv.observe("expert", 3, rng=rng, noise=SensorNoise(0.0, 0.0)) for _ in range(10)]
     assert all((s == truth).all() and a == 3 for s, a in never)
-    some = np.mean([obsv.observe("expert", 3, rng=rng, noise=NoiseModel(0.0, 0.3))[1] != 3 for _ in range(2000)])
+    some = np.mean([obsv.observe("expert", 3, rng=rng, noise=SensorNoise(0.0, 0.3))[1] != 3 for _ in range(2000)])
     assert 0.25 < some < 0.35
     with pytest.raises(ValueError, match="probability"):
-        NoiseModel(state_error=1.5)
+        SensorNoise(state_error=1.5)
 
 
 def test_noisy_team_env_misreads_the_other_robot_only():
-    env = mujoco_team_v0.parallel_env(noise=NoiseModel(state_error=1.0, action_error=1.0))
+    env = mujoco_team_v0.parallel_env(noise=SensorNoise(state_error=1.0, action_error=1.0))
     obs, info = env.reset(seed=0)
     truth = env.sim.task_vector("expert")
     seen = obs["expert"]["task"]
@@ -101,8 +101,7 @@ def test_noisy_team_env_misreads_the_other_robot_only():
 
 
 def test_physics_demonstrations_feed_the_discrete_irl():
-    from solvers.demos import Demonstrations, record_physics_demonstration
-    from solvers.demos import NoiseModel as DemoNoise
+    from solvers.demos import DemoNoise, Demonstrations, record_physics_demonstration
     from solvers.irl import demo_feature_expectations
     from sortenv.mujoco.scripted import sort_policy
     from sortenv.tabular import SoloModel

@@ -118,3 +118,14 @@ def test_throughput_compares_with_the_current_simple_spread_and_fails_loudly_wit
     monkeypatch.setitem(__import__("sys").modules, "mpe2", None)  # as if mpe2 were not installed
     with pytest.raises(RuntimeError, match=r"mpe2 is not installed: pip install 'ballsort\[bench\]'"):
         throughput.spread_env()
+
+
+@pytest.mark.parametrize(("mode", "bad"), [("skills", 99), ("skills", "abc"), ("low_level", "abc"), ("low_level", [1.0])])
+def test_mujoco_aec_refuses_an_invalid_expert_action_when_it_is_given(mode, bad):
+    from sortenv import mujoco_team_v0
+
+    env = mujoco_team_v0.env(config=TaskConfig(n_balls=2), action_mode=mode)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="'expert'"):
+        env.step(bad)
+    assert env.agent_selection == "expert"

@@ -11,7 +11,7 @@ from stable_baselines3.common.env_checker import check_env
 
 import sortenv  # noqa: F401 - registers the ids
 from solvers.agents import ExpertAgent
-from solvers.envs import ENTRY_POINT, LearnerRoleEnv, ensure_registered
+from solvers.envs import ENTRY_POINT, LearnerRoleEnv
 from solvers.evaluate import run_team
 from sortenv import discrete_team_v0
 from sortenv.single_agent import ActionMaskFromInfo, OneHotObservation, SingleAgentView
@@ -22,8 +22,7 @@ SMALL = TaskConfig(n_balls=4)
 @pytest.fixture(scope="module", autouse=True)
 def team_id_from_the_solver_layer():
     """``BallSortTeam-v0``'s env is :class:`solvers.envs.LearnerRoleEnv` (moved out of sortenv)."""
-    ensure_registered()  # a no-op once sortenv/registration.py names solvers.envs:LearnerRoleEnv
-    assert gym.spec("BallSortTeam-v0").entry_point == ENTRY_POINT
+    assert gym.spec("BallSortTeam-v0").entry_point == ENTRY_POINT  # registered by string: nothing imported
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -217,7 +216,7 @@ def test_adapter_works_for_a_pettingzoo_env_outside_the_suite():
 def test_make_stays_light():
     code = ("import sys, gymnasium as gym, sortenv; gym.spec('BallSortTeam-v0'); "  # import sortenv registers
             "heavy = [m for m in ('solvers', 'torch', 'stable_baselines3', 'mujoco') if m in sys.modules]; "
-            "assert not heavy, heavy; from solvers.envs import ensure_registered; ensure_registered(); "
+            "assert not heavy, heavy; "
             "env = gym.make('BallSortTeam-v0'); "
             "heavy = [m for m in ('torch', 'stable_baselines3', 'mujoco') if m in sys.modules]; assert not heavy, heavy")
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -45,7 +45,7 @@ from gymnasium import spaces
 from sortenv.mujoco import skills as sk
 from sortenv.mujoco.events import LOCK_TIME, Events
 from sortenv.mujoco.observation import Observation, observation_names, observation_table
-from sortenv.mujoco.observer import NoiseModel, Observer
+from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE, Physics
 from sortenv.mujoco.world import build_model
 from sortenv.task import EXTENDED, Task, TaskConfig
@@ -71,7 +71,7 @@ class BallSortSim:
     """One world, its robots (``roles``) and one episode's bookkeeping."""
 
     def __init__(self, config: TaskConfig | None = None, *, roles: tuple[str, ...], mode: str = "skills",
-                 frame_skip: int | None = None, noise: NoiseModel | None = None, render_mode: str | None = None,
+                 frame_skip: int | None = None, noise: SensorNoise | None = None, render_mode: str | None = None,
                  width: int = 640, height: int = 480, camera: str = "perspective"):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is invalid: choose one of {MODES}")
@@ -79,8 +79,8 @@ class BallSortSim:
             frame_skip = DEFAULT_FRAME_SKIP[mode]
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
             raise ValueError(f"frame_skip={frame_skip!r} is invalid: a positive integer")
-        if noise is not None and not isinstance(noise, NoiseModel):
-            raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.NoiseModel or None")
+        if noise is not None and not isinstance(noise, SensorNoise):
+            raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.SensorNoise or None")
         self.task = Task(config)
         self.config = self.task.config
         self.mode, self.frame_skip, self.noise = mode, frame_skip, noise

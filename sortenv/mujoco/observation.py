@@ -8,7 +8,7 @@
   in a team, the discrete team env's observation ``[own location, arm, held, the other's,
   left_<color>..., lock, own transit, the other's transit]``, the other robot's fields prefixed
   ``other_``.  Their radices come from the same codec.
-* Sensor noise (:class:`~sortenv.mujoco.observer.NoiseModel`) misreads the other robot's
+* Sensor noise (:class:`~sortenv.mujoco.observer.SensorNoise`) misreads the other robot's
   location, arm and held fields (a robot reads its own state reliably); alone, every field.
 """
 
@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from sortenv.mujoco.observer import NoiseModel, Observer
+from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import Physics
 from sortenv.mujoco.world import ARM_JOINTS, FINGER_JOINTS
 from sortenv.task import TaskConfig
@@ -67,7 +67,7 @@ def _span(names: list[str], first: str, n: int) -> slice:
 class Observation:
     """Builds each robot's observations from a :class:`Physics` and an :class:`Observer`."""
 
-    def __init__(self, physics: Physics, observer: Observer, config: TaskConfig, noise: NoiseModel | None):
+    def __init__(self, physics: Physics, observer: Observer, config: TaskConfig, noise: SensorNoise | None):
         self.phys, self.observer, self.noise = physics, observer, noise
         self.roles = physics.roles
         R = len(self.roles)

@@ -29,13 +29,13 @@ from sortenv.mujoco.skills import arm_fk, to_base
 from sortenv.tabular import local_codec
 from sortenv.task import EXTENDED, RETRACTED, Task
 
-__all__ = ["EXTENDED_TOL", "NoiseModel", "Observer"]
+__all__ = ["EXTENDED_TOL", "SensorNoise", "Observer"]
 
 EXTENDED_TOL = 0.04
 
 
 @dataclasses.dataclass(frozen=True)
-class NoiseModel:
+class SensorNoise:
     """Sensor noise of the observer (the paper's noisy perception of the other robot)."""
 
     state_error: float = 0.0
@@ -47,7 +47,7 @@ class NoiseModel:
         for f in ("state_error", "action_error"):
             v = getattr(self, f)
             if not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
-                raise ValueError(f"NoiseModel.{f}={v!r} is invalid: a probability in [0, 1]")
+                raise ValueError(f"SensorNoise.{f}={v!r} is invalid: a probability in [0, 1]")
 
 
 def _misread(value: int, radix: int, p: float, rng: np.random.Generator) -> int:
@@ -117,19 +117,19 @@ class Observer:
         out = np.array([loc, self.arm(role), self.held(role, s), *left.tolist(), tr])
         return np.minimum(out, self._top)
 
-    def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: NoiseModel | None,
+    def misread_state(self, state: np.ndarray, radices: np.ndarray, noise: SensorNoise | None,
                       rng: np.random.Generator) -> np.ndarray:
         if noise is None or noise.state_error <= 0.0:
             return state
         return np.array([_misread(v, r, noise.state_error, rng) for v, r in zip(state, radices)], dtype=np.int64)
 
-    def misread_action(self, action: int | None, noise: NoiseModel | None, rng: np.random.Generator) -> int | None:
+    def misread_action(self, action: int | None, noise: SensorNoise | None, rng: np.random.Generator) -> int | None:
         if action is None or noise is None:
             return action
         return _misread(action, self.task.n_actions, noise.action_error, rng)
 
     def observe(self, role: str, last_action: int | None, *, rng: np.random.Generator,
-                noise: NoiseModel | None = None, summary: ContactSummary | None = None):
+                noise: SensorNoise | None = None, summary: ContactSummary | None = None):
         """``(local_state, last_action)`` of ``role`` as a watching robot would read them, with noise."""
         s = self.local_state(role, summary)
         return self.misread_state(s, self.radices, noise, rng), self.misread_action(last_action, noise, rng)
