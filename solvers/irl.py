@@ -227,13 +227,17 @@ class IRLProblem:
             self._V = V
             return V, pi_t, None
         thresh = self.epsilon * (1.0 - g)
-        lu = None
+        lu = pi_lu = None
         for _ in range(max_iter):
             V_new, pi_t = mdp._soft_backup(self.P, Rt, V, g, tau, term)
             # stop at the tolerance, or at rounding level (Newton cannot go below it)
             if lu is not None and np.max(np.abs(V_new - V)) < max(thresh, 1e-14 * (1.0 + np.max(np.abs(V)))):
+                # return the policy the factorisation is of (V is its exact value), not the newer backup's:
+                # successor features and visitations solved with lu must belong to the same policy
+                pi_t = pi_lu
                 break
             V, lu = self.folder.evaluate_soft(pi_t, Rt, g, tau, term, return_lu=True)
+            pi_lu = pi_t
             self.newton_steps += 1
         else:  # pragma: no cover - Newton on a contraction converges in a few steps
             raise RuntimeError("soft policy iteration did not converge in "

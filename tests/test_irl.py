@@ -148,3 +148,23 @@ def test_gym_make_env_records_too():
     env = gym.make("BallSort-v0")
     demo = record_demonstration(env, ExpertAgent(), seed=11)
     assert demo.terminated.all()
+
+
+def test_the_gradient_at_a_new_theta_belongs_to_the_returned_policy():
+    # the Newton loop's last factorisation is of the policy soft_solve returns, so the successor features
+    # solved with it are that policy's: the first evaluation at a new theta matches a tight reference
+    # (its likelihood gradient was off by 3.4e-8 when the newer backup's policy was paired with the older LU)
+    from sortenv.discrete_solo import BallSortEnv
+    from sortenv.tabular import SoloModel
+
+    m = SoloModel()
+    eps = list(record_demonstration(BallSortEnv(m.config), ExpertAgent(m.config), seed=0).episodes())
+    kw = dict(discount=m.config.discount, terminal=m.terminal, objective="likelihood", linear="direct")
+    theta0, theta1 = np.array([1.0, 1.0, -1.0, -1.0, -0.5]), np.array([8.0, 6.0, -3.0, -2.0, -1.0])
+    ref = IRLProblem(m.P, m.phi, eps, epsilon=1e-13, **kw)
+    for _ in range(3):
+        exact = ref.objective(theta1)
+    prob = IRLProblem(m.P, m.phi, eps, **kw)
+    prob.objective(theta0)
+    first = prob.objective(theta1)
+    assert np.abs(first[1] - exact[1]).max() < 1e-8 and np.abs(first[2] - exact[2]).max() < 1e-8
