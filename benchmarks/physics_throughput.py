@@ -11,8 +11,8 @@ step is of the order of the physics -- Pusher-v5 is measured alongside; timings 
 meaningful on a quiet machine: the load average is recorded before and after),
 real-time factor of the two-robot scene >= 100x on one core, solo success >= 98 % of seeds.
 Writes ``<out>/physics_throughput.json`` and the skill durations measured by
-:func:`sortenv.mujoco.calibration.measure_durations` to ``<out>/skill_durations.json``; it writes
-into the package (``sortenv/data/skill_durations.json``) only with ``--write-package-data``.
+:func:`sortenv.mujoco.calibration.measure_durations` to ``<out>/skill_durations.json``, a result
+(the package's durations are the calibration's, ``ballsort calibrate --install``).
 
 Overhead is the env's time in ``step`` over the time of the physics it stepped, where that
 physics is replayed alone afterwards (:class:`PhysicsReplay`: the recorded controls, the same
@@ -32,9 +32,6 @@ import numpy as np
 from benchmarks._common import parse_settings, table, write_json_atomic
 from benchmarks._common import versions as _versions
 
-#: where --write-package-data puts the measured durations
-PACKAGE_DURATIONS = Path(__file__).resolve().parents[1] / "sortenv" / "data" / "skill_durations.json"
-
 
 @dataclasses.dataclass
 class Settings:
@@ -52,9 +49,6 @@ class Settings:
     """Frames rendered (640x480, rgb_array) to measure frames per second; 0 skips rendering."""
     pusher: bool = True
     """Measure Gymnasium's Pusher-v5 as a reference."""
-    write_package_data: bool = False
-    """Also write the measured skill durations into the package (sortenv/data/skill_durations.json); by default
-    they go only to <out>/skill_durations.json."""
     quick: bool = False
     """Tiny settings for a smoke test (overrides the counts above; never writes package data)."""
     seed: int = 0
@@ -275,7 +269,7 @@ def main(s: Settings) -> dict:
 
     if s.quick:
         s = dataclasses.replace(s, seconds=2.0, episodes=1, team_episodes=1, render_frames=min(s.render_frames, 3),
-                                write_package_data=False, repeats=1)
+                                repeats=1)
     res: dict = {"settings": dataclasses.asdict(s), "versions": versions(), "loadavg_before": os.getloadavg()}
     team = parallel_env()
     team.reset(seed=s.seed)
@@ -299,8 +293,6 @@ def main(s: Settings) -> dict:
     res["skill_durations"] = durations.as_dict()
     res["skill_duration_stats"] = stats
     res["durations_written_to"] = [str(write_measured_durations(durations, stats, Path(s.out) / "skill_durations.json"))]
-    if s.write_package_data:
-        res["durations_written_to"].append(str(write_measured_durations(durations, stats, PACKAGE_DURATIONS)))
     rteam = parallel_env(render_mode="rgb_array")
     rteam.reset(seed=s.seed)
     res["render_fps_640x480"] = render_fps(rteam, s.render_frames)

@@ -39,8 +39,10 @@ def test_soak_benchmark_quick_writes_its_figures_with_versions(tmp_path):
     assert "violations" in out.stdout
 
 
-def test_throughput_benchmark_writes_package_data_only_when_asked():
-    from benchmarks.physics_throughput import PACKAGE_DURATIONS, Settings
+def test_throughput_benchmark_never_writes_into_the_package():
+    import dataclasses
 
-    assert Settings().write_package_data is False and Settings().out.startswith("results/")
-    assert PACKAGE_DURATIONS.parent.name == "data" and PACKAGE_DURATIONS.parent.parent.name == "sortenv"
+    from benchmarks.physics_throughput import Settings
+
+    assert Settings().out.startswith("results/")
+    assert not any("package" in f.name for f in dataclasses.fields(Settings))
