@@ -80,6 +80,15 @@ class Settings:
     """Flat team reward in interaction states (the paper's -1)."""
     collision_cost: float = -1.0
     """Expected cost of a collision in the learner's planning reward; negative means the largest learned weight."""
+    preset: str = "ours"
+    """The method's choices: 'ours' (the fields below as given) or 'paper' (feature-matching IRL, weights as
+    IRL found them, no collision cost, random interaction learning: solvers.method.PRESETS; overrides them)."""
+    irl_objective: str = "likelihood"
+    """MaxEnt IRL's objective: 'likelihood' (ours) or 'dual' (feature matching, the paper's)."""
+    normalise: bool = True
+    """Plan with the IRL weights in units of the learned ActionPenalty weight (ours; the paper: as learned)."""
+    noise_aware: bool = False
+    """With --demo-noise: learn the reward by noise-aware IRL (EM over the true steps; solvers.noisy_irl)."""
     replan_every: int = 0
     """Re-plan the best response every N interacting transitions while deployed (0: never)."""
     learner: str = ""
@@ -128,12 +137,20 @@ class Settings:
             raise ValueError(f"--sensor-noise={self.sensor_noise} is invalid: a probability in [0, 1]")
         if self.sensor_noise and self.sim != "mujoco":
             raise ValueError("--sensor-noise is a setting of the MuJoCo observer: use it with --sim mujoco")
+        if self.preset not in ("ours", "paper"):
+            raise ValueError(f"--preset={self.preset!r} is invalid: allowed 'ours' or 'paper'")
+        if self.irl_objective not in ("likelihood", "dual"):
+            raise ValueError(f"--irl-objective={self.irl_objective!r} is invalid: allowed 'likelihood' or 'dual'")
         if self.learner and ":" not in self.learner:
             raise ValueError(f"--learner={self.learner!r} is invalid: expected 'module:factory'")
 
     def resolved(self) -> Settings:
         """``--quick`` applied and the default ``--out`` filled in."""
         cfg = self
+        if cfg.preset == "paper":
+            p = method.PRESETS["paper"]
+            cfg = dataclasses.replace(cfg, irl_objective=p["irl_objective"], normalise=p["normalise"],
+                                      collision_cost=p["collision_cost"], exploration=p["exploration"])
         if cfg.quick:
             cfg = dataclasses.replace(cfg, n_balls=4, trials=min(cfg.trials, 10), learning_episodes=100,
                                       max_active_episodes=20_000, physics_episodes=min(cfg.physics_episodes, 40))
@@ -218,7 +235,8 @@ def _make_plan(cfg: Settings, world, key: str, log) -> Plan:
     cc = None if cfg.collision_cost < 0 else cfg.collision_cost
     p = method.plan(world, seed=cfg.seed, episodes=cfg.physics_episodes if world.name == "mujoco" else cfg.learning_episodes,
                     exploration=cfg.exploration, demo_noise=cfg.demo_noise, collision_cost=cc, linf_target=cfg.linf_target,
-                    max_active_episodes=cfg.max_active_episodes, log=log)
+                    max_active_episodes=cfg.max_active_episodes, irl_objective=cfg.irl_objective,
+                    normalise=cfg.normalise, noise_aware=cfg.noise_aware, log=log)
     if world.name == "mujoco":
         t0 = time.perf_counter()
         d = world.discrete_prediction(p, cfg.trials, cfg.seed)

@@ -42,11 +42,18 @@ from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 
-__all__ = ["PHASES", "Plan", "PhaseSeeds", "best_respond", "episodes_to_target", "learn_interactions", "learn_reward",
+__all__ = ["PHASES", "PRESETS", "Plan", "PhaseSeeds", "best_respond", "episodes_to_target", "learn_interactions", "learn_reward",
            "plan", "watch"]
 
 PLAN_FORMAT = "ballsort.plan"
 PLAN_VERSION = 1
+#: the method's choices (keyword arguments of :func:`plan`): the paper's (feature-matching MaxEnt IRL,
+#: the flat interaction penalty alone, weights as IRL found them, the Fig. 3 random protocol) and ours
+#: (the likelihood objective, weights in units of the learned action penalty, an expected collision cost)
+PRESETS = {
+    "paper": {"irl_objective": "dual", "normalise": False, "collision_cost": 0.0, "exploration": "random"},
+    "ours": {"irl_objective": "likelihood", "normalise": True, "collision_cost": None, "exploration": "random"},
+}
 #: the random streams of the phases, in the order they are spawned from the master seed
 PHASES = ("demo", "noise", "learn", "active", "target")
 _ARRAYS = {"weights": "f", "irl_policy": "iu", "expert_learned": "iu", "counts": "f", "br_policy": "iu",
@@ -147,9 +154,18 @@ def watch(world, solo: SoloModel, *, seeds: PhaseSeeds, demo_noise: float = 0.0)
                                rng=np.random.default_rng(seeds.noise))
 
 
-def learn_reward(solo: SoloModel, demo: Demonstrations) -> tuple[IRLResult, dict, float]:
-    """Phase 2: MaxEnt IRL from the demonstration; also its ILE and policy divergence."""
-    irl = maxent_irl(solo, demo)
+def learn_reward(solo: SoloModel, demo: Demonstrations, *, objective: str = "likelihood", noise: DemoNoise | None = None,
+                 rng: np.random.Generator | None = None) -> tuple[IRLResult, dict, float]:
+    """Phase 2: MaxEnt IRL from the demonstration (``objective`` ``"likelihood"``, ours, or ``"dual"``,
+    the paper's feature matching); with ``noise`` (the observer's, known or calibrated) by the noise-aware
+    EM of :func:`solvers.noisy_irl.noise_aware_irl`.  Also its ILE and policy divergence."""
+    if noise is not None and (noise.p_state > 0 or noise.p_action > 0):
+        from solvers.noisy_irl import noise_aware_irl
+
+        irl = noise_aware_irl(solo, demo, noise, rng=rng if rng is not None else np.random.default_rng(0),
+                              objective=objective).irl
+    else:
+        irl = maxent_irl(solo, demo, objective=objective)
     return irl, inverse_learning_error(solo, irl.policy), policy_divergence(solo, irl.policy)
 
 
@@ -183,10 +199,11 @@ def episodes_to_target(team: TeamModel, *, target: float, max_episodes: int, see
 
 
 def best_respond(team: TeamModel, weights, irl_policy, counts: bdm.InteractionCounts, *,
-                 collision_cost: float | None = None) -> tuple[bdm.BestResponse, np.ndarray]:
-    """Phase 4: the best response to the expert's learned policy, and that policy over joint states."""
+                 collision_cost: float | None = None, normalise: bool = True) -> tuple[bdm.BestResponse, np.ndarray]:
+    """Phase 4: the best response to the expert's learned policy, and that policy over joint states
+    (``normalise``: the weights in units of the learned ActionPenalty, see :class:`~solvers.ba_dec_mdp.JointModel`)."""
     expert_learned = bdm.expert_joint_policy(team, irl_policy)
-    jm = bdm.JointModel(team, weights, collision_cost=collision_cost)
+    jm = bdm.JointModel(team, weights, collision_cost=collision_cost, normalise=normalise)
     return bdm.best_response(jm, expert_learned, counts), expert_learned
 
 
@@ -196,12 +213,16 @@ def _stats(r: bdm.BestResponse) -> dict:
 
 def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "random", demo_noise: float = 0.0,
          collision_cost: float | None = None, linf_target: float = 0.02, max_active_episodes: int = 0,
-         log=print) -> Plan:
+         irl_objective: str = "likelihood", normalise: bool = True, noise_aware: bool = False, log=print) -> Plan:
     """Phases 1-4 in ``world`` (and the oracle): the :class:`Plan` the learner deploys.
 
     ``episodes`` interaction-learning episodes by random play, and by active exploration too where
     the world allows it (``exploration`` picks whose counts are planned with); ``max_active_episodes
-    > 0`` also measures the active episodes needed to reach ``linf_target`` (discrete only)."""
+    > 0`` also measures the active episodes needed to reach ``linf_target`` (discrete only).
+    The method's choices (:data:`PRESETS` names the paper's and ours): ``irl_objective`` of MaxEnt
+    IRL, ``noise_aware`` IRL when the demonstration is read with ``demo_noise``, ``normalise`` the
+    weights by the learned ActionPenalty before planning, ``collision_cost`` (None: the largest learned
+    weight; 0: the paper's flat penalty alone)."""
     if exploration not in ("random", "active"):
         raise ValueError(f"exploration={exploration!r} is invalid: allowed 'random' or 'active'")
     tc, seeds, timings = world.task_config(), PhaseSeeds.of(seed), {}
@@ -212,7 +233,9 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     demo = watch(world, solo, seeds=seeds, demo_noise=demo_noise)
     timings["demonstration"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    irl, ile, div = learn_reward(solo, demo)
+    noise = DemoNoise(p_state=demo_noise, p_action=demo_noise) if noise_aware and demo_noise else None
+    irl, ile, div = learn_reward(solo, demo, objective=irl_objective, noise=noise,
+                                 rng=np.random.default_rng([seeds.noise, 1]))  # not the misreading's own stream
     timings["irl"] = time.perf_counter() - t0
     log(f"IRL: weights {np.round(irl.weights, 3).tolist()} (true {list(tc.weights)}), ILE {ile['ile']:.4g}, "
         f"divergence {100 * div:.2f} %, {timings['irl']:.2f} s")
@@ -223,7 +246,8 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
         log(f"active exploration reaches L-inf <= {linf_target} after "
             f"{needed if needed is not None else f'more than {max_active_episodes}'} episodes")
     counts = learned[exploration if exploration in learned else "random"][0]
-    br, expert_learned = best_respond(team, irl.weights, irl.policy, counts, collision_cost=collision_cost)
+    br, expert_learned = best_respond(team, irl.weights, irl.policy, counts, collision_cost=collision_cost,
+                                      normalise=normalise)
     log(f"best response: {br.summary()}")
     orc = bdm.oracle(team, collision_cost=collision_cost)  # MuJoCo: under the calibrated interaction model
     log(f"oracle: {orc.summary()}")
