@@ -38,3 +38,14 @@ def goal_lines(goals: list[dict]) -> str:
         extra = "" if g["met"] else f" (value is {g['ratio_to_target']:.3g}x the target)"
         out.append(f"[{state}] {g['goal']}: {g['value']:.4g}{g['unit']} (goal {cmp} {g['target']:.4g}{g['unit']}){extra}")
     return "\n".join(out)
+
+
+def settings_key(cfg, *, ignore: tuple[str, ...] = ()) -> str:
+    """A short hash of the settings dataclass ``cfg`` but the fields in ``ignore`` (those that do not
+    change a finished record: output folder, --fresh, worker counts...), to resume only matching records."""
+    import dataclasses
+    import hashlib
+    import json
+
+    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ignore}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]

@@ -20,14 +20,13 @@ Run: ``python -m benchmarks.ablations`` (``--quick``, ``--help``).  Finished var
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import parse_settings, save_png_atomic, table, versions, write_json_atomic
+from benchmarks._common import parse_settings, save_png_atomic, settings_key, table, versions, write_json_atomic
+from sortenv._io import append_record, atomic_write, read_records
 
 #: the additions: (name, the plan's keyword arguments or the task's fields it sets when on, when off)
 ADDITIONS = {
@@ -81,8 +80,7 @@ def variants() -> list[tuple[str, str, dict]]:
 
 
 def _key(cfg: Settings) -> str:
-    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "fresh", "quick")}
-    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+    return settings_key(cfg, ignore=("out", "fresh", "quick"))
 
 
 def run_variant(cfg: Settings, kwargs: dict) -> dict:
@@ -119,23 +117,14 @@ def run(cfg: Settings, out: Path, log=print) -> dict[str, dict]:
     out.mkdir(parents=True, exist_ok=True)
     if cfg.fresh and path.exists():
         path.unlink()
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(rec, dict) and rec.get("key") == key:
-                done[rec["name"]] = rec["figures"]
+    done = {rec["name"]: rec["figures"] for rec in read_records(path, key)}
     if done:
         log(f"resuming: {len(done)} finished variants read back from {path}")
     for name, _, kwargs in variants():
         if name in done:
             continue
         figs = run_variant(cfg, kwargs)
-        with open(path, "a") as fh:
-            fh.write(json.dumps({"key": key, "name": name, "kwargs": kwargs, "figures": figs}) + "\n")
+        append_record(path, {"key": key, "name": name, "kwargs": kwargs, "figures": figs})
         done[name] = figs
         log(f"  {name}: team {figs['team_time']:.1f} s ({100 * figs['time_saved']:.1f} % saved), divergence "
             f"{100 * figs['divergence']:.2f} %, {figs['major_per_100']:.0f} major per 100 ({figs['seconds']:.0f} s)")
@@ -193,8 +182,6 @@ def main(argv=None) -> dict:
     res = run(cfg, out)
     text = markdown(cfg, res)
     print(text)
-    from sortenv._io import atomic_write
-
     write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
                                              "variants": res, "wall_seconds": time.perf_counter() - t0})
     atomic_write(out / "summary.md", lambda fh: fh.write(text))

@@ -17,8 +17,6 @@ appended to ``sequences.jsonl`` in ``--out`` (an interrupted run resumes; ``--fr
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -26,7 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import goal, goal_lines, parse_settings, save_png_atomic, table, versions, write_json_atomic
+from benchmarks._common import (
+    goal,
+    goal_lines,
+    parse_settings,
+    save_png_atomic,
+    settings_key,
+    table,
+    versions,
+    write_json_atomic,
+)
+from sortenv._io import append_record, atomic_write, read_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,9 +73,7 @@ class Settings:
 
 
 def _key(cfg: Settings) -> str:
-    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("planners", "sequences", "workers", "out",
-                                                                           "fresh", "quick")}
-    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+    return settings_key(cfg, ignore=("planners", "sequences", "workers", "out", "fresh", "quick"))
 
 
 def sequence(args: tuple[dict, str, int]) -> dict:
@@ -101,24 +107,15 @@ def run(cfg: Settings, out: Path, log=print) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     if cfg.fresh and path.exists():
         path.unlink()
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(rec, dict) and rec.get("key") == key:
-                done[(rec["planner"], rec["sequence"])] = rec
+    done = {(rec["planner"], rec["sequence"]): rec for rec in read_records(path, key)}
     todo = [(pl, s) for pl in cfg.planners for s in range(cfg.sequences) if (pl, s) not in done]
     if done:
         log(f"resuming: {len(done)} finished sequences read back from {path}, {len(todo)} to run")
     args = [(dataclasses.asdict(cfg), pl, s) for pl, s in todo]
-    with open(path, "a") as fh, ProcessPoolExecutor(max_workers=cfg.workers or os.cpu_count() or 1) as pool:
+    with ProcessPoolExecutor(max_workers=cfg.workers or os.cpu_count() or 1) as pool:
         for rec in pool.map(sequence, args):
             rec["key"] = key
-            fh.write(json.dumps(rec) + "\n")
-            fh.flush()
+            append_record(path, rec)
             done[(rec["planner"], rec["sequence"])] = rec
             log(f"  {rec['planner']} sequence {rec['sequence']}: cumulative {sum(rec['times']):.0f} s, "
                 f"{sum(rec['major'])} major ({rec['seconds']:.0f} s)")
@@ -183,8 +180,6 @@ def main(argv=None) -> dict:
     summ = summarise(cfg, recs)
     text = markdown(cfg, summ)
     print(text)
-    from sortenv._io import atomic_write
-
     write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
                                              "summary": summ, "sequences": recs, "wall_seconds": time.perf_counter() - t0})
     atomic_write(out / "summary.md", lambda fh: fh.write(text))

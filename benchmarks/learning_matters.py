@@ -25,14 +25,22 @@ appended to ``points.jsonl`` in ``--out`` (an interrupted run resumes; ``--fresh
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import goal, goal_lines, parse_settings, save_png_atomic, table, versions, write_json_atomic
+from benchmarks._common import (
+    goal,
+    goal_lines,
+    parse_settings,
+    save_png_atomic,
+    settings_key,
+    table,
+    versions,
+    write_json_atomic,
+)
+from sortenv._io import append_record, atomic_write, read_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,8 +82,7 @@ class Settings:
 
 
 def _key(cfg: Settings) -> str:
-    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("episodes", "out", "fresh", "quick")}
-    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+    return settings_key(cfg, ignore=("episodes", "out", "fresh", "quick"))
 
 
 def summarise_runs(runs: list[dict], n_balls: int) -> dict:
@@ -122,19 +129,6 @@ def references(cfg: Settings, world, log=print) -> dict:
     return out
 
 
-def _read(path: Path, key: str) -> dict:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(rec, dict) and rec.get("key") == key:
-                done[rec["name"]] = rec["value"]
-    return done
-
-
 def run(cfg: Settings, out: Path, log=print) -> dict:
     from solvers.worlds import DiscreteWorld
 
@@ -142,14 +136,13 @@ def run(cfg: Settings, out: Path, log=print) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     if cfg.fresh and path.exists():
         path.unlink()
-    done = _read(path, key)
+    done = {rec["name"]: rec["value"] for rec in read_records(path, key)}
     if done:
         log(f"resuming: {len(done)} finished parts read back from {path}")
     world = DiscreteWorld(cfg.task_config())
 
     def keep(name, value):
-        with open(path, "a") as fh:
-            fh.write(json.dumps({"key": key, "name": name, "value": value}) + "\n")
+        append_record(path, {"key": key, "name": name, "value": value})
         done[name] = value
 
     if "references" not in done:
@@ -226,8 +219,6 @@ def main(argv=None) -> dict:
     summ = summarise(cfg, res)
     text = markdown(cfg, res, summ)
     print(text)
-    from sortenv._io import atomic_write
-
     result = {"settings": dataclasses.asdict(cfg), "versions": versions(), "config": cfg.task_config().to_dict(),
               **res, "summary": summ, "wall_seconds": time.perf_counter() - t0}
     write_json_atomic(out / "results.json", result)

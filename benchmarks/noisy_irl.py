@@ -17,8 +17,6 @@ to ``trials.jsonl`` in ``--out`` as they end, so an interrupted run resumes wher
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -26,7 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import goal, goal_lines, parse_settings, save_png_atomic, table, versions, write_json_atomic
+from benchmarks._common import (
+    goal,
+    goal_lines,
+    parse_settings,
+    save_png_atomic,
+    settings_key,
+    table,
+    versions,
+    write_json_atomic,
+)
+from sortenv._io import append_record, atomic_write, read_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,8 +71,7 @@ class Settings:
 
 
 def _key(cfg: Settings) -> str:
-    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("trials", "workers", "out", "fresh", "quick")}
-    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+    return settings_key(cfg, ignore=("trials", "workers", "out", "fresh", "quick"))
 
 
 def trial(args: tuple[dict, float, int]) -> dict:
@@ -92,16 +99,7 @@ def trial(args: tuple[dict, float, int]) -> dict:
 
 def read_trials(path: Path, key: str) -> dict[tuple[float, int], dict]:
     """Finished trials with the same settings (a torn last line is dropped)."""
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(rec, dict) and rec.get("key") == key:
-                done[(float(rec["level"]), int(rec["seed"]))] = rec
-    return done
+    return {(float(rec["level"]), int(rec["seed"])): rec for rec in read_records(path, key)}
 
 
 def run_trials(cfg: Settings, out: Path, log=print) -> list[dict]:
@@ -116,11 +114,10 @@ def run_trials(cfg: Settings, out: Path, log=print) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     args = [(dataclasses.asdict(cfg), lvl, s) for lvl, s in todo]
     workers = cfg.workers or os.cpu_count() or 1
-    with open(path, "a") as fh, ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers) as pool:
         for n, rec in enumerate(pool.map(trial, args), 1):
             rec["key"] = key
-            fh.write(json.dumps(rec) + "\n")
-            fh.flush()
+            append_record(path, rec)
             done[(rec["level"], rec["seed"])] = rec
             if n % max(1, len(args) // 10) == 0 or n == len(args):
                 log(f"  {n}/{len(args)} trials")
@@ -193,8 +190,6 @@ def main(argv=None) -> dict:
     res = {"settings": dataclasses.asdict(cfg), "versions": versions("numpy", "scipy"), "summary": summ,
            "trials": recs, "wall_seconds": time.perf_counter() - t0}
     write_json_atomic(out / "results.json", res)
-    from sortenv._io import atomic_write
-
     atomic_write(out / "summary.md", lambda fh: fh.write(text))
     plot(out, cfg, summ)
     print(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'noisy_irl.png'}")

@@ -21,7 +21,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ArtifactError", "atomic_write", "field", "jsonable", "read_json", "read_npz", "write_json_atomic"]
+__all__ = ["ArtifactError", "append_record", "atomic_write", "field", "jsonable", "read_json", "read_npz", "read_records",
+           "write_json_atomic"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, binary: bool = False,
@@ -176,3 +177,30 @@ def read_npz(path: str | os.PathLike, *, what: str, format: str | None = None,
         if data[name].dtype.kind not in kinds:
             raise ArtifactError(f"{p}: field {name!r} has dtype {data[name].dtype}, expected kind {kinds!r}")
     return data
+
+
+# ----------------------------------------------------------------------------- resumable records
+def read_records(path: str | os.PathLike, key: str) -> list[dict]:
+    """The JSON objects, one per line of ``path``, whose ``"key"`` is ``key`` (the settings they were
+    made with), in file order; a torn last line (an interrupted append) and other settings' lines are
+    skipped.  A missing file has none."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    out = []
+    for line in p.read_text(encoding="utf-8").splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(rec, dict) and rec.get("key") == key:
+            out.append(rec)
+    return out
+
+
+def append_record(path: str | os.PathLike, record: dict) -> None:
+    """Append one JSON object as a line of ``path`` and flush it to disk (what :func:`read_records` reads back)."""
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write(json.dumps(record, default=jsonable) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())

@@ -1,0 +1,39 @@
+"""Smoke runs of the benchmarks that show what the learning changes (CleanRL's pattern: each script's
+main on tiny settings), and that an interrupted run resumes from its finished records."""
+
+import json
+
+import pytest
+
+
+def test_noisy_irl_benchmark_runs_and_resumes(tmp_path):
+    from benchmarks import noisy_irl
+
+    args = ["--quick", "--workers", "1", "--out", str(tmp_path)]
+    res = noisy_irl.main(args)
+    assert set(res["summary"]["levels"]) == {"0.0", "0.1"} and len(res["trials"]) == 4
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    (tmp_path / "trials.jsonl").write_text("\n".join(lines[:3]) + '\n{"torn')  # interrupted after 3 trials
+    again = noisy_irl.main(args)
+    strip = [{k: v for k, v in t.items() if k != "seconds"} for t in res["trials"]]
+    assert again["trials"][:3] == res["trials"][:3]  # the 3 finished trials read back as they were
+    assert [{k: v for k, v in t.items() if k != "seconds"} for t in again["trials"]] == strip  # the 4th run again
+    assert json.loads((tmp_path / "results.json").read_text())["versions"]["numpy"]
+
+
+def test_learning_matters_and_deployed_learning_run(tmp_path):
+    from benchmarks import deployed_learning, learning_matters
+
+    lm = learning_matters.main(["--quick", "--out", str(tmp_path / "lm")])
+    assert [p["episodes"] for p in lm["points"]] == [0, 100] and "oracle" in lm["references"]
+    dl = deployed_learning.main(["--quick", "--workers", "1", "--out", str(tmp_path / "dl")])
+    assert set(dl["planners"]) == {"ce", "psrl", "beb"} and len(dl["planners"]["ce"]["curve"]) == 3
+
+
+@pytest.mark.expensive
+def test_ablations_run_every_variant(tmp_path):
+    from benchmarks import ablations
+
+    res = ablations.main(["--quick", "--out", str(tmp_path)])
+    assert list(res) == [name for name, _, _ in ablations.variants()]
+    assert res["ours"]["divergence"] == 0.0 and res["paper"]["welch_p"] < 0.05
