@@ -354,12 +354,21 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
         raise ValueError("maxent_irl needs at least one demonstrated episode")
     prob = IRLProblem(P, phi, episodes, discount=discount, terminal=term, temperature=temperature, l2=l2,
                       objective=objective, linear=linear)
-    K = prob.K
     t_setup = time.perf_counter() - t0
+    theta0 = np.zeros(prob.K) if init is None else np.asarray(init, dtype=float)
+    if theta0.shape != (prob.K,):
+        raise ValueError(f"init has shape {theta0.shape}, expected ({prob.K},)")
     t1 = time.perf_counter()
-    theta0 = np.zeros(K) if init is None else np.asarray(init, dtype=float)
-    if theta0.shape != (K,):
-        raise ValueError(f"init has shape {theta0.shape}, expected ({K},)")
+    theta, res, hist, last = _optimise(prob, theta0, bounds=bounds, max_iter=max_iter, gtol=gtol, t0=t0)
+    t_opt = time.perf_counter() - t1
+    hist.update(converged=bool(res.success), message=str(res.message), iterations=int(res.nit),
+                seconds_setup=t_setup, seconds_optimiser=t_opt, objective_kind=objective)
+    return _result(prob, phi, theta, last, hist, discount, t0)
+
+
+def _optimise(prob: IRLProblem, theta0: np.ndarray, *, bounds, max_iter: int, gtol: float, t0: float):
+    """L-BFGS-B on the problem's objective from ``theta0``, recording every iteration:
+    ``(theta, scipy result, history, the last evaluation)``."""
     hist = {"objective": [], "grad_norm": [], "feature_gap": [], "weights": [], "seconds_at": []}
     last = {}
 
@@ -383,9 +392,13 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
     theta = np.asarray(res.x, dtype=float)
     if not np.array_equal(last.get("theta"), theta):
         fun(theta)
+    return theta, res, hist, last
+
+
+def _result(prob: IRLProblem, phi, theta: np.ndarray, last: dict, hist: dict, discount: float, t0: float) -> IRLResult:
+    """The :class:`IRLResult` of the learned ``theta``: reward, greedy and soft policies, statistics."""
     g, mu = last["g"], last["mu"]
-    t_opt = time.perf_counter() - t1
-    V, pi_t, _ = prob.soft_solve(theta)
+    _, pi_t, _ = prob.soft_solve(theta)
     reward = np.asarray(phi, dtype=float) @ theta
     if prob.linear == "direct":
         hard = mdp.policy_iteration(prob.P, reward, discount=discount)
@@ -394,10 +407,8 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
     soft_policy = np.ascontiguousarray(pi_t.T)
     if prob.terminal is not None:
         soft_policy[prob.terminal] = 1.0 / prob.A
-    hist.update(converged=bool(res.success), message=str(res.message), n_evaluations=prob.n_evaluations,
-                newton_steps=prob.newton_steps, sweeps=prob.sweeps, iterations=int(res.nit),
-                seconds=time.perf_counter() - t0, seconds_setup=t_setup, seconds_optimiser=t_opt, linear=prob.linear,
-                objective_kind=objective, final_grad_norm=float(np.linalg.norm(g)),
+    hist.update(n_evaluations=prob.n_evaluations, newton_steps=prob.newton_steps, sweeps=prob.sweeps,
+                seconds=time.perf_counter() - t0, linear=prob.linear, final_grad_norm=float(np.linalg.norm(g)),
                 final_feature_gap=float(np.linalg.norm(prob.mu_demo - mu)))
     return IRLResult(weights=theta, reward=reward, policy=hard.policy, soft_policy=soft_policy, history=hist,
                      demo_features=prob.mu_demo.copy(), expected_features=np.asarray(mu))

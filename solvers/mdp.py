@@ -418,18 +418,8 @@ def soft_value_iteration(P, R, *, discount: float, temperature: float = 1.0, eps
         V, it, res = soft_sweeps(P, Rt, V, discount=discount, temperature=temperature, epsilon=epsilon,
                                  max_iter=max_iter, terminal=term)
     else:
-        folder = _PolicyFolder(P, S, A)
-        thresh = epsilon * (1.0 - discount)
-        res = np.inf
-        it = 0
-        while it < max_iter:
-            it += 1
-            V_new, pi_t = _soft_backup(P, Rt, V, discount, temperature, term)
-            res = float(np.max(np.abs(V_new - V)))
-            if res < max(thresh, 1e-14 * (1.0 + float(np.max(np.abs(V))))):  # or rounding level
-                V = V_new
-                break
-            V = folder.evaluate_soft(pi_t, Rt, discount, temperature, term)
+        V, it, res = _soft_newton(P, Rt, V, discount=discount, temperature=temperature, epsilon=epsilon,
+                                  max_iter=max_iter, terminal=term)
     Qt = (P @ V).reshape(A, S) * discount + Rt
     V_fin, pi_t = _logsumexp_rows(Qt, temperature)
     if term is not None:
@@ -437,6 +427,22 @@ def soft_value_iteration(P, R, *, discount: float, temperature: float = 1.0, eps
         pi_t[:, term] = 1.0 / A
     return SoftVIResult(V=V_fin, Q=np.ascontiguousarray(Qt.T), policy=np.ascontiguousarray(pi_t.T),
                         iterations=it, residual=res)
+
+
+def _soft_newton(P, Rt, V, *, discount: float, temperature: float, epsilon: float, max_iter: int, terminal):
+    """Soft policy iteration (Newton on the soft Bellman equation) from ``V``: ``(V, iterations, residual)``."""
+    S, A = P.shape[1], Rt.shape[0]
+    folder = _PolicyFolder(P, S, A)
+    thresh = epsilon * (1.0 - discount)
+    res, it = np.inf, 0
+    while it < max_iter:
+        it += 1
+        V_new, pi_t = _soft_backup(P, Rt, V, discount, temperature, terminal)
+        res = float(np.max(np.abs(V_new - V)))
+        if res < max(thresh, 1e-14 * (1.0 + float(np.max(np.abs(V))))):  # or rounding level
+            return V_new, it, res
+        V = folder.evaluate_soft(pi_t, Rt, discount, temperature, terminal)
+    return V, it, res
 
 
 def _soft_backup(P, Rt, V, discount, temperature, term, policy: bool = True):

@@ -95,3 +95,14 @@ def test_function_level_and_relative_imports_are_seen(tmp_path, monkeypatch):
     monkeypatch.setattr(__import__(__name__), "ROOT", tmp_path)
     found = {m for _, m in imports_of(f)}
     assert {"sortenv.task", "solvers.agents", "solvers.agents.ExpertAgent", "benchmarks._common"} <= found
+
+
+def test_no_library_function_is_longer_than_60_lines():
+    import ast
+
+    long = []
+    for path in sorted((ROOT / "sortenv").rglob("*.py")) + sorted((ROOT / "solvers").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
+                long.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
+    assert long == [], long
