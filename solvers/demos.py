@@ -37,13 +37,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import zipfile
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 
-from sortenv._io import atomic_write
+from sortenv._io import atomic_write, read_npz
 
 __all__ = ["FORMAT", "VERSION", "DemoNoise", "Demonstrations", "record_demonstration", "record_episodes",
            "record_physics_demonstration"]
@@ -167,28 +166,12 @@ class Demonstrations:
 
     @classmethod
     def load(cls, path) -> Demonstrations:
-        """Read and validate a file written by :meth:`save`."""
+        """Read and validate a file written by :meth:`save` (through :func:`sortenv._io.read_npz`: the
+        file and the field are named in every error; never unpickles)."""
         path = os.fspath(path)
-        if not os.path.isfile(path) or not zipfile.is_zipfile(path):
-            raise ValueError(f"{path!r} is not a readable demonstrations file: not an .npz (zip) archive")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (zipfile.BadZipFile, OSError, EOFError) as exc:
-            raise ValueError(f"{path!r} is not a readable demonstrations file (.npz): {exc}") from None
-        except ValueError as exc:  # e.g. object arrays that would need pickle
-            raise ValueError(f"{path!r} holds data that cannot be read without pickle: {exc}") from None
-        fmt = data.get("format")
-        if fmt is None or fmt.shape != () or str(fmt) != FORMAT:
-            raise ValueError(f"{path!r} is not a {FORMAT} file (format field is {None if fmt is None else str(fmt)!r})")
-        ver = data.get("version")
-        if ver is None or ver.shape != () or ver.dtype.kind not in "iu" or int(ver) != VERSION:
-            raise ValueError(f"{path!r} has format version {None if ver is None else ver.tolist()!r}; "
-                             f"this reader understands version {VERSION} only")
+        data = read_npz(path, what="demonstrations file", format=FORMAT, versions=(VERSION,),
+                        arrays={k: "iu" for k in _INT_KEYS} | {"rewards": "f", "terminated": "b", "meta": "U"})
         required = set(_INT_KEYS) | {"rewards", "terminated", "meta"}
-        missing = sorted(required - set(data))
-        if missing:
-            raise ValueError(f"{path!r} lacks the fields {missing}; it may be truncated or from another tool")
         try:
             meta = json.loads(str(data["meta"]))
             n_states, n_actions = int(meta["n_states"]), int(meta["n_actions"])
@@ -196,13 +179,7 @@ class Demonstrations:
             raise ValueError(f"{path!r}: the meta field is not valid JSON with n_states and n_actions ({exc})") from None
         arrays = {k: data[k] for k in required - {"meta"}}
         for k in _INT_KEYS:
-            if arrays[k].dtype.kind not in "iu":
-                raise ValueError(f"{path!r}: field {k!r} has dtype {arrays[k].dtype}, expected integers")
             arrays[k] = arrays[k].astype(np.int64)
-        if arrays["terminated"].dtype != bool:
-            raise ValueError(f"{path!r}: field 'terminated' has dtype {arrays['terminated'].dtype}, expected bool")
-        if arrays["rewards"].dtype.kind != "f":
-            raise ValueError(f"{path!r}: field 'rewards' has dtype {arrays['rewards'].dtype}, expected floats")
         return cls(**arrays, n_states=n_states, n_actions=n_actions, config=meta.get("config") or {},
                    noise=meta.get("noise") or DemoNoise().to_dict(), seed=meta.get("seed"))
 

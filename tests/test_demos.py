@@ -150,7 +150,7 @@ def test_load_rejects_bad_files(agent, tmp_path):
     d.save(good)
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
-    with pytest.raises(ValueError, match="not a readable"):
+    with pytest.raises(ValueError, match="bad.npz: the demonstrations file is not an .npz"):
         Demonstrations.load(bad)
     trunc = tmp_path / "trunc.npz"
     trunc.write_bytes(good.read_bytes()[:200])
@@ -158,8 +158,8 @@ def test_load_rejects_bad_files(agent, tmp_path):
         Demonstrations.load(trunc)
     cases = {
         "version": ({"version": np.array(VERSION + 1)}, "version"),
-        "format": ({"format": np.array("something-else")}, "not a ballsort-demonstrations"),
-        "missing": ({"actions": None}, "lacks the fields"),
+        "format": ({"format": np.array("something-else")}, "format is 'something-else', expected 'ballsort-demonstrations'"),
+        "missing": ({"actions": None}, "field 'actions' is missing"),
         "range": ({"states": d.states + d.n_states}, "outside"),
         "dtype": ({"actions": d.actions.astype(float)}, "dtype"),
         "offsets": ({"episode_starts": np.array([0, 3])}, "episode_starts"),
