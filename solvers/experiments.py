@@ -36,7 +36,7 @@ from solvers import method, report
 from solvers.method import Plan
 from solvers.settings import versions
 from solvers.worlds import CUSTOM, DiscreteWorld, MujocoWorld
-from sortenv._io import ArtifactError, atomic_write, write_json_atomic
+from sortenv._io import ArtifactError, atomic_write, read_records, write_json_atomic
 from sortenv.task import TaskConfig
 
 __all__ = ["PAPER", "Settings", "make_world", "read_trials", "run", "settings_key", "task_config"]
@@ -203,20 +203,12 @@ def read_trials(path: Path, key: str, agents, learner: str = "") -> dict[tuple[s
     """Finished trials in ``trials.jsonl`` made with the same settings (a torn last line is dropped;
     ``custom`` runs only of the same ``learner``)."""
     done = {}
-    if not path.exists():
-        return done
-    with open(path) as fh:
-        for line in fh:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # an interrupted write
-            if not isinstance(rec, dict) or rec.get("key") != key or rec.get("agent") not in agents \
-                    or not isinstance(rec.get("trial"), int):
-                continue
-            if rec["agent"] == CUSTOM and rec.get("learner") != learner:
-                continue
-            done[(rec["agent"], rec["trial"])] = rec
+    for rec in read_records(path, key):
+        if rec.get("agent") not in agents or not isinstance(rec.get("trial"), int):
+            continue
+        if rec["agent"] == CUSTOM and rec.get("learner") != learner:
+            continue
+        done[(rec["agent"], rec["trial"])] = rec
     return done
 
 
