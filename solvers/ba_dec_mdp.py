@@ -399,7 +399,7 @@ def learn_interactions(site, counts: InteractionCounts, *, episodes: int, rng: n
     interacts); it needs a site that can start anywhere (``site.reachable`` not ``None``).
 
     ``true_prob`` (evaluation only) gives the L-infinity curve after every episode (contexts with a
-    NaN row are left out).  Returns ``{"linf": [...], "steps": joint steps taken, "interacting":
+    NaN row, and those the site cannot reach, are left out).  Returns ``{"linf": [...], "steps": joint steps taken, "interacting":
     transitions counted, "unmodelled": collisions in transitions no context models, "events":
     [[episode, context, outcome], ...], "episodes"}``.
     """
@@ -415,6 +415,8 @@ def learn_interactions(site, counts: InteractionCounts, *, episodes: int, rng: n
     team: TeamModel = site.team
     acts = _learning_action_ids(team.task)
     ok = None if true_prob is None else ~np.isnan(np.asarray(true_prob, dtype=float)).any(axis=1)
+    if ok is not None and getattr(site, "reachable", None) is not None:
+        ok = ok & site.reachable  # a context no episode can try (close on an empty table) has nothing to learn
     curve, tally = [], {"events": [], "steps": 0, "unmodelled": 0}
     site.begin(rng)
     for ep in range(episodes):

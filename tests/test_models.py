@@ -358,3 +358,16 @@ def test_the_env_draws_long_table_collisions_by_the_balls_left():
             out.append(env.step({"expert": t.CLOSE, "learner": t.CLOSE})[4]["expert"]["collision"])
         freq = np.array([out.count(k) for k in ("none", "minor", "major")]) / len(out)
         assert np.abs(freq - expected).max() < 0.03, (left, freq, expected)
+
+
+def test_the_linf_curve_leaves_out_contexts_no_episode_can_try():
+    from solvers import ba_dec_mdp as bdm
+    from sortenv.task import long_table_task
+
+    cfg = long_table_task(n_balls=4, spread_levels=3)
+    team = TeamModel(cfg)
+    site = bdm.DiscreteSite(parallel_env(cfg, model=team))
+    assert not site.reachable.all()  # closing on an empty table cannot be tried
+    out = bdm.learn_interactions(site, bdm.InteractionCounts.empty(team.n_contexts), episodes=300,
+                                 rng=np.random.default_rng(0), strategy="active", true_prob=team.outcome_prob)
+    assert out["linf"][-1] < 0.5  # the unreachable contexts' prior error (2/3) is not counted
