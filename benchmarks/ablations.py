@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import parse_settings, save_png_atomic, settings_key, table, versions, write_json_atomic
-from sortenv._io import append_record, atomic_write, read_records
+from sortenv._io import append_record, atomic_write, resume_records
 
 #: the additions: (name, the plan's keyword arguments or the task's fields it sets when on, when off)
 ADDITIONS = {
@@ -114,10 +114,7 @@ def run_variant(cfg: Settings, kwargs: dict) -> dict:
 
 def run(cfg: Settings, out: Path, log=print) -> dict[str, dict]:
     key, path = _key(cfg), out / "variants.jsonl"
-    out.mkdir(parents=True, exist_ok=True)
-    if cfg.fresh and path.exists():
-        path.unlink()
-    done = {rec["name"]: rec["figures"] for rec in read_records(path, key)}
+    done = {rec["name"]: rec["figures"] for rec in resume_records(path, key, fresh=cfg.fresh)}
     if done:
         log(f"resuming: {len(done)} finished variants read back from {path}")
     for name, _, kwargs in variants():

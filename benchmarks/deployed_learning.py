@@ -34,7 +34,7 @@ from benchmarks._common import (
     versions,
     write_json_atomic,
 )
-from sortenv._io import append_record, atomic_write, read_records
+from sortenv._io import append_record, atomic_write, resume_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,10 +104,7 @@ def sequence(args: tuple[dict, str, int]) -> dict:
 
 def run(cfg: Settings, out: Path, log=print) -> list[dict]:
     key, path = _key(cfg), out / "sequences.jsonl"
-    out.mkdir(parents=True, exist_ok=True)
-    if cfg.fresh and path.exists():
-        path.unlink()
-    done = {(rec["planner"], rec["sequence"]): rec for rec in read_records(path, key)}
+    done = {(rec["planner"], rec["sequence"]): rec for rec in resume_records(path, key, fresh=cfg.fresh)}
     todo = [(pl, s) for pl in cfg.planners for s in range(cfg.sequences) if (pl, s) not in done]
     if done:
         log(f"resuming: {len(done)} finished sequences read back from {path}, {len(todo)} to run")

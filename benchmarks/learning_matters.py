@@ -40,7 +40,7 @@ from benchmarks._common import (
     versions,
     write_json_atomic,
 )
-from sortenv._io import append_record, atomic_write, read_records
+from sortenv._io import append_record, atomic_write, resume_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,10 +133,7 @@ def run(cfg: Settings, out: Path, log=print) -> dict:
     from solvers.worlds import DiscreteWorld
 
     key, path = _key(cfg), out / "points.jsonl"
-    out.mkdir(parents=True, exist_ok=True)
-    if cfg.fresh and path.exists():
-        path.unlink()
-    done = {rec["name"]: rec["value"] for rec in read_records(path, key)}
+    done = {rec["name"]: rec["value"] for rec in resume_records(path, key, fresh=cfg.fresh)}
     if done:
         log(f"resuming: {len(done)} finished parts read back from {path}")
     world = DiscreteWorld(cfg.task_config())

@@ -34,7 +34,7 @@ from benchmarks._common import (
     versions,
     write_json_atomic,
 )
-from sortenv._io import append_record, atomic_write, read_records
+from sortenv._io import append_record, atomic_write, resume_records
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,21 +97,12 @@ def trial(args: tuple[dict, float, int]) -> dict:
             "em_iterations": res.iterations, "repaired": res.repaired_steps, "seconds": time.perf_counter() - t0}
 
 
-def read_trials(path: Path, key: str) -> dict[tuple[float, int], dict]:
-    """Finished trials with the same settings (a torn last line is dropped)."""
-    return {(float(rec["level"]), int(rec["seed"])): rec for rec in read_records(path, key)}
-
-
 def run_trials(cfg: Settings, out: Path, log=print) -> list[dict]:
-    key = _key(cfg)
-    path = out / "trials.jsonl"
-    if cfg.fresh and path.exists():
-        path.unlink()
-    done = read_trials(path, key)
+    key, path = _key(cfg), out / "trials.jsonl"
+    done = {(float(r["level"]), int(r["seed"])): r for r in resume_records(path, key, fresh=cfg.fresh)}
     todo = [(lvl, cfg.seed + k) for lvl in cfg.noise_levels for k in range(cfg.trials) if (lvl, cfg.seed + k) not in done]
     if done:
         log(f"resuming: {len(done)} finished trials read back from {path}, {len(todo)} to run")
-    out.mkdir(parents=True, exist_ok=True)
     args = [(dataclasses.asdict(cfg), lvl, s) for lvl, s in todo]
     workers = cfg.workers or os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=workers) as pool:

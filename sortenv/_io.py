@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["ArtifactError", "append_record", "atomic_write", "field", "jsonable", "read_json", "read_npz", "read_records",
-           "write_json_atomic"]
+           "resume_records", "write_json_atomic"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], *, binary: bool = False,
@@ -196,6 +196,16 @@ def read_records(path: str | os.PathLike, key: str) -> list[dict]:
         if isinstance(rec, dict) and rec.get("key") == key:
             out.append(rec)
     return out
+
+
+def resume_records(path: str | os.PathLike, key: str, *, fresh: bool = False) -> list[dict]:
+    """Where a resumable run starts: ``path``'s folder made, the file removed first when ``fresh``,
+    then the finished records of :func:`read_records`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if fresh and p.exists():
+        p.unlink()
+    return read_records(p, key)
 
 
 def append_record(path: str | os.PathLike, record: dict) -> None:
