@@ -7,7 +7,8 @@ the flat state index as ``Discrete(S)``.
 Actions are ``Discrete(A)`` (eight for two colors).  The reward is ``phi(s, a) @ weights``
 from the configuration.  The episode terminates when the table and the hand are empty and
 truncates after ``config.max_steps`` steps.  ``info`` has ``action_mask`` (int8, 1 where the
-action's precondition holds), ``sorted_correctly``, ``sorted_wrongly``, ``elapsed_time``
+action's precondition holds), ``sorted_correctly``, ``sorted_wrongly``, ``sorted_into``
+(``sorted_into[color][bin]``: balls of each color dropped into each bin), ``elapsed_time``
 (seconds of task time) and ``state`` (the flat state index).
 
 ``reset(options={"state": s})`` starts from state index ``s`` instead of the start state.
@@ -185,6 +186,7 @@ class BallSortEnv(gym.Env):
             "action_mask": self._mask[s].copy(),
             "sorted_correctly": self._correct,
             "sorted_wrongly": self._wrong,
+            "sorted_into": self._bins.tolist(),
             "elapsed_time": self._time,
             "state": s,
         }

@@ -18,6 +18,7 @@ their individual rewards outside interaction states, the configured flat penalty
 (``"none"``, ``"minor"``, ``"major"`` this step), counts ``collisions_minor``,
 ``collisions_major``, ``sorted_correctly``, ``sorted_wrongly``, ``balls`` (how many are on
 the table, in hands, in bins, on the floor: always summing to the number of balls),
+``sorted_into`` (``sorted_into[color][bin]``: balls of each color dropped into each bin),
 ``elapsed_time`` (a joint step lasts as long as the slower robot's step) and ``state``.
 """
 
@@ -262,6 +263,7 @@ class TeamEnv(ParallelEnv):
             "sorted_wrongly": self._wrong,
             "balls": {"table": self._left_total[s], "hands": in_hands,
                       "bins": self._correct + self._wrong, "floor": floor},
+            "sorted_into": [row[:] for row in self._bins],
             "elapsed_time": self._time,
             "interaction": self._interaction[s],
             "state": s,
