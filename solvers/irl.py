@@ -44,7 +44,12 @@ without a penalty their weights can run to ``-inf`` (in practice their gradient 
 once the soft policy stops reaching them, leaving the weight wherever it then is).  The
 default ``l2 = 1e-3`` (a Gaussian prior, ``l2 / 2 * ||theta||^2`` subtracted from the
 objective) keeps every weight finite (and makes the dual strictly concave); ``bounds`` can box the weights
-instead.  The penalty is kept small on purpose: a near-deterministic expert only bounds the
+instead.  With ``l2 = 0`` and no bounds the search stops once the weights' norm passes ``1e6``, and
+the dual's result says why it found no optimum (:func:`dual_unbounded_directions`, a
+:class:`DualUnboundedWarning` and ``history["unbounded"]``): on one demonstration of a correct
+expert it has none, since the wrong sorts are at the least any policy achieves and one stochastic
+run can beat every policy's expectation along a sort (4 balls, discount 0.9: GreenInGreen
+demonstrated 0.90 against at most 0.67 expected).  The penalty is kept small on purpose: a near-deterministic expert only bounds the
 sort weights from below (relative to the well-determined action penalty), and a strong
 penalty pulls a rarely-seen color's weight under the cost of the actions that sort it
 (``l2 = 1e-2`` made the learner stop sorting the last balls of one color in 2 of 10 seeds
@@ -59,6 +64,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -67,7 +73,12 @@ import scipy.sparse as sp
 
 from solvers import mdp
 
-__all__ = ["IRLProblem", "IRLResult", "demo_feature_expectations", "maxent_irl"]
+__all__ = ["DualUnboundedWarning", "IRLProblem", "IRLResult", "demo_feature_expectations", "dual_unbounded_directions",
+           "maxent_irl"]
+
+
+class DualUnboundedWarning(RuntimeWarning):
+    """The unregularised feature-matching dual has no finite maximiser for these demonstrations."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -299,6 +310,47 @@ class IRLProblem:
         return -float(val), -grad, mu
 
 
+def dual_unbounded_directions(prob: IRLProblem, theta=None, *, tol: float = 1e-6) -> list[dict]:
+    """Directions along which the unregularised dual ``g(theta) = theta @ mu_demo - rho0 @ V_theta``
+    has no finite maximiser.
+
+    Along ``theta = t d`` the soft values grow like ``t V*_d`` (``V*_d = max_pi d @ mu_pi``, the best
+    expected discounted value of the reward ``phi @ d`` from the demos' start), so ``g(t d)`` keeps
+    rising for ever whenever ``d @ mu_demo >= V*_d``: the demonstration is as good in direction
+    ``d`` as any policy can be in expectation (or, by the luck of one stochastic run, better).  A
+    correct expert never mis-sorts, so its wrong-sort counts are the least any policy achieves
+    (zero): their weights run to ``-inf``.  The directions tried are each feature's ``+e_k`` and
+    ``-e_k`` and, if given, ``theta``'s own.  Returns one record per unbounded direction:
+    ``{"direction", "name", "demo", "best"}`` (``d @ mu_demo`` and ``V*_d``)."""
+    K = prob.K
+    dirs = [(f"+feature {k}", np.eye(K)[k]) for k in range(K)] + [(f"-feature {k}", -np.eye(K)[k]) for k in range(K)]
+    if theta is not None and np.linalg.norm(theta) > 0:
+        dirs.append(("the weights' direction", np.asarray(theta, float) / np.linalg.norm(theta)))
+    out = []
+    for name, d in dirs:
+        best = float(prob.rho0 @ mdp.value_iteration(prob.P, prob.phi @ d, discount=prob.discount, epsilon=1e-10).V)
+        demo = float(d @ prob.mu_demo)
+        if demo >= best - tol * (1.0 + abs(best)):
+            out.append({"direction": d.tolist(), "name": name, "demo": demo, "best": best})
+    return out
+
+
+def _unbounded_message(found: list[dict], feature_names) -> str:
+    def label(rec):
+        name = rec["name"]
+        if name.startswith(("+feature", "-feature")):
+            k = int(name.split()[-1])
+            fname = feature_names[k] if feature_names is not None else f"feature {k}"
+            return f"{'more' if name[0] == '+' else 'less'} {fname}"
+        return name
+    parts = [f"{label(r)} (demonstrated {r['demo']:.4g}, the best any policy expects {r['best']:.4g})" for r in found]
+    return ("the unregularised feature-matching dual has no finite maximiser: the demonstration's discounted "
+            "feature counts lie on or beyond the edge of what any policy achieves in expectation, along "
+            + "; ".join(parts) + ". The weights run to infinity in those directions (a feature never "
+            "demonstrated is at its least; one lucky stochastic run can beat every policy's expectation). "
+            "Use l2 > 0 (the default 1e-3), bounds, or objective='likelihood'.")
+
+
 def _unpack_model(model_or_arrays):
     """(P, phi, start, terminal, discount) from a SoloModel-like object or a mapping."""
     if isinstance(model_or_arrays, Mapping):
@@ -362,8 +414,18 @@ def maxent_irl(model_or_arrays, demos, *, discount: float | None = None, l2: flo
     theta, res, hist, last = _optimise(prob, theta0, bounds=bounds, max_iter=max_iter, gtol=gtol, t0=t0)
     t_opt = time.perf_counter() - t1
     hist.update(converged=bool(res.success), message=str(res.message), iterations=int(res.nit),
-                seconds_setup=t_setup, seconds_optimiser=t_opt, objective_kind=objective)
+                seconds_setup=t_setup, seconds_optimiser=t_opt, objective_kind=objective, unbounded=[])
+    if objective == "dual" and l2 == 0 and bounds is None and not res.success:
+        hist["unbounded"] = dual_unbounded_directions(prob, theta)
+        if hist["unbounded"]:
+            hist["message"] = _unbounded_message(hist["unbounded"], getattr(getattr(model_or_arrays, "task", None),
+                                                                            "features", None))
+            warnings.warn(hist["message"], DualUnboundedWarning, stacklevel=2)
     return _result(prob, phi, theta, last, hist, discount, t0)
+
+
+#: unregularised weights past this norm have run away (the soft-max saturates far sooner)
+_RUNAWAY = 1e6
 
 
 def _optimise(prob: IRLProblem, theta0: np.ndarray, *, bounds, max_iter: int, gtol: float, t0: float):
@@ -385,6 +447,8 @@ def _optimise(prob: IRLProblem, theta0: np.ndarray, *, bounds, max_iter: int, gt
         hist["feature_gap"].append(float(np.linalg.norm(prob.mu_demo - last["mu"])))
         hist["weights"].append([float(x) for x in theta])
         hist["seconds_at"].append(time.perf_counter() - t0)
+        if prob.l2 == 0 and np.linalg.norm(theta) > _RUNAWAY:
+            raise StopIteration  # scipy ends the search here (success False): see dual_unbounded_directions
 
     record(theta0)
     res = opt.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds, callback=record,

@@ -168,3 +168,54 @@ def test_the_gradient_at_a_new_theta_belongs_to_the_returned_policy():
     prob.objective(theta0)
     first = prob.objective(theta1)
     assert np.abs(first[1] - exact[1]).max() < 1e-8 and np.abs(first[2] - exact[2]).max() < 1e-8
+
+
+def test_unregularised_dual_says_why_it_diverges():
+    """Issue 13: with l2=0 the dual on one 4-ball demonstration (discount 0.9) ran its weights to 1e29
+    silently.  It has no finite maximiser there, and the result now says along which directions."""
+    from solvers.irl import DualUnboundedWarning
+
+    model = SoloModel(TaskConfig(n_balls=4, discount=0.9))
+    demo = demos_for(model, seed=0)
+    with pytest.warns(DualUnboundedWarning, match="no finite maximiser") as rec:
+        res = maxent_irl(model, demo, objective="dual", l2=0.0)
+    names = {r["name"] for r in res.history["unbounded"]}
+    # a correct expert never mis-sorts: the wrong sorts are at the least any policy achieves
+    assert {"-feature 2", "-feature 3"} <= names
+    assert "less RedInGreen" in str(rec[0].message) and "l2 > 0" in str(rec[0].message)
+    for r in res.history["unbounded"]:
+        assert r["demo"] >= r["best"] - 1e-6 * (1 + abs(r["best"]))
+    # the default ridge keeps it finite, and then nothing is reported
+    ok = maxent_irl(model, demo, objective="dual")
+    assert ok.history["unbounded"] == [] and np.abs(ok.weights).max() < 1e4
+
+
+def test_unregularised_dual_converges_where_the_demonstrations_are_interior(rng):
+    """Many episodes of a soft-optimal expert on a random MDP with dense features: the demonstrated
+    feature counts lie inside what policies achieve, the l2=0 dual converges, reports nothing and
+    recovers the weights that generated the demonstrations."""
+    from solvers.irl import dual_unbounded_directions
+
+    S, A, K, discount = 12, 3, 3, 0.8
+    P, _ = mdp.random_mdp(rng, S, A, 4)
+    phi = rng.uniform(size=(S, A, K))
+    theta_true = np.array([1.0, -0.5, 0.3])
+    soft = mdp.soft_value_iteration(P, phi @ theta_true, discount=discount)
+    Pd = P.toarray().reshape(A, S, S)
+    n, T = 1000, 40  # 1,000 episodes of 40 steps (0.8^40: the truncation is negligible), sampled in lockstep
+    states, actions = np.empty((n, T), dtype=np.int64), np.empty((n, T), dtype=np.int64)
+    s = rng.integers(S, size=n)
+    for t in range(T):
+        a = (rng.random(n)[:, None] > np.cumsum(soft.policy[s], axis=1)).sum(axis=1)
+        states[:, t], actions[:, t] = s, a
+        s = (rng.random(n)[:, None] > np.cumsum(Pd[a, s], axis=1)).sum(axis=1)
+    episodes = list(zip(states, actions))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = maxent_irl({"P": P, "phi": phi, "discount": discount}, episodes, objective="dual", l2=0.0)
+    assert res.history["converged"] and res.history["unbounded"] == []
+    prob = IRLProblem(P, phi, episodes, discount=discount, objective="dual")
+    assert dual_unbounded_directions(prob, res.weights) == []
+    np.testing.assert_allclose(res.weights, theta_true, atol=0.25)
