@@ -11,7 +11,7 @@ No id carries a ``max_episode_steps``: every env truncates itself after its conf
 
 from __future__ import annotations
 
-__all__ = ["ENV_IDS", "register_envs"]
+__all__ = ["ENV_IDS", "VECTOR_ENTRY_POINTS", "register_envs"]
 
 #: id -> entry point (``module:attribute``); importing this module imports none of them
 ENV_IDS = {
@@ -21,6 +21,13 @@ ENV_IDS = {
     "BallSortTeam-v0": "solvers.envs:LearnerRoleEnv",
 }
 
+#: id -> batched entry point (a ``gymnasium.vector.VectorEnv``): ``gymnasium.make_vec(id, num_envs=n,
+#: vectorization_mode="vector_entry_point")`` builds it (``make_vec`` picks it by default too)
+VECTOR_ENTRY_POINTS = {
+    "BallSort-v0": "sortenv.vector:BallSortVectorEnv",
+    "BallSortTeam-v0": "solvers.vector_envs:LearnerRoleVectorEnv",
+}
+
 
 def register_envs() -> None:
     """Register every id of :data:`ENV_IDS` that is not registered yet (idempotent)."""
@@ -28,4 +35,4 @@ def register_envs() -> None:
 
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in registry:
-            register(id=env_id, entry_point=entry_point)
+            register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id))

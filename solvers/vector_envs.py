@@ -1,0 +1,82 @@
+"""``BallSortTeam-v0`` batched: the learner's role with the true expert inside, as a ``VectorEnv``.
+
+:class:`LearnerRoleVectorEnv` is :class:`sortenv.vector.TeamVectorEnv` with the expert's action
+read from a table of the true expert's policy (:class:`solvers.agents.ExpertAgent`, a memoryless
+deterministic agent: its ``act`` of the expert's view of every joint state, asked once), and the
+learner's view as the observation.  Sub-env ``i`` is :class:`solvers.envs.LearnerRoleEnv` under
+the same seed (``reset(seed=n)``: sub-env ``i`` gets ``n + i``): the same observations, team
+rewards, terminations, truncations and info (the learner's info of the two-robot env plus
+``joint_action``), step by step.  ``gymnasium.make_vec("BallSortTeam-v0", num_envs=n,
+vectorization_mode="vector_entry_point")`` builds it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode
+
+from solvers.agents import ExpertAgent
+from sortenv.task import TaskConfig
+from sortenv.team import TeamModel
+from sortenv.vector import TeamVectorEnv
+
+__all__ = ["LearnerRoleVectorEnv", "VECTOR_ENTRY_POINT", "policy_table"]
+
+#: the Gymnasium vector entry point of ``BallSortTeam-v0``
+VECTOR_ENTRY_POINT = "solvers.vector_envs:LearnerRoleVectorEnv"
+
+
+def policy_table(agent, observations: np.ndarray) -> np.ndarray:
+    """``(S,)`` action of a memoryless agent for each row of ``observations`` (``agent.act(row)``)."""
+    return np.fromiter((agent.act(o) for o in observations), dtype=np.int64, count=len(observations))
+
+
+class LearnerRoleVectorEnv(TeamVectorEnv):
+    """The learner's role batched (see the module docstring).
+
+    Args:
+        num_envs: how many sub-envs.
+        config, model: as :class:`solvers.envs.LearnerRoleEnv`.
+        expert: the true expert of the configuration (built if ``None``), as in ``LearnerRoleEnv``.
+        autoreset_mode, block: as :class:`sortenv.vector.BallSortVectorEnv`.
+    """
+
+    def __init__(self, num_envs: int = 1, config: TaskConfig | None = None, *, model: TeamModel | None = None,
+                 expert: ExpertAgent | None = None, autoreset_mode=AutoresetMode.NEXT_STEP, block: int = 256):
+        m = self._team_tables(config, model)
+        if expert is None:
+            expert = ExpertAgent(m.config)
+        elif not (type(expert) is ExpertAgent and expert.model.config == m.config
+                  and np.array_equal(expert.weights, m.task.weights)):
+            raise ValueError("expert must be the true expert of this configuration, "
+                             "solvers.agents.ExpertAgent(config) with the configuration's true weights; "
+                             f"got {type(expert).__name__}. Leave expert=None to build it")
+        self.expert = expert
+        #: expert_action[s]: the expert's action in joint state s (its act() of its own view)
+        self.expert_action = policy_table(expert, self._views[0])
+        self.single_action_space = spaces.Discrete(m.n_actions)
+        self.single_observation_space = spaces.MultiDiscrete(m.codec.radices)
+        self._setup_team(num_envs, autoreset_mode, block)
+        self._last_actions = np.zeros((self.num_envs, 2), dtype=np.int64)
+
+    def _advance(self, idx: np.ndarray, a: np.ndarray):
+        aE = self.expert_action[self._s[idx]]
+        self._last_actions[idx, 0], self._last_actions[idx, 1] = aE, a
+        return self._joint_step(idx, aE, a)
+
+    def _observe(self) -> np.ndarray:
+        return self._views[1][self._s]
+
+    def _action_mask(self) -> np.ndarray:
+        return self._masks[1, self._s]
+
+    def _info(self, extra, stepped=None) -> dict[str, Any]:
+        info = super()._info(extra, stepped)
+        if stepped is not None:
+            joint = {"learner": self._last_actions[:, 1].copy(), "expert": self._last_actions[:, 0].copy()}
+            info["joint_action"] = self._with_masks(joint, stepped)
+            info["_joint_action"] = stepped.copy()
+        return info
