@@ -60,6 +60,7 @@ __all__ = [
     "soft_value_iteration",
     "state_visitation",
     "value_iteration",
+    "value_iteration_ragged",
     "visitation_iterative",
 ]
 
@@ -664,3 +665,53 @@ def random_mdp(rng: np.random.Generator, n_states: int, n_actions: int, successo
     P = sp.csr_matrix((probs.ravel(), cols.ravel().astype(np.int32), np.arange(0, n * k + 1, k, dtype=np.int32)),
                       shape=(n, S))
     return P, rng.normal(size=(S, A))
+
+
+def value_iteration_ragged(P, R, state, *, discount: float, epsilon: float = 1e-6, max_iter: int = 100_000,
+                           partial_steps: int = 8, V0=None) -> VIResult:
+    """:func:`value_iteration` for an MDP whose states have different action sets.
+
+    Row ``k`` of ``P`` (CSR ``(K, S)``) and ``R[k]`` (``(K,)``) are the transition and reward of
+    the ``k``-th (state, action) pair, whose state is ``state[k]``; the pairs are sorted by state
+    and every state has at least one.  The stopping rule and its guarantee are those of
+    :func:`value_iteration` (the MacQueen bounds hold for any action sets).  Returns a
+    :class:`VIResult` whose ``policy[s]`` is the *pair index* ``k`` of the greedy choice (lowest
+    ``k`` among ties within 1e-9) and whose ``Q`` is the ``(K,)`` pair values."""
+    P = _csr(P)
+    R = np.asarray(R, dtype=float)
+    state = np.asarray(state, dtype=np.int64)
+    K, S = P.shape
+    if R.shape != (K,) or state.shape != (K,):
+        raise ValueError(f"R has shape {R.shape} and state {state.shape}, P of shape {P.shape} implies ({K},) each")
+    starts = np.flatnonzero(np.r_[True, state[1:] != state[:-1]])
+    if np.any(np.diff(state) < 0) or starts.size != S or state[0] != 0 or state[-1] != S - 1:
+        raise ValueError("state must be sorted and give every state 0..S-1 at least one (state, action) pair")
+    discount = _check_discount(discount)
+    V = np.zeros(S) if V0 is None else np.asarray(V0, dtype=float).copy()
+    thresh = epsilon * (1.0 - discount) / discount
+    it, res, TV = 0, np.inf, V
+    while it < max_iter:
+        Q = R + discount * (P @ V)
+        TV = np.maximum.reduceat(Q, starts)
+        r = TV - V
+        it += 1
+        hi, lo = float(r.max()), float(r.min())
+        res = hi - lo
+        if res < thresh:
+            TV = TV + discount / (1.0 - discount) * 0.5 * (hi + lo)
+            break
+        V = TV
+        pick = _ragged_argmax(Q, TV, state, starts, 0.0)
+        P_pi, r_pi = P[pick], R[pick]
+        for _ in range(partial_steps):
+            V = r_pi + discount * (P_pi @ V)
+    Q = R + discount * (P @ TV)
+    return VIResult(V=TV, Q=Q, policy=_ragged_argmax(Q, np.maximum.reduceat(Q, starts), state, starts, 1e-9),
+                    iterations=it, residual=res, sweeps=it * (1 + partial_steps))
+
+
+def _ragged_argmax(Q, best, state, starts, tol: float) -> np.ndarray:
+    """Per state, the lowest pair index whose value is within ``tol`` of the state's best."""
+    ok = Q >= best[state] - tol
+    idx = np.where(ok, np.arange(Q.size), Q.size)
+    return np.minimum.reduceat(idx, starts)

@@ -1,0 +1,237 @@
+"""Planning on the asynchronous (semi-Markov) team model: the best response and the oracle.
+
+:class:`sortenv.async_team.AsyncTeamModel` gives the decision epochs; here they become a
+semi-Markov decision problem over async states, solved with the toolkit's
+:func:`solvers.mdp.value_iteration_ragged` (a state's choices are only those of the robots that
+are free, among the actions their masks allow: a busy robot's one choice is to continue, ``noop``
+by convention).
+
+**Objective: discount per elapsed time.**  A decision epoch of ``dt`` seconds is discounted by
+``discount ** (dt / time_unit)``: the configuration's per-step ``discount`` per ``time_unit``
+seconds (default the wait, ``durations.noop``; with the paper's equal 2-second actions this is
+the synchronous model's discount per joint step, and the two models agree).  Rewards are paid at
+the epoch they are decided in: each free robot's own reward for its new action, or the flat
+interaction penalty once per epoch in an interaction state, minus the expected collision cost of
+an interacting pair (as :class:`solvers.ba_dec_mdp.JointModel`).  The discount is folded into
+the transitions exactly: with ``g = discount ** (tick / time_unit)`` the solver's discount is
+``g`` (one tick, the shortest epoch) and an epoch of ``dt`` ticks keeps ``g ** (dt - 1)`` of its
+probability, the rest going to an absorbing zero-reward sink state (index ``n_states``).
+
+Indexing: ``state[k]``, ``choice[k]`` of the ``k``-th (state, choice) pair, sorted by state;
+``choice`` is the learner's action (best response) or the joint action ``aE * A + aL`` (oracle).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers import mdp
+from solvers.ba_dec_mdp import BestResponse, InteractionCounts, JointModel
+from sortenv.async_team import AsyncTeamModel
+from sortenv.team import NONE
+
+__all__ = ["AsyncAgent", "SemiMarkov", "async_best_response", "async_oracle", "build_smdp", "task_time"]
+
+_CHUNK = 400_000  # (state, choice) pairs built at a time
+
+
+@dataclasses.dataclass(frozen=True)
+class SemiMarkov:
+    """A semi-Markov decision problem over async states (module docstring for the indexing)."""
+
+    P: sp.csr_matrix
+    """``(K, n_states + 1)`` transitions with the discount folded in (column ``n_states``: the sink)."""
+    R: np.ndarray
+    """``(K,)`` reward of each pair."""
+    state: np.ndarray
+    choice: np.ndarray
+    dt: np.ndarray
+    """``(K,)`` ticks of each pair's epoch."""
+    keep: np.ndarray
+    """``(K,)`` share of probability kept by the discount, ``g ** (dt - 1)``."""
+    discount: float
+    """The solver's discount ``g``, per tick."""
+    states: np.ndarray
+    """``(n,)`` the async state of each of the problem's states (the reachable ones, sorted); the
+    sink is state ``n``."""
+
+
+def _choices(model: AsyncTeamModel, x: np.ndarray, joint: bool):
+    """The (state, expert action, learner action, choice) pairs of async states ``x`` (sorted),
+    sorted by state then choice: the free robots' actions their masks allow."""
+    A, noop, masks = model.n_actions, model.task.NOOP, model.team.action_masks
+    acts = np.arange(A)
+    busy, b = model.busy[x], model.base[x]
+    special = model.locked[x] | model.terminal[x]
+    l_free = (busy != 1) & ~special
+    if not joint:  # the learner's actions; the expert's come from its policy
+        aL = np.where(l_free[:, None], acts[None, :], noop)
+        ok = masks[1][b[:, None], aL] & (l_free[:, None] | (acts[None, :] == noop))
+        i, l = np.nonzero(ok)
+        return x[i], np.full(i.size, noop), aL[i, l], aL[i, l]
+    e_free = (busy != 0) & ~special
+    aE = np.where(e_free[:, None, None], acts[None, :, None], noop) + np.zeros((1, 1, A), np.int64)
+    aL = np.where(l_free[:, None, None], acts[None, None, :], noop) + np.zeros((1, A, 1), np.int64)
+    ok = masks[0, b[:, None, None], aE] & masks[1, b[:, None, None], aL]
+    ok &= (e_free[:, None, None] | (acts[None, :, None] == noop)) & (l_free[:, None, None] | (acts[None, None, :] == noop))
+    i, e, l = np.nonzero(ok)  # C order: sorted by state, then aE, then aL
+    return x[i], aE[i, e, l], aL[i, e, l], aE[i, e, l] * A + aL[i, e, l]
+
+
+def _rewards(model: AsyncTeamModel, jm: JointModel, x, aE, aL, ctx, outcome_prob) -> np.ndarray:
+    team, b, busy = model.team, model.base[x], model.busy[x]
+    r = np.where(busy != 0, jm.R_local[0, b, aE], 0.0) + np.where(busy != 1, jm.R_local[1, b, aL], 0.0)
+    r = np.where(team.interaction[b], jm.penalty, r)
+    hit = ctx >= 0
+    r[hit] -= jm.collision_cost * (1.0 - outcome_prob[ctx[hit], NONE])
+    r[team.terminal[b]] = 0.0
+    return r
+
+
+def build_smdp(model: AsyncTeamModel, jm: JointModel, outcome_prob: np.ndarray, *, expert_policy=None,
+               time_unit: float | None = None) -> SemiMarkov:
+    """The semi-Markov problem of the learner's best response to ``expert_policy`` (``(S_base,)``
+    over the synchronous model's joint states, :func:`solvers.ba_dec_mdp.expert_joint_policy`), or,
+    with ``expert_policy=None``, of the oracle choosing both robots' actions, over the async states
+    reachable from the start (found breadth-first: only their epochs are built)."""
+    unit = float(model.config.durations.noop if time_unit is None else time_unit)
+    if not unit > 0:
+        raise ValueError(f"time_unit={time_unit!r} is invalid: expected a positive number of seconds")
+    jm._check_outcomes(outcome_prob)
+    pe = None
+    if expert_policy is not None:
+        pe = np.asarray(expert_policy, dtype=np.int64)
+        if pe.shape != (model.team.n_states,):
+            raise ValueError(f"expert_policy has shape {pe.shape}, expected ({model.team.n_states},) over joint states")
+    parts = _reachable_epochs(model, jm, outcome_prob, pe)
+    states = np.flatnonzero(parts.pop("seen"))
+    new = np.full(model.n_states, -1, dtype=np.int64)
+    new[states] = np.arange(states.size)
+    x = new[np.concatenate(parts["x"])]
+    order = np.lexsort((np.concatenate(parts["choice"]), x))
+    P = sp.vstack(parts["P"], format="csr")[order][:, states]
+    dt = np.concatenate(parts["dt"])[order]
+    g = float(jm.discount) ** (model.tick / unit)
+    keep = g ** (dt - 1.0)
+    n, N = dt.size, states.size
+    sink = sp.csr_matrix((1.0 - keep, (np.arange(n), np.full(n, N))), shape=(n, N + 1))
+    P = sp.diags(keep) @ sp.hstack([P, sp.csr_matrix((n, 1))], format="csr") + sink
+    P = sp.vstack([P, sp.csr_matrix(([1.0], ([0], [N])), shape=(1, N + 1))], format="csr")
+    P.eliminate_zeros()
+    return SemiMarkov(P=P, R=np.r_[np.concatenate(parts["R"])[order], 0.0], state=np.r_[x[order], N],
+                      choice=np.r_[np.concatenate(parts["choice"])[order], 0], dt=np.r_[dt, 1],
+                      keep=np.r_[keep, 1.0], discount=g, states=states)
+
+
+def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe) -> dict:
+    """Breadth-first from the start: the epochs of every reachable async state's choices."""
+    seen = np.zeros(model.n_states, dtype=bool)
+    seen[model.start] = True
+    frontier = np.array([model.start])
+    parts: dict = {"x": [], "choice": [], "P": [], "dt": [], "R": []}
+    while frontier.size:
+        nxt = []
+        for lo in range(0, frontier.size, _CHUNK // 16):
+            x, aE, aL, choice = _choices(model, frontier[lo:lo + _CHUNK // 16], pe is None)
+            if pe is not None:
+                aE = pe[model.base[x]]
+            ep = model.epochs(x, aE, aL, outcome_prob)
+            for k, v in (("x", x), ("choice", choice), ("P", ep.P), ("dt", ep.dt),
+                         ("R", _rewards(model, jm, x, aE, aL, ep.ctx, outcome_prob))):
+                parts[k].append(v)
+            nxt.append(np.unique(ep.P.indices))
+        succ = np.unique(np.concatenate(nxt))
+        frontier = succ[~seen[succ]]
+        seen[frontier] = True
+    parts["seen"] = seen
+    return parts
+
+
+def _solve(model: AsyncTeamModel, smdp: SemiMarkov, t_build: float, epsilon: float, idle: int) -> BestResponse:
+    """Solve, and spread the result over every async state (``idle`` and NaN where unreachable)."""
+    t0 = time.perf_counter()
+    res = mdp.value_iteration_ragged(smdp.P, smdp.R, smdp.state, discount=smdp.discount, epsilon=epsilon)
+    policy = np.full(model.n_states, idle, dtype=np.int64)
+    policy[smdp.states] = smdp.choice[res.policy[:-1]]
+    V = np.full(model.n_states, np.nan)
+    V[smdp.states] = res.V[:-1]
+    return BestResponse(policy=policy, V=V, Q=res.Q, states=int(smdp.states.size), nonzeros=int(smdp.P.nnz),
+                        build_seconds=t_build, solve_seconds=time.perf_counter() - t0, iterations=res.iterations)
+
+
+def async_best_response(model: AsyncTeamModel, jm: JointModel, expert_policy: np.ndarray, counts: InteractionCounts,
+                        *, epsilon: float = 1e-4, time_unit: float | None = None) -> BestResponse:
+    """The learner's best response on the async model to the expert's joint policy ``(S_base,)``
+    under the posterior mean of ``counts``; ``policy[x]`` is the learner's action per async state
+    (``noop``, "continue", where it is busy)."""
+    t0 = time.perf_counter()
+    smdp = build_smdp(model, jm, counts.mean(), expert_policy=expert_policy, time_unit=time_unit)
+    return _solve(model, smdp, time.perf_counter() - t0, epsilon, model.task.NOOP)
+
+
+def async_oracle(model: AsyncTeamModel, *, epsilon: float = 1e-4, collision_cost: float | None = None,
+                 time_unit: float | None = None) -> BestResponse:
+    """Both robots' centrally optimal policy on the async model under the true interaction model and
+    weights (evaluation only): ``policy[x]`` is the joint action ``aE * A + aL``."""
+    jm = JointModel(model.team, model.task.weights, collision_cost=collision_cost)
+    t0 = time.perf_counter()
+    smdp = build_smdp(model, jm, model.team.outcome_prob, time_unit=time_unit)
+    return _solve(model, smdp, time.perf_counter() - t0, epsilon, model.task.NOOP * (model.n_actions + 1))
+
+
+def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, tol: float = 1e-9,
+              max_iter: int = 200_000) -> float:
+    """Expected task time in seconds from the start under ``policy`` (a choice per async state, as
+    the planners return it, for the problem ``smdp`` was built for); ``inf`` if it does not finish."""
+    pol = np.asarray(policy, dtype=np.int64)[smdp.states]
+    n, width = smdp.states.size, int(smdp.choice.max()) + 1
+    key = smdp.state[:-1] * width + smdp.choice[:-1]
+    want = np.arange(n) * width + pol
+    k = np.minimum(np.searchsorted(key, want), key.size - 1)
+    if np.any(key[k] != want):
+        raise ValueError("policy chooses a choice the semi-Markov problem does not have in some state")
+    P = (sp.diags(1.0 / smdp.keep[k]) @ smdp.P[k][:, :n]).tocsr()
+    c = np.where(model.terminal[smdp.states], 0.0, smdp.dt[k] * model.tick)
+    seen = np.zeros(n, dtype=bool)  # only the states this policy reaches
+    start = int(np.searchsorted(smdp.states, model.start))
+    frontier = np.array([start])
+    seen[frontier] = True
+    while frontier.size:
+        succ = np.unique(P[frontier].indices)
+        frontier = succ[~seen[succ]]
+        seen[frontier] = True
+    on = np.flatnonzero(seen)
+    P, c = P[on][:, on], c[on]
+    T = c.copy()
+    for _ in range(max_iter):
+        T2 = c + P @ T
+        if np.max(np.abs(T2 - T)) < tol * max(1.0, float(T2.max())):
+            return float(T2[np.searchsorted(on, start)])
+        T = T2
+    return float("inf")
+
+
+class AsyncAgent:
+    """Acts by a policy over async states from a robot's async observation
+    (:meth:`sortenv.async_team.AsyncTeamModel.state_of_observation`): its own part of a joint
+    action (``joint_actions``) or the action itself; ``noop`` ("continue") while it is busy."""
+
+    def __init__(self, model: AsyncTeamModel, policy: np.ndarray, *, role: str = "learner", joint_actions: bool = False):
+        if role not in ("expert", "learner"):
+            raise ValueError(f"role={role!r} is invalid: allowed 'expert' or 'learner'")
+        self.model, self.policy, self.role, self.joint_actions = model, np.asarray(policy), role, joint_actions
+        self._r = 0 if role == "expert" else 1
+
+    def act(self, observation) -> int:
+        x = self.model.state_of_observation(observation, self._r)
+        if self.model.busy[x] == self._r:
+            return int(self.model.task.NOOP)
+        a = int(self.policy[x])
+        if self.joint_actions:
+            A = self.model.n_actions
+            return a // A if self._r == 0 else a % A
+        return a

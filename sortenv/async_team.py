@@ -1,0 +1,244 @@
+"""The asynchronous (semi-Markov) two-robot model: each robot's action runs for its own duration.
+
+In the synchronous model (:mod:`sortenv.team`) both robots decide at once and a joint step lasts
+as long as the slower action.  Here each robot's action runs for its duration
+(:class:`sortenv.task.ActionDurations`) on a time grid of ``tick`` seconds (``ticks[a] =
+max(1, round(duration / tick))``), the model advances to the next moment an action ends, and only
+the robots whose action ended choose a new one (a *decision epoch*; the semi-Markov decision
+process of macro-actions, Amato et al.'s MacDec-POMDP setting).
+
+An **async state** is a base joint state of the synchronous model (``base``; the configuration's
+``drive_steps`` must be 1, the drive is one action that lasts its duration) and what is still
+running at the decision epoch: at most one robot is busy (``busy``: -1 none, 0 the expert, 1 the
+learner) with its running action ``run`` and ``rem`` ticks still to go (``1 .. ticks[run] - 1``).
+A running action's effect happens when it ends (the individual dynamics of
+:attr:`sortenv.team.TeamModel.E_step` / ``L_step`` on the state at that moment, slips included; a
+precondition that no longer holds, such as closing on a table the other robot just emptied,
+changes nothing).  Only a busy robot's own fields decide which actions can be running (the other
+robot changes the table, not them), so the busy states are every base state that is neither locked
+nor terminal, each action whose precondition holds on the busy robot's own fields (a ball left
+assumed), and each remaining time.
+
+**A decision epoch** at state ``x`` with the expert's action ``aE`` (``tE`` ticks to go: its full
+duration if it starts now) and the learner's ``aL`` (``tL``) lasts ``dt = min(tE, tL)`` ticks:
+
+* the actions overlap in time from this epoch to the next, so where both are at the table
+  (:attr:`sortenv.team.TeamModel.interaction`) and the pair is interacting (their kinds,
+  :attr:`sortenv.team.TeamModel.kind`: what each robot is doing during the overlap, a reaching
+  action or an arm held out), the interaction model draws ``none``, ``minor`` (both actions are
+  cut short at ``dt``: nothing changes, both free) or ``major`` (arms locked, held balls to the
+  floor, both free);
+* a free robot's action outside its action mask (:attr:`sortenv.team.TeamModel.action_masks`:
+  its precondition fails) is a wait (``noop``) instead;
+* otherwise the actions that end at ``dt`` take effect (the expert's first if both end), a robot
+  still running stays busy with ``t - dt`` ticks to go;
+* a locked state counts down by one wait (``ticks[noop]``) per epoch, as in the synchronous model;
+  a terminal base state (table and hands empty) ends the task whatever is still running.
+
+With every duration equal (the paper's abstraction, the default :class:`ActionDurations`) both
+robots always end together, no state is busy and the model is the synchronous one (a test checks
+it).  Arrays: ``base[x]``, ``busy[x]``, ``run[x]`` (-1 when free), ``rem[x]`` (0 when free), over
+``n_states`` async states numbered in increasing ``key`` order; :meth:`index` finds states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from sortenv.codec import Fields
+from sortenv.task import TaskConfig
+from sortenv.team import MAJOR, MINOR, NONE, TeamModel
+
+__all__ = ["AsyncTeamModel", "DEFAULT_TICK", "Epochs"]
+
+#: seconds of the default time grid (rounding the measured durations to it changes predicted task
+#: times by well under 1 %, :mod:`benchmarks.async_timing` measures it)
+DEFAULT_TICK = 0.25
+
+
+class Epochs:
+    """The decision epochs of a batch of async states under given joint actions, as sparse rows.
+
+    ``P`` is CSR ``(n, n_states)`` (row ``i``: the next async state of source ``i``), ``dt`` the
+    epoch's ticks, ``ctx`` its interaction context (-1: none)."""
+
+    def __init__(self, P: sp.csr_matrix, dt: np.ndarray, ctx: np.ndarray):
+        self.P, self.dt, self.ctx = P, dt, ctx
+
+
+class AsyncTeamModel:
+    """The async state space and its decision epochs over a :class:`sortenv.team.TeamModel`.
+
+    Args:
+        config: the task (``drive_steps`` must be 1).
+        tick: seconds per grid step (> 0).
+        team: an already built synchronous model of ``config`` (built if omitted).
+    """
+
+    def __init__(self, config: TaskConfig | None = None, *, tick: float = DEFAULT_TICK, team: TeamModel | None = None):
+        team = team if team is not None else TeamModel(config)
+        if config is not None and team.config != config:
+            raise ValueError("team was built for another configuration than config")
+        if team.config.drive_steps != 1:
+            raise ValueError(f"TaskConfig.drive_steps={team.config.drive_steps} is invalid for async timing: a drive "
+                             "is one action that lasts its duration (use drive_steps=1)")
+        if not isinstance(tick, (int, float)) or not np.isfinite(tick) or tick <= 0:
+            raise ValueError(f"tick={tick!r} is invalid: expected a positive number of seconds")
+        self.team, self.task, self.config = team, team.task, team.config
+        self.tick = float(tick)
+        #: ticks[a]: grid steps of action a; seconds[a] its duration on the grid
+        self.ticks = np.maximum(1, np.rint(self.task.durations / self.tick)).astype(np.int64)
+        self.seconds = self.ticks * self.tick
+        self.n_actions = team.n_actions
+        self._enumerate()
+        F = self.task.team_fields
+        #: the async joint state's named fields: the synchronous ones, then each robot's running action
+        #: (``run``: 0 free, ``1 + a`` busy with action a) and ticks still to go on it (``rem``)
+        self.fields = Fields(list(F.names) + ["run_E", "rem_E", "run_L", "rem_L"],
+                             list(F.radices) + [self.n_actions + 1, self._kmax] * 2)
+        n = len(F)
+        #: field order of each robot's observation over :attr:`fields` (own fields first)
+        self.views = (np.arange(len(self.fields)), np.r_[team.swap_roles, n + 2, n + 3, n, n + 1])
+
+    # ------------------------------------------------------------------ the states
+    def _enumerate(self) -> None:
+        team, t, A = self.team, self.task, self.n_actions
+        S = team.n_states
+        F = t.team_fields
+        active = ~team.locked & ~team.terminal
+        parts = [(np.arange(S), np.full(S, -1), np.full(S, -1), np.zeros(S, np.int64))]
+        for r, R in enumerate("EL"):
+            loc, arm, held = (team.fields[:, F[f"{n}_{R}"]] for n in ("location", "arm", "held"))
+            for a in range(A):
+                b = np.flatnonzero(t.valid(a, loc, arm, held, np.ones_like(loc), 0) & active)
+                k = np.arange(1, self.ticks[a])
+                if b.size and k.size:
+                    parts.append((np.repeat(b, k.size), np.full(b.size * k.size, r), np.full(b.size * k.size, a),
+                                  np.tile(k, b.size)))
+        base, busy, run, rem = (np.concatenate([p[i] for p in parts]).astype(np.int64) for i in range(4))
+        self._kmax = int(self.ticks.max())
+        key = self._key(base, busy, run, rem)
+        order = np.argsort(key, kind="stable")
+        self.key = key[order]
+        self.base, self.busy, self.run, self.rem = base[order], busy[order], run[order], rem[order]
+        self.n_states = int(self.key.size)
+        self.start = int(self.index(team.start))
+        self.terminal = team.terminal[self.base]
+        self.locked = team.locked[self.base]
+
+    def _key(self, base, busy, run, rem):
+        return ((base * 3 + busy + 1) * (self.n_actions + 1) + run + 1) * self._kmax + rem
+
+    def index(self, base, busy=-1, run=-1, rem=0, *, check: bool = True):
+        """Async state index of ``(base, busy, run, rem)`` (arrays broadcast); ``ValueError`` for a
+        tuple that is not a state (``check=False``: -1 there)."""
+        base, busy, run, rem = np.broadcast_arrays(*(np.asarray(v, dtype=np.int64) for v in (base, busy, run, rem)))
+        key = self._key(base, busy, run, rem)
+        i = np.minimum(np.searchsorted(self.key, key), self.n_states - 1)
+        ok = self.key[i] == key
+        if check and not ok.all():
+            bad = np.flatnonzero(~ok.ravel())[0]
+            raise ValueError(f"(base={base.ravel()[bad]}, busy={busy.ravel()[bad]}, run={run.ravel()[bad]}, "
+                             f"rem={rem.ravel()[bad]}) is not an async state of this model")
+        out = np.where(ok, i, -1)
+        return out if out.ndim else int(out)
+
+    def state_fields(self, x: int) -> np.ndarray:
+        """The values of :attr:`fields` of async state ``x``, in the expert's order."""
+        x = int(x)
+        runs = [0, 0, 0, 0]
+        if self.busy[x] >= 0:
+            runs[2 * self.busy[x]: 2 * self.busy[x] + 2] = [self.run[x] + 1, self.rem[x]]
+        return np.r_[self.team.fields[self.base[x]], runs].astype(np.int64)
+
+    def observation(self, x: int, r: int) -> np.ndarray:
+        """Robot ``r``'s observation of async state ``x``: :attr:`fields` with its own first."""
+        return self.state_fields(x)[self.views[r]]
+
+    def state_of_observation(self, observation, r: int) -> int:
+        """The async state robot ``r`` observes (the inverse of :meth:`observation`); ``ValueError``
+        for an observation that is not one."""
+        obs = np.asarray(observation, dtype=np.int64).ravel()
+        if obs.size != len(self.fields):
+            raise ValueError(f"observation {obs.tolist()} has {obs.size} fields, expected {len(self.fields)}: "
+                             f"{list(self.fields.names)} (own fields first)")
+        f = np.empty_like(obs)
+        f[self.views[r]] = obs
+        n = len(self.task.team_fields)
+        base = self.team.codec.encode(*f[:n])
+        runE, remE, runL, remL = f[n:]
+        if runE and runL:
+            raise ValueError(f"observation {obs.tolist()} has both robots busy: at a decision epoch one is free")
+        busy, run, rem = (0, runE - 1, remE) if runE else ((1, runL - 1, remL) if runL else (-1, -1, 0))
+        return self.index(base, busy, run, rem)
+
+    def remaining(self, r: int) -> np.ndarray:
+        """``(n_states,)`` ticks robot ``r`` still has to go on its running action (0: free)."""
+        return np.where(self.busy == r, self.rem, 0)
+
+    # ------------------------------------------------------------------ the decision epochs
+    def epochs(self, x: np.ndarray, aE: np.ndarray, aL: np.ndarray, outcome_prob: np.ndarray) -> Epochs:
+        """The decision epochs of async states ``x`` where the expert does ``aE`` and the learner
+        ``aL`` (a busy robot's entry is ignored: its running action goes on), under the
+        interaction model ``outcome_prob[context, outcome]``."""
+        team = self.team
+        x = np.asarray(x, dtype=np.int64)
+        b, busy = self.base[x], self.busy[x]
+        noop, masks = self.task.NOOP, team.action_masks
+        aE, aL = np.asarray(aE, dtype=np.int64), np.asarray(aL, dtype=np.int64)
+        aE = np.where(busy == 0, self.run[x], np.where(masks[0, b, aE], aE, noop))
+        aL = np.where(busy == 1, self.run[x], np.where(masks[1, b, aL], aL, noop))
+        tE = np.where(busy == 0, self.rem[x], self.ticks[aE])
+        tL = np.where(busy == 1, self.rem[x], self.ticks[aL])
+        dt = np.minimum(tE, tL)
+        special = self.locked[x] | self.terminal[x]
+        dt = np.where(self.locked[x], self.ticks[self.task.NOOP], np.where(self.terminal[x], 1, dt))
+        ctx = np.where(special, -1, team.contexts(b, aE, aL))
+        i, col, val = self._effects(x, b, aE, aL, tE, tL, special)
+        p = outcome_prob[np.maximum(ctx, 0)]
+        hit = np.flatnonzero(ctx >= 0)
+        val = val * np.where(ctx >= 0, p[:, NONE], 1.0)[i]
+        i = np.concatenate([i, hit, hit])
+        col = np.concatenate([col, self.index(b[hit]), self.index(team.major_next[b[hit]])])
+        val = np.concatenate([val, p[hit, MINOR], p[hit, MAJOR]])
+        P = sp.csr_matrix((val, (i, col)), shape=(x.size, self.n_states))
+        P.sum_duplicates()
+        P.eliminate_zeros()
+        return Epochs(P, dt, ctx)
+
+    def _effects(self, x, b, aE, aL, tE, tL, special):
+        """``(row, next async state, probability)`` triples: where no collision happens, the actions
+        that end take effect (the expert's first)."""
+        team, S = self.team, self.team.n_states
+        endE, endL = (tE <= tL) & ~special, (tL <= tE) & ~special
+        i, mid, p = _rows(team.E_step, aE * S + b, b, endE)
+        j, b2, q = _rows(team.L_step, aL[i] * S + mid, mid, endL[i])
+        i, p = i[j], p[j] * q
+        busy2 = np.where(endE[i] & endL[i], -1, np.where(endE[i], 1, 0))
+        run2 = np.where(busy2 == 1, aL[i], np.where(busy2 == 0, aE[i], -1))
+        rem2 = np.where(busy2 == 1, tL[i] - tE[i], np.where(busy2 == 0, tE[i] - tL[i], 0))
+        done = team.terminal[b2] | special[i]
+        busy2, run2, rem2 = np.where(done, -1, busy2), np.where(done, -1, run2), np.where(done, 0, rem2)
+        b2 = np.where(self.locked[x][i], team.lock_next[b[i]], np.where(special[i], b[i], b2))
+        return i, self.index(b2, busy2, run2, rem2), p
+
+    def describe(self, x: int) -> str:
+        """Human-readable async state: the base state and what is still running."""
+        x = int(x)
+        s = self.team.describe(int(self.base[x]))
+        if self.busy[x] < 0:
+            return s
+        who = ("expert", "learner")[self.busy[x]]
+        return f"{s}; {who} busy with {self.task.actions[self.run[x]]} for {self.rem[x] * self.tick:g} s more"
+
+
+def _rows(M: sp.csr_matrix, rows: np.ndarray, same: np.ndarray, take: np.ndarray):
+    """``(source, column, probability)`` triples of the rows ``M[rows]`` where ``take``, else of the
+    identity row of state ``same`` (nothing happens): the sources are the positions in ``rows``."""
+    r = np.where(take, rows, 0)
+    lo, n = M.indptr[r], np.where(take, M.indptr[r + 1] - M.indptr[r], 1)
+    src = np.repeat(np.arange(rows.size), n)
+    at = np.arange(src.size) - np.repeat(np.cumsum(n) - n, n) + lo[src]
+    t = take[src]
+    return src, np.where(t, M.indices[np.where(t, at, 0)], same[src]), np.where(t, M.data[np.where(t, at, 0)], 1.0)

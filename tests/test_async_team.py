@@ -1,0 +1,129 @@
+"""The asynchronous (semi-Markov) team model and its planners (sortenv.async_team, solvers.async_plan)."""
+
+import numpy as np
+import pytest
+
+from solvers import async_plan as ap
+from solvers import ba_dec_mdp as bdm
+from solvers import mdp
+from solvers.agents import ExpertAgent
+from sortenv.async_team import AsyncTeamModel
+from sortenv.task import EXTENDED, ActionDurations, TaskConfig
+from sortenv.team import MAJOR, MINOR, TeamModel
+
+#: the physics' measured durations (sortenv/data/physics_calibration.json), drives in one action
+MEASURED = ActionDurations(goto_table=4.412, goto_bin=5.151, extend=0.519, close=0.751, pickup=1.022, drop=1.497,
+                           noop=0.5)
+
+
+@pytest.fixture(scope="module")
+def measured():
+    cfg = TaskConfig(n_balls=3, durations=MEASURED, hold_interactions=True)
+    return AsyncTeamModel(cfg, tick=0.25)
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="drive_steps"):
+        AsyncTeamModel(TaskConfig(n_balls=2, drive_steps=3))
+    with pytest.raises(ValueError, match="tick"):
+        AsyncTeamModel(TaskConfig(n_balls=2), tick=0.0)
+
+
+def test_epochs_are_distributions_and_observations_round_trip(measured, rng):
+    m = measured
+    x = rng.integers(m.n_states, size=3000)
+    ep = m.epochs(x, rng.integers(m.n_actions, size=x.size), rng.integers(m.n_actions, size=x.size),
+                  m.team.outcome_prob)
+    np.testing.assert_allclose(np.asarray(ep.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
+    assert (ep.dt >= 1).all()
+    for s in x[:300]:
+        for r in (0, 1):
+            assert m.state_of_observation(m.observation(s, r), r) == s
+
+
+def _base(m, **f):
+    t = m.task
+    fields = dict(location_E=t.HOME, arm_E=0, held_E=0, location_L=t.HOME, arm_L=0, held_L=0, lock=0,
+                  transit_E=0, transit_L=0) | {f"left_{c}": n for c, n in zip(t.colors, t.counts)}
+    return m.team.codec.encode(**(fields | f))
+
+
+def test_the_shorter_action_ends_first_and_the_other_keeps_its_remaining_time(measured):
+    m, t = measured, measured.task
+    b = _base(m, location_E=t.TABLE, location_L=t.TABLE)
+    ep = m.epochs(np.array([m.index(b)]), np.array([t.EXTEND]), np.array([t.goto_bin(0)]), m.team.outcome_prob)
+    assert ep.dt[0] == m.ticks[t.EXTEND] == 2  # 0.519 s on a 0.25 s grid
+    extended = _base(m, location_E=t.TABLE, location_L=t.TABLE, arm_E=EXTENDED)
+    rest = m.ticks[t.goto_bin(0)] - m.ticks[t.EXTEND]
+    got = ep.P[0, m.index(extended, 1, t.goto_bin(0), rest)]
+    assert got == pytest.approx(t.success[t.EXTEND])  # the extend's own dynamics; the learner still driving
+    assert ep.ctx[0] == -1  # a drive does not interact
+
+
+def test_overlapping_reaches_at_the_table_interact_with_what_each_robot_is_doing(measured):
+    m, t = measured, measured.task
+    b = _base(m, location_E=t.TABLE, location_L=t.TABLE, arm_E=EXTENDED, arm_L=EXTENDED)
+    x = m.index(b, 0, t.CLOSE, 1)  # the expert closing, one tick to go; the learner free
+    ep = m.epochs(np.array([x]), np.array([t.NOOP]), np.array([t.CLOSE]), m.team.outcome_prob)
+    ctx = int(ep.ctx[0])
+    assert m.team.context_name(ctx) == "close/close"
+    p = m.team.outcome_prob[ctx]
+    assert ep.dt[0] == 1
+    assert ep.P[0, m.index(b)] == pytest.approx(p[MINOR])  # both cut short, nothing changed
+    assert ep.P[0, m.index(m.team.major_next[b])] == pytest.approx(p[MAJOR])
+    # the learner only waiting beside the expert's close: an arm held out (hold), its own context
+    ep = m.epochs(np.array([x]), np.array([t.NOOP]), np.array([t.NOOP]), m.team.outcome_prob)
+    assert m.team.context_name(int(ep.ctx[0])) == "close/hold"
+
+
+@pytest.mark.parametrize("planner", ["best_response", "oracle"])
+def test_equal_durations_give_the_synchronous_model(planner):
+    """With every action 2 s long both robots always end together: the semi-Markov problem is the
+    synchronous one, its values those of the synchronous planners (without slips: the synchronous
+    model lets an action whose precondition fails slip into another, the async one waits instead)."""
+    cfg = TaskConfig(n_balls=3, success_prob=1.0)
+    team = TeamModel(cfg)
+    m = AsyncTeamModel(tick=0.5, team=team)
+    if planner == "oracle":
+        sync, asy = bdm.oracle(team, epsilon=1e-7), ap.async_oracle(m, epsilon=1e-7)
+    else:
+        pe = bdm.expert_joint_policy(team, ExpertAgent(cfg).policy)
+        jm = bdm.JointModel(team, team.task.weights)
+        counts = bdm.InteractionCounts.empty(team.n_contexts)
+        sync = bdm.best_response(jm, pe, counts, epsilon=1e-7)
+        asy = ap.async_best_response(m, jm, pe, counts, epsilon=1e-7)
+    reached = np.flatnonzero(~np.isnan(asy.V))
+    assert (m.busy[reached] == -1).all()  # nobody is ever left running
+    np.testing.assert_allclose(asy.V[reached], sync.V[m.base[reached]], atol=1e-5)
+
+
+def test_task_time_of_the_expert_alone_is_its_actions_on_the_grid():
+    """The learner waits at home; the expert's deterministic solo sort takes the sum of its actions'
+    grid durations, whatever the learner's waits cut it into."""
+    cfg = TaskConfig(n_balls=2, durations=MEASURED, success_prob=1.0)
+    team = TeamModel(cfg)
+    m = AsyncTeamModel(tick=0.25, team=team)
+    ex = ExpertAgent(cfg)
+    pe = bdm.expert_joint_policy(team, ex.policy)
+    jm = bdm.JointModel(team, team.task.weights)
+    smdp = ap.build_smdp(m, jm, team.outcome_prob, expert_policy=pe)
+    stay = np.full(m.n_states, m.task.NOOP)
+    s, total, solo = ex.model.start, 0.0, ex.model
+    while not solo.terminal[s]:
+        a = int(ex.policy[s])
+        total += m.seconds[a]
+        s = int(solo.P_action(a)[s].indices[0])
+    assert ap.task_time(m, smdp, stay) == pytest.approx(total)
+
+
+def test_ragged_value_iteration_matches_value_iteration(rng):
+    P, R = mdp.random_mdp(rng, 60, 4, 3)
+    ref = mdp.value_iteration(P, R, discount=0.9, epsilon=1e-8)
+    S, A = R.shape
+    order = np.argsort(np.repeat(np.arange(S)[None, :], A, axis=0).ravel(), kind="stable")  # pairs by state
+    state = np.repeat(np.arange(S)[None, :], A, axis=0).ravel()[order]
+    res = mdp.value_iteration_ragged(P[order], R.T.ravel()[order], state, discount=0.9, epsilon=1e-8)
+    np.testing.assert_allclose(res.V, ref.V, atol=1e-7)
+    np.testing.assert_array_equal(order[res.policy] // S, ref.policy)
+    with pytest.raises(ValueError, match="sorted"):
+        mdp.value_iteration_ragged(P, R.T.ravel(), state[::-1].copy(), discount=0.9)
