@@ -49,6 +49,8 @@ class Settings:
     """Independent sequences per planner (seeds seed .. seed + sequences - 1)."""
     bonus: float = 4.0
     """BEB's exploration bonus, in units of one action."""
+    prior: float = 1.0
+    """Dirichlet pseudo-count of each outcome in every context before any learning (1: uniform, unit strength)."""
     n_balls: int = 12
     """Balls on the table."""
     seed: int = 0
@@ -92,7 +94,8 @@ def sequence(args: tuple[dict, str, int]) -> dict:
     p = plan(DiscreteWorld(tc), seed=d["seed"] + seq, episodes=0, log=lambda *a: None)  # watch once: IRL only
     team = TeamModel(tc)
     _, expert_learned = best_respond(team, p.weights, p.irl_policy, bdm.InteractionCounts.empty(team.n_contexts))
-    learner = DeployedLearner(bdm.JointModel(team, p.weights), expert_learned, bdm.InteractionCounts.empty(team.n_contexts),
+    prior = bdm.InteractionCounts.empty(team.n_contexts, d["prior"])
+    learner = DeployedLearner(bdm.JointModel(team, p.weights), expert_learned, prior,
                               planner=planner, rng=np.random.default_rng([d["seed"], seq, 3]), bonus=d["bonus"])
     t0 = time.perf_counter()
     recs = deploy(parallel_env(tc, model=team), ExpertAgent(tc), learner, tasks=d["tasks"], seed=10_000 * (seq + 1))

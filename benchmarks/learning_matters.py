@@ -9,8 +9,9 @@ Dirichlet prior is uniform, so before learning every interaction looks as danger
 Drives and drops are short next to the arm's work at the table, so working at the table at once
 pays where it is safe.
 
-For each number of learning episodes (the paper's Fig. 3 protocol, random play) the whole method
-runs (:func:`solvers.method.plan`: watch once, IRL, learn the interactions, best-respond) and the
+For each Dirichlet prior (``--priors``: the paper's uniform unit counts, and a weaker one that
+trusts experience sooner) and number of learning episodes (the paper's Fig. 3 protocol, random
+play) the whole method runs (:func:`solvers.method.plan`: watch once, IRL, learn the interactions, best-respond) and the
 team (true expert + best response) sorts the table ``--trials`` times.  References on the same
 seeds: the expert alone, the best response planned on the true interaction model (what learning can
 reach at most), and the oracle (both robots central, true model).  Goals (issue 13): team time
@@ -59,6 +60,8 @@ class Settings:
     """Contexts for 0 .. spread_levels - 2 balls left and one for more."""
     exploration: str = "random"
     """How the counts are gathered: 'random' (the paper's protocol) or 'active'."""
+    priors: tuple[float, ...] = (1.0, 0.1)
+    """Dirichlet pseudo-counts per outcome before learning, one curve each (1: the paper's uniform counts)."""
     seed: int = 0
     """Master seed (the same demonstration, learning streams and trial seeds at every point)."""
     out: str = "results/learning_matters"
@@ -71,6 +74,8 @@ class Settings:
     def __post_init__(self):
         if self.trials < 1 or any(e < 0 for e in self.episodes) or not self.episodes:
             raise ValueError(f"--trials={self.trials} must be >= 1 and --episodes={list(self.episodes)} non-negative")
+        if not self.priors or not all(p > 0 for p in self.priors):
+            raise ValueError(f"--priors={list(self.priors)} is invalid: one or more positive pseudo-counts")
         if self.exploration not in ("random", "active"):
             raise ValueError(f"--exploration={self.exploration!r} is invalid: allowed 'random' or 'active'")
 
@@ -82,7 +87,7 @@ class Settings:
 
 
 def _key(cfg: Settings) -> str:
-    return settings_key(cfg, ignore=("episodes", "out", "fresh", "quick"))
+    return settings_key(cfg, ignore=("episodes", "priors", "out", "fresh", "quick"))
 
 
 def summarise_runs(runs: list[dict], n_balls: int) -> dict:
@@ -94,17 +99,18 @@ def summarise_runs(runs: list[dict], n_balls: int) -> dict:
             "major": int(sum(r.get("collisions_major", 0) for r in runs))}
 
 
-def point(cfg: Settings, world, episodes: int, log=print) -> dict:
-    """The whole method with ``episodes`` learning episodes, and the team's runs."""
+def point(cfg: Settings, world, episodes: int, prior: float, log=print) -> dict:
+    """The whole method with ``episodes`` learning episodes from ``prior``, and the team's runs."""
     from solvers.method import plan
 
     t0 = time.perf_counter()
-    p = plan(world, seed=cfg.seed, episodes=episodes, exploration=cfg.exploration, log=lambda *a: None)
+    p = plan(world, seed=cfg.seed, episodes=episodes, exploration=cfg.exploration, prior=prior, log=lambda *a: None)
     runs = world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("team",))["team"]
-    rec = {"episodes": episodes, "team": summarise_runs(runs, cfg.n_balls), "seconds": time.perf_counter() - t0,
+    rec = {"episodes": episodes, "prior": prior, "team": summarise_runs(runs, cfg.n_balls),
+           "seconds": time.perf_counter() - t0,
            "interacting": p.info["interacting"].get(cfg.exploration, 0),
            "linf": (p.info["curves"].get(cfg.exploration) or [float("nan")])[-1]}
-    log(f"  {episodes:>5} episodes: team {rec['team']['time_mean']:.1f} s, {rec['team']['major']} major, "
+    log(f"  prior {prior:g}, {episodes:>5} episodes: team {rec['team']['time_mean']:.1f} s, {rec['team']['major']} major, "
         f"{rec['team']['minor']} minor collisions ({rec['seconds']:.1f} s)")
     return rec
 
@@ -144,31 +150,34 @@ def run(cfg: Settings, out: Path, log=print) -> dict:
 
     if "references" not in done:
         keep("references", references(cfg, world, log))
-    for n in cfg.episodes:
-        if f"episodes={n}" not in done:
-            keep(f"episodes={n}", point(cfg, world, n, log))
-    return {"references": done["references"], "points": [done[f"episodes={n}"] for n in cfg.episodes]}
+    names = {(q, n): f"prior={q:g},episodes={n}" for q in cfg.priors for n in cfg.episodes}
+    for (q, n), name in names.items():
+        if name not in done:
+            keep(name, point(cfg, world, n, q, log))
+    return {"references": done["references"], "points": [done[name] for name in names.values()]}
 
 
 def summarise(cfg: Settings, res: dict) -> dict:
-    pts = {p["episodes"]: p["team"] for p in res["points"]}
     orc = res["references"]["oracle"]["time_mean"]
     goals = []
-    if 0 in pts and 1000 in pts:
-        gain = 100 * (pts[0]["time_mean"] - pts[1000]["time_mean"]) / pts[0]["time_mean"]
-        goals.append(goal("team time saved by 1,000 learning episodes against none", gain, 10.0,
-                          higher_is_better=True, unit=" %"))
-    if 1000 in pts:
-        goals.append(goal("team time / oracle time at 1,000 episodes", pts[1000]["time_mean"] / orc, 1.03,
-                          higher_is_better=False))
-        goals.append(goal("major collisions in the team's runs at 1,000 episodes", pts[1000]["major"], 0.0,
-                          higher_is_better=False))
-    return {"goals": goals}
+    for q in cfg.priors:
+        pts = {p["episodes"]: p["team"] for p in res["points"] if p["prior"] == q}
+        if 0 in pts and 1000 in pts:
+            gain = 100 * (pts[0]["time_mean"] - pts[1000]["time_mean"]) / pts[0]["time_mean"]
+            goals.append(goal(f"prior {q:g}: team time saved by 1,000 learning episodes against none", gain, 10.0,
+                              higher_is_better=True, unit=" %"))
+        if 1000 in pts:
+            goals.append(goal(f"prior {q:g}: team time / oracle time at 1,000 episodes", pts[1000]["time_mean"] / orc,
+                              1.03, higher_is_better=False))
+            goals.append(goal(f"prior {q:g}: major collisions in the team's runs at 1,000 episodes", pts[1000]["major"],
+                              0.0, higher_is_better=False))
+    truth = res["references"]["team_true_model"]["time_mean"] / orc
+    return {"goals": goals, "true_model_over_oracle": truth}
 
 
 def markdown(cfg: Settings, res: dict, summ: dict) -> str:
     ref = res["references"]
-    rows = [[f"{p['episodes']:,}", f"{p['team']['time_mean']:.1f} +- {p['team']['time_std']:.1f}",
+    rows = [[f"{p['prior']:g}", f"{p['episodes']:,}", f"{p['team']['time_mean']:.1f} +- {p['team']['time_std']:.1f}",
              f"{p['team']['time_mean'] / ref['oracle']['time_mean']:.3f}", f"{p['team']['all_correct']}/{p['team']['n']}",
              p["team"]["minor"], p["team"]["major"], f"{p['linf']:.3f}"] for p in res["points"]]
     names = {"solo": "expert alone", "team_true_model": "best response, true interaction model", "oracle": "oracle"}
@@ -176,8 +185,11 @@ def markdown(cfg: Settings, res: dict, summ: dict) -> str:
               v["major"]] for k, v in ref.items()]
     return (f"# Learning matters: team time against learning episodes on the long table ({cfg.n_balls} balls, "
             f"clearance {cfg.reach_clearance}, {cfg.trials} runs per point, exploration {cfg.exploration})\n\n"
-            + table(rows, ["learning episodes", "team time (s)", "/ oracle", "all sorted", "minor", "major", "L-inf"])
+            + table(rows, ["prior", "learning episodes", "team time (s)", "/ oracle", "all sorted", "minor", "major",
+                           "L-inf"])
             + "\n\n" + table(rrows, ["reference", "time (s)", "all sorted", "minor", "major"]) + "\n\n"
+            + f"The best response planned on the true interaction model is {summ['true_model_over_oracle']:.3f} x the "
+              "oracle's time: what learning the interactions can reach at most, against a fixed expert.\n\n"
             + goal_lines(summ["goals"]) + "\n")
 
 
@@ -187,11 +199,12 @@ def plot(out: Path, cfg: Settings, res: dict) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pts = res["points"]
-    x = [max(p["episodes"], 1) for p in pts]
     fig, ax = plt.subplots(figsize=(5.8, 3.6))
-    ax.errorbar(x, [p["team"]["time_mean"] for p in pts], yerr=[p["team"]["time_std"] for p in pts], marker="o",
-                capsize=3, label="team (learned best response)")
+    for q in cfg.priors:
+        pts = [p for p in res["points"] if p["prior"] == q]
+        ax.errorbar([max(p["episodes"], 1) for p in pts], [p["team"]["time_mean"] for p in pts],
+                    yerr=[p["team"]["time_std"] for p in pts], marker="o", capsize=3,
+                    label=f"team, Dirichlet prior {q:g}")
     styles = {"solo": ("expert alone", ":"), "team_true_model": ("best response, true model", "--"),
               "oracle": ("oracle", "-.")}
     for k, (label, ls) in styles.items():
@@ -200,7 +213,7 @@ def plot(out: Path, cfg: Settings, res: dict) -> Path:
     ax.set_xlabel("interaction-learning episodes (0 drawn at 1)")
     ax.set_ylabel("task time (s)")
     ax.set_title("Long table: what is learned decides what is done")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     path = save_png_atomic(fig, out / "learning_matters.png")
     plt.close(fig)
     return path

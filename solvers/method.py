@@ -170,10 +170,11 @@ def learn_reward(solo: SoloModel, demo: Demonstrations, *, objective: str = "lik
 
 
 def learn_interactions(world, team: TeamModel, *, strategy: str, episodes: int,
-                       seeds: PhaseSeeds) -> tuple[bdm.InteractionCounts, dict]:
+                       seeds: PhaseSeeds, prior: float = 1.0) -> tuple[bdm.InteractionCounts, dict]:
     """Phase 3: interaction counts from ``episodes`` at the table in ``world`` (``strategy``
-    ``"random"``, the paper's, or ``"active"``), and the L-infinity curve."""
-    counts = bdm.InteractionCounts.empty(team.n_contexts)
+    ``"random"``, the paper's, or ``"active"``), from a uniform Dirichlet ``prior`` (pseudo-counts per
+    outcome), and the L-infinity curve."""
+    counts = bdm.InteractionCounts.empty(team.n_contexts, prior)
     out = world.learn_interactions(team, counts, strategy=strategy, episodes=episodes, seeds=seeds)
     return counts, out
 
@@ -213,7 +214,8 @@ def _stats(r: bdm.BestResponse) -> dict:
 
 def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "random", demo_noise: float = 0.0,
          collision_cost: float | None = None, linf_target: float = 0.02, max_active_episodes: int = 0,
-         irl_objective: str = "likelihood", normalise: bool = True, noise_aware: bool = False, log=print) -> Plan:
+         irl_objective: str = "likelihood", normalise: bool = True, noise_aware: bool = False, prior: float = 1.0,
+         log=print) -> Plan:
     """Phases 1-4 in ``world`` (and the oracle): the :class:`Plan` the learner deploys.
 
     ``episodes`` interaction-learning episodes by random play, and by active exploration too where
@@ -222,7 +224,8 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     The method's choices (:data:`PRESETS` names the paper's and ours): ``irl_objective`` of MaxEnt
     IRL, ``noise_aware`` IRL when the demonstration is read with ``demo_noise``, ``normalise`` the
     weights by the learned ActionPenalty before planning, ``collision_cost`` (None: the largest learned
-    weight; 0: the paper's flat penalty alone)."""
+    weight; 0: the paper's flat penalty alone), and the Dirichlet ``prior`` of every interaction
+    context's outcomes (pseudo-counts each; 1 the paper's uniform counts, smaller trusts experience sooner)."""
     if exploration not in ("random", "active"):
         raise ValueError(f"exploration={exploration!r} is invalid: allowed 'random' or 'active'")
     tc, seeds, timings = world.task_config(), PhaseSeeds.of(seed), {}
@@ -239,7 +242,7 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     timings["irl"] = time.perf_counter() - t0
     log(f"IRL: weights {np.round(irl.weights, 3).tolist()} (true {list(tc.weights)}), ILE {ile['ile']:.4g}, "
         f"divergence {100 * div:.2f} %, {timings['irl']:.2f} s")
-    learned = _learn_all(world, team, episodes, seeds, timings, log)
+    learned = _learn_all(world, team, episodes, seeds, timings, log, prior)
     needed = None
     if max_active_episodes > 0 and "active" in world.strategies:
         needed = episodes_to_target(team, target=linf_target, max_episodes=max_active_episodes, seed=seeds.target)
@@ -263,13 +266,13 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
                 oracle_policy=orc.policy, collision_cost=collision_cost, info=info)
 
 
-def _learn_all(world, team: TeamModel, episodes: int, seeds: PhaseSeeds, timings: dict, log) -> dict:
+def _learn_all(world, team: TeamModel, episodes: int, seeds: PhaseSeeds, timings: dict, log, prior: float) -> dict:
     learned = {}
     for strategy in ("random", "active"):
         if strategy not in world.strategies:
             continue
         t0 = time.perf_counter()
-        counts, out = learn_interactions(world, team, strategy=strategy, episodes=episodes, seeds=seeds)
+        counts, out = learn_interactions(world, team, strategy=strategy, episodes=episodes, seeds=seeds, prior=prior)
         timings[f"learning_{strategy}"] = time.perf_counter() - t0
         learned[strategy] = (counts, out)
         curve = out["linf"]

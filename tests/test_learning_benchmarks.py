@@ -25,7 +25,8 @@ def test_learning_matters_and_deployed_learning_run(tmp_path):
     from benchmarks import deployed_learning, learning_matters
 
     lm = learning_matters.main(["--quick", "--out", str(tmp_path / "lm")])
-    assert [p["episodes"] for p in lm["points"]] == [0, 100] and "oracle" in lm["references"]
+    assert [(p["prior"], p["episodes"]) for p in lm["points"]] == [(1.0, 0), (1.0, 100), (0.1, 0), (0.1, 100)]
+    assert "oracle" in lm["references"] and len(lm["summary"]["goals"]) == 0  # goals need the 1,000-episode point
     dl = deployed_learning.main(["--quick", "--workers", "1", "--out", str(tmp_path / "dl")])
     assert set(dl["planners"]) == {"ce", "psrl", "beb"} and len(dl["planners"]["ce"]["curve"]) == 3
 
