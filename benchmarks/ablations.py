@@ -85,9 +85,8 @@ def _key(cfg: Settings) -> str:
 
 def run_variant(cfg: Settings, kwargs: dict) -> dict:
     """The whole method with one variant's choices, and the paper's figures of its runs."""
-    from scipy import stats
-
     from solvers.method import plan
+    from solvers.report import configuration_figures
     from solvers.worlds import DiscreteWorld
     from sortenv.task import TaskConfig
 
@@ -97,19 +96,8 @@ def run_variant(cfg: Settings, kwargs: dict) -> dict:
     t0 = time.perf_counter()
     p = plan(world, seed=cfg.seed, episodes=cfg.learning_episodes, log=lambda *a: None, **kw)
     runs = world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("solo", "team", "oracle"))
-    ts, tt = (np.array([r["time"] for r in runs[a]]) for a in ("solo", "team"))
-    correct = np.array([r["sorted_correctly"] for r in runs["team"]])
-    n = cfg.trials
-    return {"ile": p.info["ile"]["ile"], "divergence": p.info["divergence"],
-            "linf": (p.info["curves"].get(kw.get("exploration", "random")) or [float("nan")])[-1],
-            "sorted_10_12": float(np.mean(correct >= cfg.n_balls - 2)), "all_correct": float(np.mean(correct == cfg.n_balls)),
-            "minor_per_100": 100 * sum(r["collisions_minor"] for r in runs["team"]) / n,
-            "major_per_100": 100 * sum(r["collisions_major"] for r in runs["team"]) / n,
-            "team_time": float(tt.mean()), "solo_time": float(ts.mean()),
-            "oracle_time": float(np.mean([r["time"] for r in runs["oracle"]])),
-            "time_saved": float(1 - tt.mean() / ts.mean()),
-            "welch_p": float(stats.ttest_ind(ts, tt, equal_var=False).pvalue) if n > 1 else float("nan"),
-            "seconds": time.perf_counter() - t0}
+    figs = configuration_figures(runs, p.info, cfg.n_balls, kw.get("exploration", "random"))
+    return figs | {"seconds": time.perf_counter() - t0}
 
 
 def run(cfg: Settings, out: Path, log=print) -> dict[str, dict]:
@@ -128,21 +116,12 @@ def run(cfg: Settings, out: Path, log=print) -> dict[str, dict]:
     return {name: done[name] for name, _, _ in variants()}
 
 
-PAPER_ROW = ["the paper", "1.55 +- 1.59", "1.71 +- 0.99 %", "about 0.02", "86 %", "-", "12", "6", "56.25 % (p < 0.05)", "-"]
-
-
 def markdown(cfg: Settings, res: dict) -> str:
-    rows = [PAPER_ROW]
-    for name, f in res.items():
-        rows.append([name, f"{f['ile']:.3g}", f"{100 * f['divergence']:.2f} %", f"{f['linf']:.3f}",
-                     f"{100 * f['sorted_10_12']:.0f} %", f"{100 * f['all_correct']:.0f} %", f"{f['minor_per_100']:.0f}",
-                     f"{f['major_per_100']:.0f}", f"{100 * f['time_saved']:.1f} % (p = {f['welch_p']:.2g})",
-                     f"{f['team_time'] / f['oracle_time']:.3f}"])
-    head = ["configuration", "ILE", "divergence", "L-inf", "sorting 10-12", "all 12", "minor / 100", "major / 100",
-            "time saved", "team / oracle"]
+    from solvers.report import configurations_table
+
     return (f"# Ablations: the paper's configuration beside ours, each addition switched ({cfg.n_balls} balls, "
             f"{cfg.trials} runs per agent, {cfg.learning_episodes} learning episodes, seed {cfg.seed})\n\n"
-            + table(rows, head) + "\n")
+            + configurations_table(res) + "\n")
 
 
 def plot(out: Path, res: dict) -> Path:

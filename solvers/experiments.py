@@ -83,6 +83,10 @@ class Settings:
     preset: str = "ours"
     """The method's choices: 'ours' (the fields below as given) or 'paper' (feature-matching IRL, weights as
     IRL found them, no collision cost, random interaction learning: solvers.method.PRESETS; overrides them)."""
+    beside: str = "auto"
+    """Also run the other preset (the paper's beside ours, or ours beside the paper's) on the same seeds, into
+    --out/<preset>/, and report the two side by side against the paper's figures: 'on', 'off', or 'auto' (on in
+    the discrete world; off in MuJoCo, where it would double the physics)."""
     irl_objective: str = "likelihood"
     """MaxEnt IRL's objective: 'likelihood' (ours) or 'dual' (feature matching, the paper's)."""
     normalise: bool = True
@@ -139,6 +143,8 @@ class Settings:
             raise ValueError("--sensor-noise is a setting of the MuJoCo observer: use it with --sim mujoco")
         if self.preset not in ("ours", "paper"):
             raise ValueError(f"--preset={self.preset!r} is invalid: allowed 'ours' or 'paper'")
+        if self.beside not in ("auto", "on", "off"):
+            raise ValueError(f"--beside={self.beside!r} is invalid: allowed 'auto', 'on' or 'off'")
         if self.irl_objective not in ("likelihood", "dual"):
             raise ValueError(f"--irl-objective={self.irl_objective!r} is invalid: allowed 'likelihood' or 'dual'")
         if self.learner and ":" not in self.learner:
@@ -161,7 +167,7 @@ class Settings:
 
 _PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "calibration", "workers",
                  "video")
-_NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner")
+_NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner", "beside")
 
 
 def task_config(cfg: Settings) -> TaskConfig:
@@ -306,16 +312,39 @@ def run(cfg: Settings, *, command: str = "ballsort solo-vs-team", log=print) -> 
     finally:
         trial_log.close()
     eval_seconds = time.perf_counter() - t_eval
+    other = _beside(cfg, out, command, log)
     pj = p.summary() | {"contexts": int(np.asarray(p.counts).shape[0])}
     if world.calibration is not None:
         pj["calibration"] = {"path": world.calibration["path"], "success_prob": p.config.to_dict()["success_prob"],
                              "created": world.calibration.get("created")}
-    return _finish(cfg, world, p, pj, runs, out, command, log, eval_seconds, t_all, resumed=len(done))
+    res = _finish(cfg, world, p, pj, runs, out, command, log, eval_seconds, t_all, resumed=len(done), other=other)
+    return res
+
+
+_PRESET_NAMES = {"ours": "ours (--preset ours)", "paper": "the paper's configuration (--preset paper)"}
+
+
+def _beside(cfg: Settings, out: Path, command: str, log) -> dict | None:
+    """The other preset's whole job on the same seeds (``--beside``), in ``out/<preset>``; its results."""
+    if cfg.beside == "off" or (cfg.beside == "auto" and cfg.sim == "mujoco"):
+        return None
+    name = "paper" if cfg.preset == "ours" else "ours"
+    sub = dataclasses.replace(cfg, preset=name, beside="off", out=str(out / name), learner="", video=False,
+                              **{k: v for k, v in method.PRESETS[name].items() if k != "collision_cost"},
+                              collision_cost=-1.0 if method.PRESETS[name]["collision_cost"] is None
+                              else method.PRESETS[name]["collision_cost"])
+    log(f"--beside: the {name} preset on the same seeds, into {sub.out}")
+    return {"preset": name, "results": run(sub, command=f"{command} --preset {name}", log=lambda *a: None)}
 
 
 def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, log, eval_seconds: float,
-            t_all: float, resumed: int) -> dict:
+            t_all: float, resumed: int, other: dict | None = None) -> dict:
     summ = report.summarise(cfg, pj, runs)
+    if other is not None:
+        figs = {cfg.preset: report.configuration_figures(runs, pj, cfg.n_balls, cfg.exploration),
+                other["preset"]: report.configuration_figures(other["results"]["runs"], other["results"]["plan"],
+                                                              cfg.n_balls, other["results"]["settings"]["exploration"])}
+        summ["presets"] = {_PRESET_NAMES[k]: v for k, v in sorted(figs.items(), key=lambda kv: kv[0] != "ours")}
     files = report.plots(out, cfg, pj, runs, summ)
     if world.name == "mujoco" and cfg.video:
         v = world.video(p, int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]), out / "team_run",
@@ -333,6 +362,10 @@ def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, 
            "evaluation_seconds": eval_seconds, "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)
     md = report.markdown(cfg, pj, summ, command=command, files=files)
+    if "presets" in summ:
+        md += ("\n## The paper's configuration beside ours\n\nThe same seeds, both presets (`--beside`; "
+               f"the other's full report: `{other['preset']}/summary.md`):\n\n"
+               + report.configurations_table(summ["presets"]) + "\n")
     atomic_write(out / "summary.md", lambda fh: fh.write(md))
     log(md)
     log(f"wrote {out / 'results.json'}, {out / 'summary.md'} and {', '.join(files)} in {wall:.1f} s")

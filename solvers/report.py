@@ -16,7 +16,7 @@ import numpy as np
 
 from solvers.settings import table
 
-__all__ = ["markdown", "plots", "run_stats", "summarise"]
+__all__ = ["PAPER_ROW", "configuration_figures", "configurations_table", "markdown", "plots", "run_stats", "summarise"]
 
 
 def run_stats(rs: list[dict], N: int) -> dict:
@@ -249,3 +249,43 @@ def _physics_lines(cfg, p: dict, summ: dict) -> list[str]:
     return out
 
 
+
+
+#: the paper's own figures, as a row of :func:`configurations_table`
+PAPER_ROW = ["the paper (published)", "1.55 +- 1.59", "1.71 +- 0.99 %", "about 0.02", "86 %", "-", "12", "6",
+             "56.25 % (p < 0.05)", "-"]
+_CONFIG_HEAD = ["configuration", "ILE", "divergence", "L-inf", "sorting 10-12", "all 12", "minor / 100", "major / 100",
+                "time saved", "team / oracle"]
+
+
+def configuration_figures(runs: dict[str, list[dict]], info: dict, n_balls: int, exploration: str = "random") -> dict:
+    """The paper's figures of one configuration: its plan's ``info`` (:class:`solvers.method.Plan`)
+    and the runs of ``"solo"``, ``"team"`` and ``"oracle"`` (ILE, divergence, the L-inf of the counts
+    planned with, runs sorting 10-12 and all correctly, collisions per 100 runs, time saved and its
+    Welch p-value, team / oracle)."""
+    from scipy import stats
+
+    ts, tt = (np.array([r["time"] for r in runs[a]]) for a in ("solo", "team"))
+    correct = np.array([r["sorted_correctly"] for r in runs["team"]])
+    n = len(tt)
+    return {"ile": info["ile"]["ile"], "divergence": info["divergence"],
+            "linf": (info["curves"].get(exploration) or [float("nan")])[-1],
+            "sorted_10_12": float(np.mean(correct >= n_balls - 2)), "all_correct": float(np.mean(correct == n_balls)),
+            "minor_per_100": 100 * sum(r["collisions_minor"] for r in runs["team"]) / n,
+            "major_per_100": 100 * sum(r["collisions_major"] for r in runs["team"]) / n,
+            "team_time": float(tt.mean()), "solo_time": float(ts.mean()),
+            "oracle_time": float(np.mean([r["time"] for r in runs["oracle"]])),
+            "time_saved": float(1 - tt.mean() / ts.mean()),
+            "welch_p": float(stats.ttest_ind(ts, tt, equal_var=False).pvalue) if n > 1 else float("nan")}
+
+
+def configurations_table(figures: dict[str, dict]) -> str:
+    """Markdown: the paper's published figures, then one row per configuration's
+    :func:`configuration_figures`."""
+    rows = [PAPER_ROW]
+    for name, f in figures.items():
+        rows.append([name, f"{f['ile']:.3g}", f"{100 * f['divergence']:.2f} %", f"{f['linf']:.3f}",
+                     f"{100 * f['sorted_10_12']:.0f} %", f"{100 * f['all_correct']:.0f} %", f"{f['minor_per_100']:.0f}",
+                     f"{f['major_per_100']:.0f}", f"{100 * f['time_saved']:.1f} % (p = {f['welch_p']:.2g})",
+                     f"{f['team_time'] / f['oracle_time']:.3f}"])
+    return table(rows, _CONFIG_HEAD)

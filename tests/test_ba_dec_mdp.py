@@ -240,17 +240,25 @@ def test_benchmark_end_to_end_and_resume_after_interruption(tmp_path):
     s = full["summary"]
     assert set(s["agents"]) == {"solo", "team", "naive", "oracle"}
     assert s["agents"]["team"]["time_mean"] < s["agents"]["solo"]["time_mean"]
+    # --beside (on by default in the discrete world): the paper's preset on the same seeds, side by side
+    ours, paper = s["presets"].values()
+    assert list(s["presets"]) == ["ours (--preset ours)", "the paper's configuration (--preset paper)"]
+    assert ours["team_time"] == s["agents"]["team"]["time_mean"] and ours["divergence"] == 0.0
+    sub = json.loads((tmp_path / "full" / "paper" / "results.json").read_text())
+    assert sub["settings"]["irl_objective"] == "dual" and sub["settings"]["collision_cost"] == 0.0
+    assert paper["team_time"] == sub["summary"]["agents"]["team"]["time_mean"]
+    assert "## The paper's configuration beside ours" in (tmp_path / "full" / "summary.md").read_text()
     # an interrupted run leaves the plan and some finished trials, the last line torn
     part = tmp_path / "part"
     part.mkdir()
     (part / "plan.npz").write_bytes((tmp_path / "full" / "plan.npz").read_bytes())
     lines = (tmp_path / "full" / "trials.jsonl").read_text().splitlines()
     (part / "trials.jsonl").write_text("\n".join(lines[:9]) + "\n" + lines[9][: len(lines[9]) // 2])
-    resumed = _bench(part, "--trials", "6")
+    resumed = _bench(part, "--trials", "6", "--beside", "off")
     assert resumed["runs"] == full["runs"]
-    assert resumed["summary"] == full["summary"]
+    assert resumed["summary"] == {k: v for k, v in full["summary"].items() if k != "presets"}
     # the same settings from scratch give the same results (seeded throughout)
-    again = _bench(tmp_path / "again", "--trials", "6")
+    again = _bench(tmp_path / "again", "--trials", "6", "--beside", "off")
     assert again["runs"] == full["runs"]
 
 
