@@ -84,6 +84,9 @@ def _choices(model: AsyncTeamModel, x: np.ndarray, joint: bool):
 
 def _rewards(model: AsyncTeamModel, jm: JointModel, x, aE, aL, ctx, outcome_prob) -> np.ndarray:
     team, b, busy = model.team, model.base[x], model.busy[x]
+    noop = model.task.NOOP  # an action outside the mask is a wait, and earns what a wait does
+    aE = np.where(team.action_masks[0, b, aE], aE, noop)
+    aL = np.where(team.action_masks[1, b, aL], aL, noop)
     r = np.where(busy != 0, jm.R_local[0, b, aE], 0.0) + np.where(busy != 1, jm.R_local[1, b, aL], 0.0)
     r = np.where(team.interaction[b], jm.penalty, r)
     hit = ctx >= 0

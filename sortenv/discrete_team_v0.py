@@ -272,17 +272,27 @@ class TeamEnv(ParallelEnv):
                 "learner": {"action_mask": self._masks[1][s].copy(), **common}}
 
 
-def parallel_env(config: TaskConfig | None = None, **kwargs) -> TeamEnv:
-    """The two-robot discrete env (PettingZoo Parallel API)."""
-    return TeamEnv(config, **kwargs)
+def parallel_env(config: TaskConfig | None = None, *, timing: str = "sync", **kwargs) -> TeamEnv:
+    """The two-robot discrete env (PettingZoo Parallel API).  ``timing="sync"`` (the default, the
+    paper's abstraction): both robots step at once; ``"async"``: each robot's action lasts its own
+    duration and only the robots whose action ended choose again
+    (:class:`sortenv.async_team_env.AsyncTeamEnv`, which takes ``tick=`` and an ``AsyncTeamModel`` as ``model=``)."""
+    if timing == "sync":
+        return TeamEnv(config, **kwargs)
+    if timing == "async":
+        from sortenv.async_team_env import AsyncTeamEnv
+
+        return AsyncTeamEnv(config, **kwargs)
+    raise ValueError(f"timing={timing!r} is invalid: allowed 'sync' (both robots step at once) or 'async' "
+                     "(each action lasts its own duration)")
 
 
 def raw_env(config: TaskConfig | None = None, **kwargs):
     """The AEC version of the same env (PettingZoo's parallel-to-AEC conversion; an invalid
-    action raises in the ``step()`` that gives it)."""
+    action raises in the ``step()`` that gives it); ``timing=`` as :func:`parallel_env`."""
     from sortenv._aec import CheckedAEC
 
-    return CheckedAEC(TeamEnv(config, **kwargs))
+    return CheckedAEC(parallel_env(config, **kwargs))
 
 
 env = raw_env
