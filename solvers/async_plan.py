@@ -34,7 +34,8 @@ from solvers.ba_dec_mdp import BestResponse, InteractionCounts, JointModel
 from sortenv.async_team import AsyncTeamModel
 from sortenv.team import NONE
 
-__all__ = ["AsyncAgent", "SemiMarkov", "async_best_response", "async_oracle", "build_smdp", "task_time"]
+__all__ = ["AsyncAgent", "SemiMarkov", "WhenFree", "async_best_response", "async_oracle", "build_smdp", "solo_task_time",
+           "task_time"]
 
 _CHUNK = 400_000  # (state, choice) pairs built at a time
 
@@ -238,3 +239,41 @@ class AsyncAgent:
             A = self.model.n_actions
             return a // A if self._r == 0 else a % A
         return a
+
+
+class WhenFree:
+    """A teammate of the synchronous env (``act`` on the synchronous per-agent fields, such as
+    :class:`solvers.agents.ExpertAgent`) in the async env: it acts on the synchronous fields of
+    its async observation when its action has ended, and continues (``noop``) while it is busy."""
+
+    def __init__(self, agent, model: AsyncTeamModel):
+        self.agent, self.noop = agent, int(model.task.NOOP)
+        self._n = len(model.task.team_fields)
+
+    def reset(self) -> None:
+        if callable(getattr(self.agent, "reset", None)):
+            self.agent.reset()
+
+    def act(self, observation) -> int:
+        obs = np.asarray(observation)
+        if obs[self._n]:  # its own ``run`` field: busy
+            return self.noop
+        return int(self.agent.act(obs[:self._n]))
+
+
+def solo_task_time(solo, policy: np.ndarray, seconds: np.ndarray, *, tol: float = 1e-10,
+                   max_iter: int = 100_000) -> float:
+    """Expected time of one robot alone (:class:`sortenv.tabular.SoloModel`, absorbing) sorting the
+    table by ``policy`` ``(S,)``, each action lasting ``seconds[a]``: the exact durations, or a
+    grid's (:attr:`sortenv.async_team.AsyncTeamModel.seconds`), to measure the grid's rounding."""
+    S = solo.n_states
+    pi = np.asarray(policy, dtype=np.int64)
+    P = solo.P[pi * S + np.arange(S)]
+    c = np.where(solo.terminal, 0.0, np.asarray(seconds, dtype=float)[pi])
+    T = c.copy()
+    for _ in range(max_iter):
+        T2 = c + P @ T
+        if np.max(np.abs(T2 - T)) < tol * max(1.0, float(T2[solo.start])):
+            return float(T2[solo.start])
+        T = T2
+    return float("inf")

@@ -1,0 +1,24 @@
+"""Smoke run of benchmarks/async_timing in a subprocess with tiny settings (resumable, results written)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.expensive
+def test_async_timing_smoke(tmp_path):
+    out = tmp_path / "async"
+    cmd = [sys.executable, "-m", "benchmarks.async_timing", "--trials", "2", "--n-balls", "2", "--cost-balls", "2",
+           "--tick", "0.5", "--episodes", "20", "--steps", "300", "--rounds", "1", "--out", str(out)]
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr[-3000:]
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["runs"]) == {"solo", "team", "oracle"} and res["versions"]
+    assert all(r["runs"] == 2 for r in res["runs"].values())
+    assert res["costs"][0]["n_balls"] == 2 and res["costs"][0]["states"] > 0
+    lines = (out / "runs.jsonl").read_text().splitlines()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)  # resumes: no run is repeated
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert (out / "runs.jsonl").read_text().splitlines() == lines
