@@ -42,7 +42,11 @@
     <material name="base_dark" rgba="0.15 0.15 0.17 1"/>
     <material name="deck" rgba="0.55 0.45 0.35 1"/>
     <material name="arm" rgba="0.12 0.12 0.12 1"/>
-    <material name="servo" rgba="0.2 0.3 0.8 1"/>
+    <material name="servo" rgba="0.3 0.3 0.32 1"/>
+    <!-- the markers a watching camera segments (sortenv.mujoco.camera): the top deck and the hand; their colors
+         are set per robot after loading (sortenv.mujoco.scene.MARKER_RGB, SceneConfig.marker_rgb) -->
+    <material name="marker_base" rgba="0.2 0.35 0.86 1"/>
+    <material name="marker_hand" rgba="0.82 0.2 0.63 1"/>
     <material name="finger" rgba="0.85 0.85 0.85 1"/>
   </asset>
 
@@ -54,7 +58,7 @@
       <inertial pos="0 0 0.12" mass="6.3" diaginertia="0.08 0.08 0.1"/>
       <geom name="base_visual" class="visual" type="cylinder" size="0.17 0.05" pos="0 0 0.06" material="base_dark"/>
       <geom name="deck_low" class="visual" type="cylinder" size="0.16 0.005" pos="0 0 0.16" material="deck"/>
-      <geom name="deck_high" class="visual" type="cylinder" size="0.16 0.005" pos="0 0 0.29" material="deck"/>
+      <geom name="deck_high" class="visual" type="cylinder" size="0.16 0.005" pos="0 0 0.29" material="marker_base"/>
       <geom name="post_1" class="visual" type="cylinder" size="0.008 0.07" pos="0.1 0.1 0.225" material="arm"/>
       <geom name="post_2" class="visual" type="cylinder" size="0.008 0.07" pos="0.1 -0.1 0.225" material="arm"/>
       <geom name="post_3" class="visual" type="cylinder" size="0.008 0.07" pos="-0.1 0.1 0.225" material="arm"/>
@@ -63,6 +67,9 @@
       <!-- collision body clears balls lying on the floor (they pass under), so a driving base never crushes one -->
       <geom name="base_collision" class="collision" type="cylinder" size="0.17 0.115" pos="0 0 0.185"/>
       <camera name="ego" pos="-0.05 0 0.55" xyaxes="0 -1 0 0.6 0 0.8" fovy="70"/>
+      <!-- the watching camera on a head mast: high and wide, so from any parking place it sees the table and the
+           other robot (its pose is SceneConfig.head_pos / head_pitch / head_fovy) -->
+      <camera name="head" pos="-0.1 0 1.0" xyaxes="0 -1 0 0.6 0 0.8" fovy="100"/>
       <site name="base_site" pos="0 0 0.3" size="0.01"/>
 
       <body name="arm_base" pos="0.08 0 0.32">
@@ -83,8 +90,8 @@
             <body name="hand" pos="0 0 0.25" gravcomp="1">
               <joint name="wrist" axis="0 1 0" range="-0.8 3.0"/>
               <inertial pos="0 0 0.04" mass="0.08" diaginertia="5e-5 5e-5 3e-5"/>
-              <geom name="wrist_visual" class="visual" type="box" size="0.02 0.025 0.02" material="servo"/>
-              <geom name="palm_visual" class="visual" type="box" size="0.018 0.055 0.01" pos="0 0 0.045" material="arm"/>
+              <geom name="wrist_visual" class="visual" type="box" size="0.02 0.025 0.02" material="marker_hand"/>
+              <geom name="palm_visual" class="visual" type="box" size="0.018 0.055 0.01" pos="0 0 0.045" material="marker_hand"/>
               <geom name="palm_collision" class="collision" type="box" size="0.018 0.055 0.01" pos="0 0 0.045"/>
               <site name="grasp" pos="0 0 0.1" size="0.008" rgba="1 1 0 0.5" group="4"/>
               <body name="finger_left" pos="0 0.046 0.08" gravcomp="1">

@@ -206,9 +206,19 @@ def _bar(s: DemoVideoSettings, desc: str):
     return tqdm(total=s.n_balls, desc=desc, unit="ball", file=sys.stderr)
 
 
-def _episode(s: DemoVideoSettings, env, policy, agents, sim, gif: Path, desc: str) -> dict:
-    import imageio.v2 as imageio
+def save_gif(path: Path, frames: list[np.ndarray], fps: int) -> None:
+    """An animated GIF of RGB ``frames`` with one palette for all of them (from the first, middle and last
+    frame), written atomically: a palette per frame, as imageio's writer builds, costs 5x the CPU time."""
+    from PIL import Image
 
+    sample = Image.fromarray(np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=0))
+    palette = sample.quantize(colors=255, method=Image.Quantize.MEDIANCUT)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    atomic_write(path, lambda fh: images[0].save(fh, format="gif", save_all=True, append_images=images[1:],
+                                                 duration=int(round(1000 / fps)), loop=0), binary=True, suffix=".tmp.gif")
+
+
+def _episode(s: DemoVideoSettings, env, policy, agents, sim, gif: Path, desc: str) -> dict:
     w = time.perf_counter()
     bar = _bar(s, desc)
     try:
@@ -216,23 +226,26 @@ def _episode(s: DemoVideoSettings, env, policy, agents, sim, gif: Path, desc: st
     finally:
         if bar is not None:
             bar.close()
-    imageio.mimsave(gif, frames, duration=1.0 / s.fps, loop=0)
+    save_gif(gif, frames, s.fps)
     return {"frames": len(frames), "wall_s": time.perf_counter() - w, "sim_s": info["elapsed_time"],
             "sorted_correctly": info["sorted_correctly"], "gif": str(gif)}
 
 
-def _still(team, t, s: DemoVideoSettings, out: Path) -> list[str]:
+def _still(cfg, t, s: DemoVideoSettings, out: Path) -> list[str]:
     import imageio.v2 as imageio
 
+    from sortenv.mujoco.scene import PRETTY
     from sortenv.mujoco.scripted import team_sort_policy
     from sortenv.mujoco.world import asset_dir
+    from sortenv.mujoco_team_v0 import parallel_env
 
-    team.sim.close()  # a new renderer at full size
-    team.sim.width, team.sim.height = 640, 480
+    # the still with shadows, multisampling and the floor's reflection (the videos render the fast look)
+    team = parallel_env(config=cfg, render_mode="rgb_array", width=640, height=480, camera=s.camera, scene=PRETTY)
     obs, _ = team.reset(seed=s.seed)
     for _ in range(3):  # both robots reaching over the table
         obs, *_ = team.step({a: team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner") for a in team.agents})
     frame = team.render()
+    team.close()
     paths = [out / "ballsort_mujoco.png"]
     if s.update_assets:
         paths.append(asset_dir() / "ballsort_mujoco.png")
@@ -244,6 +257,7 @@ def _still(team, t, s: DemoVideoSettings, out: Path) -> list[str]:
 def demo_video(s: DemoVideoSettings, *, log=print) -> dict:
     """``<out>/solo.gif``, ``<out>/team.gif``, a still and ``<out>/render_demo.json``; returns the record."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    t0 = time.perf_counter()
     from sortenv.mujoco.scripted import sort_policy, team_sort_policy
     from sortenv.mujoco_solo import BallSortMujocoEnv
     from sortenv.mujoco_team_v0 import parallel_env
@@ -263,14 +277,16 @@ def demo_video(s: DemoVideoSettings, *, log=print) -> dict:
     team = parallel_env(config=cfg, **kw)
     res["team"] = _episode(s, team, lambda a, o: team_sort_policy(t, o["task"], yield_to_other=a == "learner"),
                            team.possible_agents, team.sim, out / "team.gif", "team")
-    if s.still:
-        res["still"] = _still(team, t, s, out)
     team.close()
+    if s.still:
+        res["still"] = _still(cfg, t, s, out)
     for k in ("solo", "team"):
         r = res[k]
         log(f"{k}: {r['frames']} frames, {r['sim_s']:.1f} sim s in {r['wall_s']:.1f} s wall, "
             f"{r['sorted_correctly']} sorted -> {r['gif']}")
     if "still" in res:
         log(f"still -> {', '.join(res['still'])}")
+    res["wall_s"] = time.perf_counter() - t0
+    log(f"{res['wall_s']:.1f} s of wall time in all (goal: under 60 s; load average {res['versions'].get('load_average_1min')})")
     log(f"wrote {write_json_atomic(out / 'render_demo.json', res)}")
     return res

@@ -21,6 +21,7 @@ import gymnasium as gym
 
 from sortenv.mujoco.base import BallSortSim
 from sortenv.mujoco.observer import SensorNoise
+from sortenv.mujoco.scene import SceneConfig
 from sortenv.task import TaskConfig
 
 __all__ = ["BallSortMujocoEnv"]
@@ -33,11 +34,11 @@ class BallSortMujocoEnv(gym.Env):
 
     def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
                  noise: SensorNoise | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
-                 camera: str = "perspective"):
+                 camera: str = "perspective", scene: SceneConfig | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
         self.sim = BallSortSim(config, roles=("expert",), mode=action_mode, frame_skip=frame_skip, noise=noise,
-                               render_mode=render_mode, width=width, height=height, camera=camera)
+                               render_mode=render_mode, width=width, height=height, camera=camera, scene=scene)
         self.task, self.config = self.sim.task, self.sim.config
         self.action_mode, self.render_mode = action_mode, render_mode
         self.observation_space = self.sim.observation_space

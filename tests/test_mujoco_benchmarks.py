@@ -41,6 +41,18 @@ def test_render_demo_quick(tmp_path):
     assert (tmp_path / "solo.gif").stat().st_size > 1000 and (tmp_path / "team.gif").stat().st_size > 1000
 
 
+def test_render_speed_quick(tmp_path):
+    out = _run("benchmarks.render_speed", tmp_path, "--backends", os.environ.get("MUJOCO_GL", "egl"))
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "render_speed.json").read_text())
+    (rec,) = res["backends"]
+    if "error" in rec:
+        pytest.skip(f"no headless GL backend: {rec['error'][-500:]}")
+    assert {"Pusher-v5", "shipped", "pretty"} <= set(rec["rate_vs_pusher"]) and rec["rate_vs_pusher"]["Pusher-v5"] == 1.0
+    assert rec["versions"]["mujoco"] and rec["geoms_drawn"]["ours"] > rec["geoms_drawn"]["Pusher-v5"]
+    assert "rate / Pusher-v5" in out.stdout and res["goals"]
+
+
 def test_help_explains_every_setting():
     out = subprocess.run([sys.executable, "-m", "benchmarks.physics_throughput", "--help"], cwd=ROOT,
                          capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))

@@ -47,6 +47,7 @@ from sortenv.mujoco.events import LOCK_TIME, Events
 from sortenv.mujoco.observation import Observation, observation_names, observation_table
 from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE, Physics
+from sortenv.mujoco.scene import SceneConfig
 from sortenv.mujoco.world import build_model
 from sortenv.task import EXTENDED, Task, TaskConfig
 from sortenv.team import SEVERITY
@@ -72,7 +73,7 @@ class BallSortSim:
 
     def __init__(self, config: TaskConfig | None = None, *, roles: tuple[str, ...], mode: str = "skills",
                  frame_skip: int | None = None, noise: SensorNoise | None = None, render_mode: str | None = None,
-                 width: int = 640, height: int = 480, camera: str = "perspective"):
+                 width: int = 640, height: int = 480, camera: str = "perspective", scene: SceneConfig | None = None):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is invalid: choose one of {MODES}")
         if frame_skip is None:
@@ -84,7 +85,9 @@ class BallSortSim:
         self.task = Task(config)
         self.config = self.task.config
         self.mode, self.frame_skip, self.noise = mode, frame_skip, noise
-        self.model, self.layout = build_model(self.config, roles)
+        #: the look of the world (:class:`~sortenv.mujoco.scene.SceneConfig`; None: as the MJCF has it)
+        self.scene = scene
+        self.model, self.layout = build_model(self.config, roles, scene)
         self.data = mujoco.MjData(self.model)
         self.phys = Physics(self.model, self.data, self.layout)
         self.roles = self.layout.roles
@@ -95,7 +98,8 @@ class BallSortSim:
         self.claims: dict[str, int] = {}
         self.runners = {r: sk.SkillRunner(self.phys, r, self.task, self.dt, self.claims) for r in self.roles}
         self.render_mode, self.width, self.height, self.camera = render_mode, width, height, camera
-        self._renderer = None
+        self._renderer = None  # the human-mode viewer
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self.obs_names = self.obs.names
         #: the task vector's entry names and radices (:mod:`sortenv.mujoco.observation`)
         self.task_fields, self.task_radices = self.obs.fields, self.obs.radices
@@ -453,17 +457,35 @@ class BallSortSim:
 
     # --- rendering ------------------------------------------------------------------------
     def render(self):
+        """The frame of ``render_mode`` (``rgb_array``: ``(height, width, 3)`` uint8 from :attr:`camera`)."""
         if self.render_mode is None:
             return None
-        if self._renderer is None:
-            from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
+        if self.render_mode == "human":
+            if self._renderer is None:
+                from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
-            self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height,
-                                            camera_name=self.camera if self.render_mode == "rgb_array" else None)
-        return self._renderer.render(self.render_mode)
+                self._renderer = MujocoRenderer(self.model, self.data, width=self.width, height=self.height)
+            return self._renderer.render(self.render_mode)
+        return self.camera_frame(self.camera, self.width, self.height)
+
+    def camera_frame(self, camera: str, width: int, height: int) -> np.ndarray:
+        """An RGB frame ``(height, width, 3)`` uint8 from the named camera, whatever ``render_mode`` is.
+
+        One ``mujoco.Renderer`` per frame size is kept for the env's life (creating one costs far more
+        than a frame: ``benchmarks/render_speed.py``), and it makes its own GL context current before
+        drawing, so several envs render correctly in one process (Gymnasium's offscreen viewer does
+        not: it draws into whichever context was made current last)."""
+        r = self._renderers.get((width, height))
+        if r is None:
+            r = self._renderers[(width, height)] = mujoco.Renderer(self.model, height, width)
+        r.update_scene(self.data, camera=camera)
+        return r.render()
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sortenv.render import color_rgb
+from sortenv.mujoco.scene import SceneConfig, apply_robot, apply_scene, ball_rgb, rgba
 from sortenv.task import TaskConfig
 
 __all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "ROBOT_JOINTS", "ROLES", "Layout", "asset_dir", "build_model",
@@ -124,19 +124,15 @@ def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES, scene: mujoc
                   slots=tuple(_slots(len(ball_color))[: len(ball_color)]), table_top=top, table_half=half)
 
 
-def _rgba(name: str) -> list[float]:
-    return [v / 255 for v in color_rgb(name)] + [1.0]
-
-
-def _add_bin(spec: mujoco.MjSpec, b: int, color: str) -> None:
+def _add_bin(spec: mujoco.MjSpec, b: int, color: str, rgb: tuple[int, int, int]) -> None:
     cx, cy = 0.0, BIN_Y[b]
     hx, hy = BIN_HALF
     body = spec.worldbody.add_body(name=f"bin_{color}", pos=[cx, cy, 0])
-    rgba = _rgba(color)
-    rgba_wall = [0.6 * v for v in rgba[:3]] + [1.0]
+    floor_rgba = rgba(rgb)
+    rgba_wall = [0.6 * v for v in floor_rgba[:3]] + [1.0]
     h, t = BIN_WALL_HEIGHT / 2, BIN_WALL / 2
     body.add_geom(name=f"bin_{color}_floor", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hx, hy, 0.005],
-                  pos=[0, 0, 0.005], rgba=rgba, contype=1, conaffinity=0,
+                  pos=[0, 0, 0.005], rgba=floor_rgba, contype=1, conaffinity=0,
                   condim=6, friction=[0.8, 0.01, 0.003])  # rolling resistance: balls settle and sleep
     walls = {"n": ([0, hy + t, h], [hx + 2 * t, t, h]), "s": ([0, -hy - t, h], [hx + 2 * t, t, h]),
              "e": ([hx + t, 0, h], [t, hy, h]), "w": ([-hx - t, 0, h], [t, hy, h])}
@@ -145,10 +141,11 @@ def _add_bin(spec: mujoco.MjSpec, b: int, color: str) -> None:
                       rgba=rgba_wall, contype=1, conaffinity=0)
 
 
-def _prepare_robot(role_index: int) -> mujoco.MjSpec:
+def _prepare_robot(role_index: int, scene: SceneConfig) -> mujoco.MjSpec:
     robot = mujoco.MjSpec.from_file(str(asset_dir() / "robot.xml"))
     for key in list(robot.keys):
         robot.delete(key)
+    apply_robot(robot, scene, role_index)
     if role_index == 1:
         for g in robot.geoms:
             if g.contype & ROBOT_BITS[0]:
@@ -158,24 +155,31 @@ def _prepare_robot(role_index: int) -> mujoco.MjSpec:
     return robot
 
 
-def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujoco.MjSpec, Layout]:
-    """The composed world as an (uncompiled) MjSpec, and its :class:`Layout`."""
+def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES,
+               scene: SceneConfig | None = None) -> tuple[mujoco.MjSpec, Layout]:
+    """The composed world as an (uncompiled) MjSpec, and its :class:`Layout`; ``scene`` sets its look
+    (:class:`~sortenv.mujoco.scene.SceneConfig`: lights, cameras, colors, render quality; never the physics)."""
     if not 1 <= len(roles) <= 2 or len(set(roles)) != len(roles):
         raise ValueError(f"roles={roles!r}: one or two distinct robot names")
+    if scene is not None and not isinstance(scene, SceneConfig):
+        raise ValueError(f"scene={scene!r} is invalid: a sortenv.mujoco.scene.SceneConfig or None")
+    scene = scene if scene is not None else SceneConfig()
     spec = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
+    apply_scene(spec, scene)
     layout = make_layout(config, roles, spec)
+    rgbs = ball_rgb(scene, config.colors)
     for b, color in enumerate(config.colors):
-        _add_bin(spec, b, color)
+        _add_bin(spec, b, color, rgbs[b])
     for k, role in enumerate(roles):
         frame = spec.worldbody.add_frame()
-        spec.attach(_prepare_robot(k), prefix=f"{role}/", frame=frame)
+        spec.attach(_prepare_robot(k, scene), prefix=f"{role}/", frame=frame)
     for i, c in enumerate(layout.ball_color):
         color = config.colors[c]
         x, y = layout.slots[i]
         body = spec.worldbody.add_body(name=f"ball_{i}", pos=[x, y, layout.table_top + BALL_RADIUS])
         body.add_freejoint(name=f"ball_{i}")
         body.add_geom(name=f"ball_{i}_{color}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0],
-                      mass=BALL_MASS, rgba=_rgba(color), contype=BALL_CONTYPE, conaffinity=BALL_CONAFFINITY,
+                      mass=BALL_MASS, rgba=rgba(rgbs[c]), contype=BALL_CONTYPE, conaffinity=BALL_CONAFFINITY,
                       condim=3, friction=[1.0, 0.005, 0.0001])
     return spec, layout
 
@@ -201,9 +205,10 @@ def home_qpos(model: mujoco.MjModel, layout: Layout) -> np.ndarray:
     return q
 
 
-def build_model(config: TaskConfig, roles: tuple[str, ...] = ROLES) -> tuple[mujoco.MjModel, Layout]:
-    """Compile the world; the model has a ``home`` keyframe (qpos and matching ctrl)."""
-    spec, layout = build_spec(config, roles)
+def build_model(config: TaskConfig, roles: tuple[str, ...] = ROLES,
+                scene: SceneConfig | None = None) -> tuple[mujoco.MjModel, Layout]:
+    """Compile the world (its look set by ``scene``); the model has a ``home`` keyframe (qpos and matching ctrl)."""
+    spec, layout = build_spec(config, roles, scene)
     model = spec.compile()
     q = home_qpos(model, layout)
     ctrl = np.zeros(model.nu)
