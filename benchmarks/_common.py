@@ -1,5 +1,5 @@
 """Shared plumbing of the benchmark scripts: settings from the command line, versions,
-atomic result files.
+atomic result files, the MPE2 reference env of the throughput benchmarks (:func:`spread_env`).
 
 Each benchmark declares a dataclass of settings whose fields carry a docstring (a string
 literal right after the field); :func:`parse_settings` turns it into an argparse parser, so
@@ -49,3 +49,23 @@ def settings_key(cfg, *, ignore: tuple[str, ...] = ()) -> str:
 
     keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ignore}
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
+
+
+def spread_env():
+    """``(name, module)`` of the newest ``simple_spread_v<N>`` that the installed mpe2 has."""
+    import importlib
+    import pkgutil
+    import re
+
+    try:
+        import mpe2
+    except ImportError as exc:
+        raise RuntimeError("the throughput benchmark compares with MPE2's simple_spread, and mpe2 is not installed: "
+                           "pip install 'ballsort[bench]'") from exc
+    found = sorted((int(m.group(1)), m.group(0)) for m in (re.fullmatch(r"simple_spread_v(\d+)", i.name)
+                                                         for i in pkgutil.iter_modules(mpe2.__path__)) if m)
+    if not found:
+        raise RuntimeError(f"mpe2 {getattr(mpe2, '__version__', '?')} has no simple_spread_v<N> module: "
+                           "the comparison this benchmark promises cannot be made")
+    name = found[-1][1]
+    return name, importlib.import_module(f"mpe2.{name}")

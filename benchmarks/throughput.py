@@ -21,7 +21,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from benchmarks._common import parse_settings, table, versions, write_json_atomic
+from benchmarks._common import parse_settings, spread_env, table, versions, write_json_atomic
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,26 +111,6 @@ def run(cfg: Settings) -> dict:
     return {"settings": dataclasses.asdict(cfg), "versions": versions("mpe2"), "steps_per_second": med,
             "rounds": rates, "ratios": ratios, "goals": {k: f"{op} {g}" for k, (op, g) in goals.items()},
             "goals_met": met}
-
-
-def spread_env():
-    """``(name, module)`` of the newest ``simple_spread_v<N>`` that the installed mpe2 has."""
-    import importlib
-    import pkgutil
-    import re
-
-    try:
-        import mpe2
-    except ImportError as exc:
-        raise RuntimeError("the throughput benchmark compares with MPE2's simple_spread, and mpe2 is not installed: "
-                           "pip install 'ballsort[bench]'") from exc
-    found = sorted((int(m.group(1)), m.group(0)) for m in (re.fullmatch(r"simple_spread_v(\d+)", i.name)
-                                                         for i in pkgutil.iter_modules(mpe2.__path__)) if m)
-    if not found:
-        raise RuntimeError(f"mpe2 {getattr(mpe2, '__version__', '?')} has no simple_spread_v<N> module: "
-                           "the comparison this benchmark promises cannot be made")
-    name = found[-1][1]
-    return name, importlib.import_module(f"mpe2.{name}")
 
 
 def main(argv=None) -> dict:

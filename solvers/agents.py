@@ -163,4 +163,22 @@ class ExpertAgent:
             return int(self.noop)
         return int(self._act[s])
 
+    def act_many(self, observations) -> np.ndarray:
+        """``act`` of every row of ``observations`` (``(n, fields)``: solo or team fields), as one
+        ``(n,)`` array: the batched envs ask it once for every joint state."""
+        obs = np.asarray(observations, dtype=np.int64)
+        C = self.task.n_colors
+        if obs.ndim != 2 or obs.shape[1] not in (self._solo_len, self._team_len):
+            raise ValueError(f"observations have shape {obs.shape}: expected (n, {self._solo_len}) solo fields "
+                             f"or (n, {self._team_len}) team fields")
+        if obs.shape[1] == self._solo_len:
+            locked, local = np.zeros(len(obs), dtype=bool), obs
+        else:
+            locked = obs[:, 6 + C] > 0
+            local = np.concatenate([obs[:, :3], obs[:, 6:6 + C], obs[:, 7 + C:8 + C]], axis=1)
+        out = np.full(len(obs), self.noop, dtype=np.int64)
+        free = ~locked
+        out[free] = self._act[self.model.codec.encode(*local[free].T)]
+        return out
+
     __call__ = act

@@ -2,7 +2,7 @@
 
 :class:`LearnerRoleVectorEnv` is :class:`sortenv.vector.TeamVectorEnv` with the expert's action
 read from a table of the true expert's policy (:class:`solvers.agents.ExpertAgent`, a memoryless
-deterministic agent: its ``act`` of the expert's view of every joint state, asked once), and the
+deterministic agent: its ``act_many`` of the expert's view of every joint state, asked once), and the
 learner's view as the observation.  Sub-env ``i`` is :class:`solvers.envs.LearnerRoleEnv` under
 the same seed (``reset(seed=n)``: sub-env ``i`` gets ``n + i``): the same observations, team
 rewards, terminations, truncations and info (the learner's info of the two-robot env plus
@@ -23,15 +23,10 @@ from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 from sortenv.vector import TeamVectorEnv
 
-__all__ = ["LearnerRoleVectorEnv", "VECTOR_ENTRY_POINT", "policy_table"]
+__all__ = ["LearnerRoleVectorEnv", "VECTOR_ENTRY_POINT"]
 
 #: the Gymnasium vector entry point of ``BallSortTeam-v0``
 VECTOR_ENTRY_POINT = "solvers.vector_envs:LearnerRoleVectorEnv"
-
-
-def policy_table(agent, observations: np.ndarray) -> np.ndarray:
-    """``(S,)`` action of a memoryless agent for each row of ``observations`` (``agent.act(row)``)."""
-    return np.fromiter((agent.act(o) for o in observations), dtype=np.int64, count=len(observations))
 
 
 class LearnerRoleVectorEnv(TeamVectorEnv):
@@ -56,7 +51,7 @@ class LearnerRoleVectorEnv(TeamVectorEnv):
                              f"got {type(expert).__name__}. Leave expert=None to build it")
         self.expert = expert
         #: expert_action[s]: the expert's action in joint state s (its act() of its own view)
-        self.expert_action = policy_table(expert, self._views[0])
+        self.expert_action = expert.act_many(self._views[0])
         self.single_action_space = spaces.Discrete(m.n_actions)
         self.single_observation_space = spaces.MultiDiscrete(m.codec.radices)
         self._setup_team(num_envs, autoreset_mode, block)

@@ -180,3 +180,13 @@ def test_bad_step_and_reset_input():
         env.reset(options={"state": 10**6})
     with pytest.raises(ValueError, match="true expert"):
         LearnerRoleVectorEnv(2, SHORT, expert=ExpertAgent(SHORT, weights=np.zeros(len(SHORT.weights))))
+
+
+def test_expert_act_many_is_act():
+    team, expert = TeamModel(SHORT), ExpertAgent(SHORT)
+    views = team.codec.table[:, team.swap_roles]  # the learner's views are team observations too
+    np.testing.assert_array_equal(expert.act_many(views), [expert.act(o) for o in views])
+    solo = SoloModel(SHORT).codec.table
+    np.testing.assert_array_equal(expert.act_many(solo), [expert.act(o) for o in solo])
+    with pytest.raises(ValueError, match="expected"):
+        expert.act_many(solo[:, :3])
