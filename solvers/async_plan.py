@@ -4,7 +4,8 @@
 semi-Markov decision problem over async states, solved with the toolkit's
 :func:`solvers.mdp.value_iteration_ragged` (a state's choices are only those of the robots that
 are free, among the actions their masks allow: a busy robot's one choice is to continue, ``noop``
-by convention).
+by convention), level by level of the balls still to sort (on the table or in a hand: no epoch
+raises it), :func:`solvers.mdp.value_iteration_levels`.
 
 **Objective: discount per elapsed time.**  A decision epoch of ``dt`` seconds is discounted by
 ``discount ** (dt / time_unit)``: the configuration's per-step ``discount`` per ``time_unit``
@@ -147,7 +148,8 @@ def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe) -
             for k, v in (("x", x), ("choice", choice), ("P", ep.P), ("dt", ep.dt),
                          ("R", _rewards(model, jm, x, aE, aL, ep.ctx, outcome_prob))):
                 parts[k].append(v)
-            nxt.append(np.unique(ep.P.indices))
+            c = ep.P.indices
+            nxt.append(c[~seen[c]])
         succ = np.unique(np.concatenate(nxt))
         frontier = succ[~seen[succ]]
         seen[frontier] = True
@@ -158,7 +160,11 @@ def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe) -
 def _solve(model: AsyncTeamModel, smdp: SemiMarkov, t_build: float, epsilon: float, idle: int) -> BestResponse:
     """Solve, and spread the result over every async state (``idle`` and NaN where unreachable)."""
     t0 = time.perf_counter()
-    res = mdp.value_iteration_ragged(smdp.P, smdp.R, smdp.state, discount=smdp.discount, epsilon=epsilon)
+    team, base = model.team, model.base[smdp.states]
+    F = model.task.team_fields
+    todo = (team.left.sum(axis=1) + (team.fields[:, F["held_E"]] > 0) + (team.fields[:, F["held_L"]] > 0))[base]
+    res = mdp.value_iteration_levels(smdp.P, smdp.R, smdp.state, np.r_[todo + 1, 0], discount=smdp.discount,
+                                     epsilon=epsilon)
     policy = np.full(model.n_states, idle, dtype=np.int64)
     policy[smdp.states] = smdp.choice[res.policy[:-1]]
     V = np.full(model.n_states, np.nan)

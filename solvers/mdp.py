@@ -60,6 +60,7 @@ __all__ = [
     "soft_value_iteration",
     "state_visitation",
     "value_iteration",
+    "value_iteration_levels",
     "value_iteration_ragged",
     "visitation_iterative",
 ]
@@ -687,12 +688,13 @@ def value_iteration_ragged(P, R, state, *, discount: float, epsilon: float = 1e-
     if np.any(np.diff(state) < 0) or starts.size != S or state[0] != 0 or state[-1] != S - 1:
         raise ValueError("state must be sorted and give every state 0..S-1 at least one (state, action) pair")
     discount = _check_discount(discount)
+    best = _RaggedMax(state, starts)
     V = np.zeros(S) if V0 is None else np.asarray(V0, dtype=float).copy()
     thresh = epsilon * (1.0 - discount) / discount
-    it, res, TV = 0, np.inf, V
+    it, res, TV, pick = 0, np.inf, V, None
     while it < max_iter:
         Q = R + discount * (P @ V)
-        TV = np.maximum.reduceat(Q, starts)
+        TV, new_pick = best(Q, 0.0)
         r = TV - V
         it += 1
         hi, lo = float(r.max()), float(r.min())
@@ -701,17 +703,75 @@ def value_iteration_ragged(P, R, state, *, discount: float, epsilon: float = 1e-
             TV = TV + discount / (1.0 - discount) * 0.5 * (hi + lo)
             break
         V = TV
-        pick = _ragged_argmax(Q, TV, state, starts, 0.0)
-        P_pi, r_pi = P[pick], R[pick]
+        if pick is None or not np.array_equal(new_pick, pick):  # the same policy: the same rows
+            pick = new_pick
+            P_pi, r_pi = P[pick], R[pick]
         for _ in range(partial_steps):
             V = r_pi + discount * (P_pi @ V)
     Q = R + discount * (P @ TV)
-    return VIResult(V=TV, Q=Q, policy=_ragged_argmax(Q, np.maximum.reduceat(Q, starts), state, starts, 1e-9),
-                    iterations=it, residual=res, sweeps=it * (1 + partial_steps))
+    return VIResult(V=TV, Q=Q, policy=best(Q, 1e-9)[1], iterations=it, residual=res, sweeps=it * (1 + partial_steps))
 
 
-def _ragged_argmax(Q, best, state, starts, tol: float) -> np.ndarray:
-    """Per state, the lowest pair index whose value is within ``tol`` of the state's best."""
-    ok = Q >= best[state] - tol
-    idx = np.where(ok, np.arange(Q.size), Q.size)
-    return np.minimum.reduceat(idx, starts)
+class _RaggedMax:
+    """Per state, the best value of its pairs and the lowest pair index within ``tol`` of it: on a
+    dense ``(S, most pairs)`` table when that is small, else by ``reduceat`` over the sorted pairs."""
+
+    def __init__(self, state: np.ndarray, starts: np.ndarray):
+        self.state, self.starts = state, starts
+        counts = np.diff(np.r_[starts, state.size])
+        self.width = int(counts.max())
+        self.dense = starts.size * self.width <= 4 * state.size
+        if self.dense:
+            self.pos = state * self.width + (np.arange(state.size) - np.repeat(starts, counts))
+            self.pair = np.full(starts.size * self.width, -1, dtype=np.int64)
+            self.pair[self.pos] = np.arange(state.size)
+            self.table = np.full(starts.size * self.width, -np.inf)
+
+    def __call__(self, Q: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray]:
+        if self.dense:
+            self.table[self.pos] = Q
+            T = self.table.reshape(-1, self.width)
+            if tol == 0.0:
+                j = np.argmax(T, axis=1)
+            else:
+                j = np.argmax(T >= T.max(axis=1, keepdims=True) - tol, axis=1)
+            rows = np.arange(T.shape[0])
+            return T[rows, np.argmax(T, axis=1)] if tol else T[rows, j], self.pair[rows * self.width + j]
+        top = np.maximum.reduceat(Q, self.starts)
+        ok = Q >= top[self.state] - tol
+        return top, np.minimum.reduceat(np.where(ok, np.arange(Q.size), Q.size), self.starts)
+
+
+def value_iteration_levels(P, R, state, level, *, discount: float, epsilon: float = 1e-6,
+                           partial_steps: int = 4) -> VIResult:
+    """:func:`value_iteration_ragged` for a problem whose states fall into levels that transitions
+    never climb (``level[s']`` <= ``level[s]`` for every successor; a ``ValueError`` says where that
+    fails), such as the balls still to sort: the levels are solved in increasing order, each one a
+    small problem whose exits to lower levels are already known, and each to ``epsilon`` divided by
+    the number of levels so that the whole is ``epsilon``-optimal.  ``level`` is ``(S,)`` integers;
+    the result is indexed as :func:`value_iteration_ragged`'s."""
+    P = _csr(P)
+    R, state, level = np.asarray(R, dtype=float), np.asarray(state, dtype=np.int64), np.asarray(level, dtype=np.int64)
+    K, S = P.shape
+    if level.shape != (S,):
+        raise ValueError(f"level has shape {level.shape}, expected ({S},) for P of shape {P.shape}")
+    rows_of = np.repeat(np.arange(K), np.diff(P.indptr))
+    up = level[P.indices] > level[state[rows_of]]
+    if up.any():
+        k = int(rows_of[np.argmax(up)])
+        raise ValueError(f"pair {k} of state {state[k]} (level {level[state[k]]}) moves up to state "
+                         f"{P.indices[np.argmax(up)]} (level {level[P.indices[np.argmax(up)]]}): levels must never climb")
+    levels = np.unique(level)
+    V, policy, Q, it = np.zeros(S), np.zeros(S, dtype=np.int64), np.zeros(K), 0
+    for lv in levels:
+        st = np.flatnonzero(level == lv)
+        rows = np.flatnonzero(level[state] == lv)
+        sub = P[rows]
+        below = sub @ np.where(level < lv, V, 0.0)
+        local = np.full(S, -1, dtype=np.int64)
+        local[st] = np.arange(st.size)
+        res = value_iteration_ragged(sub[:, st], R[rows] + discount * below, local[state[rows]], discount=discount,
+                                     epsilon=epsilon / levels.size, partial_steps=partial_steps)
+        V[st], policy[st], Q[rows] = res.V, rows[res.policy], res.Q
+        it += res.iterations
+    return VIResult(V=V, Q=Q, policy=policy, iterations=it, residual=0.0, sweeps=it * (1 + partial_steps))

@@ -127,3 +127,36 @@ def test_ragged_value_iteration_matches_value_iteration(rng):
     np.testing.assert_array_equal(order[res.policy] // S, ref.policy)
     with pytest.raises(ValueError, match="sorted"):
         mdp.value_iteration_ragged(P, R.T.ravel(), state[::-1].copy(), discount=0.9)
+
+
+def test_ragged_value_iteration_with_uneven_action_sets(rng):
+    """Most states with one action, a few with all twelve (the async problems' shape: busy robots
+    only continue): the same optimum as the full layout where the missing actions are ruinous."""
+    P, R = mdp.random_mdp(rng, 80, 12, 3)
+    S, A = R.shape
+    keep = np.zeros((A, S), dtype=bool)
+    keep[0] = True
+    keep[:, rng.choice(S, size=8, replace=False)] = True
+    pairs = np.flatnonzero(keep.T.ravel())  # (state, action) pairs sorted by state
+    s_of, a_of = pairs // A, pairs % A
+    rows = a_of * S + s_of
+    res = mdp.value_iteration_ragged(P[rows], R[s_of, a_of], s_of, discount=0.9, epsilon=1e-8)
+    ref = mdp.value_iteration(P, np.where(keep.T, R, -1e6), discount=0.9, epsilon=1e-8)
+    np.testing.assert_allclose(res.V, ref.V, atol=1e-7)
+    np.testing.assert_array_equal(a_of[res.policy], ref.policy)
+
+
+def test_solving_by_levels_matches_solving_at_once(measured):
+    m = measured
+    team = m.team
+    pe = bdm.expert_joint_policy(team, ExpertAgent(m.config).policy)
+    jm = bdm.JointModel(team, team.task.weights)
+    smdp = ap.build_smdp(m, jm, team.outcome_prob, expert_policy=pe)
+    F = m.task.team_fields
+    todo = (team.left.sum(axis=1) + (team.fields[:, F["held_E"]] > 0) + (team.fields[:, F["held_L"]] > 0))
+    level = np.r_[todo[m.base[smdp.states]] + 1, 0]
+    once = mdp.value_iteration_ragged(smdp.P, smdp.R, smdp.state, discount=smdp.discount, epsilon=1e-6)
+    by = mdp.value_iteration_levels(smdp.P, smdp.R, smdp.state, level, discount=smdp.discount, epsilon=1e-6)
+    np.testing.assert_allclose(by.V, once.V, atol=2e-6)
+    with pytest.raises(ValueError, match="never climb"):
+        mdp.value_iteration_levels(smdp.P, smdp.R, smdp.state, level.max() - level, discount=smdp.discount)
