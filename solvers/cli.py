@@ -3,10 +3,11 @@
     ballsort solo-vs-team [--sim mujoco] [--learner module:factory] ...   # the main job
     ballsort calibrate [--install] ...                                   # calibrate the abstraction from physics
     ballsort demo-video ...                                              # GIFs of the MuJoCo world
+    ballsort ad-hoc [--teammates paper,red_only] ...                     # the learner with a population of teammates
 
 Each subcommand's options are the fields of its settings dataclass
 (:class:`solvers.experiments.Settings`, :class:`solvers.physics_jobs.CalibrateSettings`,
-:class:`solvers.physics_jobs.DemoVideoSettings`); ``ballsort SUBCOMMAND --help`` explains each.
+:class:`solvers.physics_jobs.DemoVideoSettings`, :class:`solvers.ad_hoc.Settings`); ``ballsort SUBCOMMAND --help`` explains each.
 """
 
 from __future__ import annotations
@@ -37,7 +38,17 @@ def _demo_video(s):
     demo_video(s)
 
 
+def _ad_hoc(s):
+    from solvers.ad_hoc import run
+
+    run(s, command="ballsort ad-hoc")
+
+
 def _settings(name: str):
+    if name == "ad-hoc":
+        from solvers.ad_hoc import Settings
+
+        return Settings
     if name == "solo-vs-team":
         from solvers.experiments import Settings
 
@@ -53,6 +64,8 @@ SUBCOMMANDS = {
                      _solo_vs_team),
     "calibrate": ("calibrate the discrete abstraction from MuJoCo physics (skills, durations, collisions)", _calibrate),
     "demo-video": ("render GIFs of a scripted solo and team sort in the MuJoCo world", _demo_video),
+    "ad-hoc": ("ad hoc teamwork: watch each teammate of a population once, team up; against alone and the oracle",
+               _ad_hoc),
 }
 
 

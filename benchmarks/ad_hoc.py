@@ -1,0 +1,31 @@
+"""Ad hoc teamwork: the learner watches each teammate of the population once, learns and teams up.
+
+A thin command line over :func:`solvers.ad_hoc.run` (the installed command is ``ballsort ad-hoc``;
+the population is :mod:`solvers.teammates`, the runs, the summary and the plot live in
+:mod:`solvers.ad_hoc`).  Per teammate: team time against the teammate alone, the oracle for its
+task and the best response to its true policy; runs sorted as the teammate wants; collisions; the
+naive teammate beside them.
+
+Writes ``results.json``, ``summary.md`` and ``ad_hoc.png`` into ``--out``.  Plans are saved under
+``plans/`` and finished runs appended to ``trials.jsonl``, so an interrupted run resumes (same
+settings; ``--fresh`` starts over).
+
+    python -m benchmarks.ad_hoc                       # the whole population, 100 runs each
+    python -m benchmarks.ad_hoc --quick               # about a minute
+    python -m benchmarks.ad_hoc --teammates paper,red_only
+"""
+
+from __future__ import annotations
+
+from benchmarks._common import parse_settings
+from solvers.ad_hoc import Settings, run
+
+COMMAND = "python -m benchmarks.ad_hoc"
+
+
+def main(argv=None) -> dict:
+    return run(parse_settings(Settings, argv, prog=COMMAND), command=COMMAND)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,323 @@
+"""Ad hoc teamwork against a population of teammates (:mod:`solvers.teammates`), resumable.
+
+``ballsort ad-hoc`` (and ``python -m benchmarks.ad_hoc``) runs :func:`run` with :class:`Settings`.
+For each teammate the learner watches it sort the table once, learns its reward by IRL and the
+interactions at the table, and teams up (:func:`solvers.method.plan` over a
+:class:`~solvers.worlds.DiscreteWorld` of the teammate's task).  Then ``--trials`` runs each of
+
+* ``alone``: the teammate sorting alone;
+* ``team``: the teammate with the learner's best response;
+* ``naive``: the teammate with the naive learner (the teammate's learned solo policy);
+* ``oracle``: both robots driven by the centrally optimal joint policy for the teammate's task
+  (its weights, its slip, the true interaction model), the main job's oracle;
+* ``informed``: the teammate with the best response to its *true* policy (habits included) under
+  the true interaction model: the best any partner of that teammate can do.
+
+A run ends when nothing the teammate wants is left undone (:func:`solvers.teammates.goal_states`;
+for a teammate that wants every ball sorted, when the table and the hands are empty, as in the
+main job) or at the step limit.  Its record: the time, whether every ball the teammate wants
+sorted went where it wants and none went where it does not (``as_wanted``), collisions.
+
+Goals (issue 15), per teammate: the team faster than the teammate alone, within 5 % of the oracle,
+sorting as the teammate wants in at least 95 % of the runs, 0 major collisions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from solvers import ba_dec_mdp as bdm
+from solvers import mdp
+from solvers.agents import ExpertAgent
+from solvers.method import Plan, plan
+from solvers.settings import table, versions
+from solvers.teammates import TEAMMATES, Teammate, goal_states, habit_policy, teammate, wanted_bins
+from solvers.worlds import DiscreteWorld, deployed_learner, trial_seeds
+from sortenv._io import ArtifactError, append_record, atomic_write, resume_records, write_json_atomic
+from sortenv.tabular import SoloModel
+from sortenv.task import TaskConfig
+from sortenv.team import TeamModel
+
+__all__ = ["AGENTS", "Settings", "informed_response", "run", "run_to_goal", "score", "summarise", "teammate_agent"]
+
+#: the agents of each teammate's runs (module docstring)
+AGENTS = ("alone", "team", "naive", "oracle", "informed")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Ad hoc teamwork: the learner watches each teammate of the population once and teams up."""
+
+    teammates: tuple[str, ...] = tuple(TEAMMATES)
+    """Teammates to meet (solvers.teammates.TEAMMATES)."""
+    trials: int = 100
+    """Evaluation runs of each agent per teammate."""
+    n_balls: int = 12
+    """Balls on the table."""
+    learning_episodes: int = 1000
+    """Interaction-learning episodes per teammate (horizon 3, random play: the paper's protocol)."""
+    seed: int = 0
+    """Master seed (the same plan and trial seeds as the main job's for the paper's expert)."""
+    out: str = "results/ad_hoc"
+    """Output folder."""
+    fresh: bool = False
+    """Discard finished plans and trials in --out and start over."""
+    quick: bool = False
+    """Tiny settings for a smoke run (4 balls, 5 trials, 100 learning episodes)."""
+
+    def __post_init__(self):
+        bad = [n for n in self.teammates if n not in TEAMMATES]
+        if bad or not self.teammates:
+            raise ValueError(f"--teammates={list(self.teammates)} is invalid: choose among {sorted(TEAMMATES)}")
+        if self.trials < 1 or self.learning_episodes < 0 or self.n_balls < 1:
+            raise ValueError(f"--trials={self.trials} and --n-balls={self.n_balls} must be >= 1 and "
+                             f"--learning-episodes={self.learning_episodes} >= 0")
+
+    def resolved(self) -> Settings:
+        return dataclasses.replace(self, n_balls=4, trials=5, learning_episodes=100) if self.quick else self
+
+
+# ----------------------------------------------------------------------------- agents and runs
+def teammate_agent(mate: Teammate, team: TeamModel, solo: SoloModel):
+    """The teammate in the two-robot env: the optimal policy of its weights (:class:`ExpertAgent`),
+    with its habit (:func:`solvers.teammates.habit_policy`) where it has one."""
+    expert = ExpertAgent(solo)
+    if mate.habit is None:
+        return expert
+    return bdm.JointPolicyAgent(team, teammate_policy(mate, team, expert), role="expert")
+
+
+def teammate_policy(mate: Teammate, team: TeamModel, expert: ExpertAgent) -> np.ndarray:
+    """The teammate's true policy over joint states ``(S,)``."""
+    return habit_policy(team, mate.habit, bdm.expert_joint_policy(team, expert.policy))
+
+
+def informed_response(team: TeamModel, policy: np.ndarray, *, collision_cost: float | None = None,
+                      epsilon: float = 1e-4) -> bdm.BestResponse:
+    """The best response to the teammate's true joint ``policy`` under the true interaction model
+    and the true weights (evaluation only: it reads the hidden truth)."""
+    t0 = time.perf_counter()
+    jm = bdm.JointModel(team, team.task.weights, collision_cost=collision_cost)
+    P, R = jm.best_response_mdp(policy, team.outcome_prob)
+    build = time.perf_counter() - t0
+    res = mdp.value_iteration(P, R, discount=jm.discount, epsilon=epsilon)
+    return bdm.BestResponse(policy=res.policy, V=res.V, Q=np.empty((0, 0)), states=R.shape[0], nonzeros=int(P.nnz),
+                            build_seconds=build, solve_seconds=time.perf_counter() - t0 - build,
+                            iterations=res.iterations)
+
+
+def score(task, sorted_into) -> tuple[int, int, int]:
+    """``(as wanted, wanted in all, unwanted)``: balls of wanted colors in their wanted bins, balls of
+    wanted colors at the start, and balls in a bin the teammate's weights say no to (weight < 0)."""
+    into = np.asarray(sorted_into)
+    want = wanted_bins(task)
+    colors = np.flatnonzero(want >= 0)
+    w = task.weights[task.sort_feature]
+    return (int(into[colors, want[colors]].sum()), int(np.asarray(task.counts)[colors].sum()),
+            int(into[w < 0].sum()))
+
+
+def run_to_goal(env, goal: np.ndarray, expert, learner=None, *, seed: int) -> dict:
+    """One run of ``expert`` alone (``learner`` None: ``BallSort-v0``) or with ``learner`` (the two-robot
+    env) until ``goal[state]`` holds (a state index array of the env's states) or the env ends."""
+    out = env.reset(seed=seed)
+    obs, info = out if learner is None else (out[0], out[1]["expert"])
+    steps, reached = 0, bool(goal[info["state"]])
+    while not reached:
+        if learner is None:
+            obs, _, term, trunc, info = env.step(expert.act(obs))
+            over = term or trunc
+        else:
+            obs, _, _, _, infos = env.step({"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])})
+            info, over = infos["expert"], not env.agents
+        steps += 1
+        reached = bool(goal[info["state"]])
+        if over:
+            break
+    good, wanted, bad = score(env.task, info["sorted_into"])
+    return {"time": float(info["elapsed_time"]), "steps": steps, "reached": reached, "as_wanted": good,
+            "wanted": wanted, "unwanted": bad, "ok": bool(reached and good == wanted and bad == 0),
+            "collisions_minor": int(info.get("collisions_minor", 0)), "collisions_major": int(info.get("collisions_major", 0))}
+
+
+def _pairs(mate: Teammate, p: Plan, team: TeamModel, solo: SoloModel, informed: bdm.BestResponse) -> dict:
+    mate_agent = teammate_agent(mate, team, solo)
+    return {"alone": (ExpertAgent(solo), None), "team": (mate_agent, deployed_learner(p, team)),
+            "naive": (mate_agent, ExpertAgent(solo, weights=p.weights)),
+            "oracle": bdm.oracle_agents(team, p.oracle_policy),
+            "informed": (mate_agent, bdm.JointPolicyAgent(team, informed.policy, role="learner"))}
+
+
+def _trials(mate: Teammate, p: Plan, cfg: Settings, done: dict, on_done) -> None:
+    """Every run of one teammate not in ``done`` (``{(agent, trial): record}``), ``on_done`` after each."""
+    from sortenv.discrete_solo import BallSortEnv
+    from sortenv.discrete_team_v0 import parallel_env
+
+    tc = p.config
+    solo, team = SoloModel(tc), TeamModel(tc)
+    expert = ExpertAgent(solo)
+    informed = informed_response(team, teammate_policy(mate, team, expert))
+    pairs = _pairs(mate, p, team, solo, informed)
+    held = team.fields[:, [team.codec.names.index("held_E"), team.codec.names.index("held_L")]]
+    goals = {"solo": goal_states(team.task, solo.left, solo.held[:, None]), "team": goal_states(team.task, team.left, held)}
+    envs = {"solo": BallSortEnv(tc, model=solo), "team": parallel_env(tc, model=team)}
+    for i, s in enumerate(trial_seeds(cfg.seed, cfg.trials)):
+        for agent in AGENTS:
+            if (agent, i) in done:
+                continue
+            e, l = pairs[agent]
+            kind = "solo" if l is None else "team"
+            on_done(agent, i, run_to_goal(envs[kind], goals[kind], e, l, seed=int(s)))
+
+
+# ----------------------------------------------------------------------------- the job
+def _key(cfg: Settings) -> str:
+    """A hash of the settings a record or plan depends on (not which teammates, where, or --fresh)."""
+    import hashlib
+    import json
+
+    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("teammates", "out", "fresh", "quick")}
+    return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
+
+
+def _plan_for(mate: Teammate, cfg: Settings, out: Path, log) -> Plan:
+    """The learner's plan for ``mate``: read back from ``plans/<name>.npz`` when it was made for these
+    settings, else made now (watch once, IRL, interaction learning, best response, oracle) and saved."""
+    path, key = out / "plans" / f"{mate.name}.npz", f"{_key(cfg)}-{mate.name}"
+    if path.is_file() and not cfg.fresh:
+        try:
+            p = Plan.load(path)
+            if p.key == key:
+                return p
+        except ArtifactError as exc:
+            log(f"  {path} is unreadable ({exc}): planning again")
+    tc = mate.config(TaskConfig(n_balls=cfg.n_balls))
+    p = dataclasses.replace(plan(DiscreteWorld(tc), seed=cfg.seed, episodes=cfg.learning_episodes,
+                                 log=lambda *a: None), key=key)
+    p.save(path)
+    return p
+
+
+def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
+    """Every teammate of ``cfg.teammates``: plan, runs (resumed from ``trials.jsonl``), summary,
+    table, plot and ``results.json`` under ``cfg.out``."""
+    cfg = cfg.resolved()
+    out, t0 = Path(cfg.out), time.perf_counter()
+    path, key = out / "trials.jsonl", _key(cfg)
+    done = {(r["teammate"], r["agent"], r["trial"]): r for r in resume_records(path, key, fresh=cfg.fresh)}
+    if done:
+        log(f"resuming: {len(done)} finished runs read back from {path}")
+    runs, plans = {}, {}
+    for name in cfg.teammates:
+        mate = teammate(name)
+        tp = time.perf_counter()
+        p = plans[name] = _plan_for(mate, cfg, out, log)
+        mine = {(a, i): r for (m, a, i), r in done.items() if m == name}
+
+        def on_done(agent, i, rec, name=name, mine=mine):
+            rec = rec | {"teammate": name, "agent": agent, "trial": i, "key": key}
+            append_record(path, rec)
+            mine[(agent, i)] = rec
+
+        _trials(mate, p, cfg, mine, on_done)
+        runs[name] = {a: [mine[(a, i)] for i in range(cfg.trials)] for a in AGENTS}
+        log(f"  {name}: planned and ran in {time.perf_counter() - tp:.0f} s")
+    summ = summarise(cfg, runs, plans)
+    text = markdown(cfg, summ, command)
+    log(text)
+    write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
+                                             "command": command, "summary": summ,
+                                             "wall_seconds": time.perf_counter() - t0})
+    atomic_write(out / "summary.md", lambda fh: fh.write(text))
+    plot(out, summ)
+    log(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'ad_hoc.png'}")
+    return summ
+
+
+# ----------------------------------------------------------------------------- the report
+def _stats(rs: list[dict]) -> dict:
+    t = np.array([r["time"] for r in rs])
+    return {"time_mean": float(t.mean()), "time_std": float(t.std(ddof=1)) if len(t) > 1 else 0.0,
+            "ok": int(sum(r["ok"] for r in rs)), "reached": int(sum(r["reached"] for r in rs)),
+            "minor": int(sum(r["collisions_minor"] for r in rs)), "major": int(sum(r["collisions_major"] for r in rs)),
+            "runs": len(rs)}
+
+
+def _mate_goals(per: dict, trials: int) -> dict:
+    team, alone, orc, inf = per["team"], per["alone"], per["oracle"], per["informed"]
+    return {"faster_than_alone": team["time_mean"] < alone["time_mean"],
+            "within_5_percent_of_oracle": team["time_mean"] <= 1.05 * orc["time_mean"],
+            "sorted_as_wanted_95": team["ok"] >= 0.95 * trials, "no_major": team["major"] == 0,
+            "team_over_oracle": team["time_mean"] / orc["time_mean"],
+            "team_over_informed": team["time_mean"] / inf["time_mean"],
+            "saving_vs_alone": 1.0 - team["time_mean"] / alone["time_mean"]}
+
+
+def summarise(cfg: Settings, runs: dict, plans: dict) -> dict:
+    """Per teammate: each agent's statistics, the plan's figures and the issue's goals; and how many
+    teammates of each split meet each goal."""
+    mates = {}
+    for name, by_agent in runs.items():
+        per = {a: _stats(rs) for a, rs in by_agent.items()}
+        p = plans[name]
+        mates[name] = {"split": TEAMMATES[name].split, "doc": TEAMMATES[name].doc, "agents": per,
+                       "goals": _mate_goals(per, cfg.trials), "weights_learned": np.round(p.weights, 3).tolist(),
+                       "weights_true": list(p.config.weights), "divergence": p.info["divergence"],
+                       "linf": p.info["curves"]["random"][-1] if p.info["curves"]["random"] else None}
+    names = ("faster_than_alone", "within_5_percent_of_oracle", "sorted_as_wanted_95", "no_major")
+    tally = {split: {g: sum(m["goals"][g] for m in mates.values() if m["split"] == split) for g in names}
+             | {"teammates": sum(m["split"] == split for m in mates.values())} for split in ("train", "held_out")}
+    return {"teammates": mates, "goals_met": tally}
+
+
+def _row(name: str, m: dict, trials: int) -> list:
+    a, g = m["agents"], m["goals"]
+    t = {k: f"{v['time_mean']:.1f}" for k, v in a.items()}
+    return [name, m["split"], t["alone"], f"{a['team']['time_mean']:.1f} +- {a['team']['time_std']:.1f}", t["oracle"],
+            t["informed"], t["naive"], f"{100 * g['saving_vs_alone']:.1f} %", f"{g['team_over_oracle']:.3f}",
+            f"{a['team']['ok']}/{trials}", f"{a['team']['minor']} / {a['team']['major']}",
+            f"{a['naive']['ok']}/{trials}", f"{a['naive']['major']}", f"{100 * m['divergence']:.2f} %"]
+
+
+def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str:
+    head = ["teammate", "split", "alone (s)", "team (s)", "oracle (s)", "informed (s)", "naive (s)", "saved",
+            "team / oracle", "team as wanted", "team minor / major", "naive as wanted", "naive major", "IRL divergence"]
+    rows = [_row(n, m, cfg.trials) for n, m in summ["teammates"].items()]
+    lines = [f"# Ad hoc teamwork: {len(rows)} teammates, {cfg.n_balls} balls, {cfg.trials} runs each, "
+             f"{cfg.learning_episodes} learning episodes, seed {cfg.seed}", "", f"`{command}`", "",
+             table(rows, head), "", "Goals met (of the teammates in each split):", ""]
+    for split, t in summ["goals_met"].items():
+        n = t["teammates"]
+        if n:
+            lines.append(f"- {split}: faster than alone {t['faster_than_alone']}/{n}, within 5 % of the oracle "
+                         f"{t['within_5_percent_of_oracle']}/{n}, as wanted in >= 95 % of runs "
+                         f"{t['sorted_as_wanted_95']}/{n}, no major collision {t['no_major']}/{n}")
+    return "\n".join(lines) + "\n"
+
+
+def plot(out: Path, summ: dict) -> Path:
+    """Mean task time of each agent per teammate (bars), one group per teammate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summ["teammates"])
+    fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2.5, 3.8))
+    width = 0.8 / len(AGENTS)
+    for k, agent in enumerate(AGENTS):
+        y = [summ["teammates"][n]["agents"][agent]["time_mean"] for n in names]
+        ax.bar(np.arange(len(names)) + (k - (len(AGENTS) - 1) / 2) * width, y, width, label=agent)
+    ax.set_xticks(np.arange(len(names)))
+    ax.set_xticklabels([f"{n}\n({summ['teammates'][n]['split']})" for n in names], fontsize=8)
+    ax.set_ylabel("time until the teammate's goal (s)")
+    ax.set_title("Ad hoc teamwork: the learner with each teammate")
+    ax.legend(fontsize=8, ncol=len(AGENTS))
+    path = atomic_write(out / "ad_hoc.png", lambda fh: fig.savefig(fh, dpi=110, bbox_inches="tight", format="png"), binary=True,
+               suffix=".tmp.png")
+    plt.close(fig)
+    return path
