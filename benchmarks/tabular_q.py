@@ -6,7 +6,9 @@ time, IRL from one demonstration + BA-Dec-MDP, which consumed ``demo + interacti
 env steps), :func:`solvers.tabular_rl.q_learning` learns from reward alone over ``--num-envs``
 batched sub-envs for ``--budget`` env steps, ``--seeds`` seeds.  Along a geometric grid of env
 steps the greedy policy is evaluated on the same ``--eval-episodes`` seeds as the references
-(same seeds: the same random streams, so a policy that acts as the reference scores as it).
+(same seeds: the same random streams, so a policy that acts as the reference scores as it).  A
+run stops early once ``--patience`` curve points in a row reach the target (it has converged
+there); a run that never reaches it takes the whole budget.
 
 Reported: each seed's steps to reach the target (``solvers.tabular_rl.steps_to_reach``, the
 criterion of ``benchmarks.rl_baselines``) or "not reached within N"; the learning curves' IQM
@@ -58,6 +60,9 @@ class Settings:
     """Slack of reaching the target: time within (1 + tolerance) x its time, correct sorts within tolerance x balls
     (1%: about two standard errors of a 100-episode mean time; a policy as good as the target's that breaks
     ties otherwise scores a little above or below it on the same seeds)."""
+    patience: int = 4
+    """A run stops once this many curve points in a row have reached the target (it has converged there);
+    0: every run takes its whole budget."""
     n_balls: int = 12
     """Balls on the table."""
     learning_episodes: int = 1000
@@ -133,7 +138,7 @@ def references(cfg: Settings, shared: dict, log=print) -> dict:
 def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dict:
     """One run: Q-learning for the budget, the greedy policy evaluated along the grid."""
     from solvers.baselines import summarise_runs
-    from solvers.tabular_rl import QLearning, batched_runs, greedy_actions, q_learning
+    from solvers.tabular_rl import QLearning, batched_runs, greedy_actions, q_learning, steps_to_reach
 
     seeds = eval_seeds(cfg)
     ev = make_env(cfg, env_id, len(seeds), shared)
@@ -145,10 +150,16 @@ def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dic
         log(f"  {env_id} seed {seed}: {p['steps']:>10,} steps  time {p['time_mean']:7.1f} s  "
             f"correct {p['correct_mean']:5.2f}  finished {p['finished']}/{p['episodes']}")
 
+    def converged(curve):
+        tail = curve[-cfg.patience:] if cfg.patience else []
+        return len(tail) == cfg.patience > 0 and all(
+            steps_to_reach([p], target, tolerance=cfg.tolerance, n_balls=cfg.n_balls) is not None for p in tail)
+
+    target = shared["references"][env_id][TARGET[env_id]]
     hyper = QLearning(alpha_power=cfg.alpha_power, epsilon_steps=cfg.epsilon_steps)
     res = q_learning(make_env(cfg, env_id, cfg.num_envs, shared), steps=cfg.budget,
                      rng=np.random.default_rng([cfg.seed, seed]), hyper=hyper, evaluate=evaluate,
-                     eval_at=eval_at(cfg), on_point=show)
+                     eval_at=eval_at(cfg), on_point=show, stop=converged)
     return {"env": env_id, "seed": seed, "curve": res.curve, "steps": res.steps, "seconds": res.seconds,
             "steps_per_second": res.steps / res.seconds, "visited_pairs": int((res.visits > 0).sum())}
 
@@ -174,13 +185,16 @@ def summarise(cfg: Settings, refs: dict, runs: list[dict]) -> dict:
         recs = sorted((r for r in runs if r["env"] == env_id), key=lambda r: r["seed"])
         target = refs[env_id][TARGET[env_id]]
         reach = [steps_to_reach(r["curve"], target, tolerance=cfg.tolerance, n_balls=cfg.n_balls) for r in recs]
-        times = np.array([[p["time_mean"] for p in r["curve"]] for r in recs])
-        steps = [p["steps"] for p in recs[0]["curve"]]
+        # a run stopped early (converged on the target) carries its last point forward to the longest run's length
+        longest = max(recs, key=lambda r: len(r["curve"]))["curve"]
+        times = np.array([[p["time_mean"] for p in r["curve"]] + [r["curve"][-1]["time_mean"]] *
+                          (len(longest) - len(r["curve"])) for r in recs])
+        steps = [p["steps"] for p in longest]
         s = {"target": TARGET[env_id], "target_time": target["time_mean"], "target_env_steps": target["env_steps"],
              "steps_to_target": reach, "reached": sum(x is not None for x in reach), "runs": len(recs),
              "budget": cfg.budget, "curve_steps": steps,
              "time_curve": interval(times, cfg.bootstrap_reps, cfg.seed),
-             "final_time": [r["curve"][-1]["time_mean"] for r in recs],
+             "final_time": [r["curve"][-1]["time_mean"] for r in recs], "trained_steps": [r["steps"] for r in recs],
              "steps_per_second": float(np.mean([r["steps_per_second"] for r in recs]))}
         if s["reached"] == len(recs):
             st = interval(np.array(reach, dtype=float)[:, None], cfg.bootstrap_reps, cfg.seed)
@@ -230,12 +244,16 @@ def main(argv=None, log=print) -> dict:
     out, t0 = Path(cfg.out), time.perf_counter()
     shared = _shared(cfg)
     key = settings_key(cfg, ignore=("out", "fresh", "seeds", "envs"))
-    saved = resume_records(out / "references.jsonl", key, fresh=cfg.fresh)
+    # the references depend on the task, the plan and the evaluation seeds only
+    ref_key = settings_key(cfg, ignore=tuple(f.name for f in dataclasses.fields(cfg) if f.name not in
+                                             ("n_balls", "learning_episodes", "eval_episodes", "seed")))
+    saved = resume_records(out / "references.jsonl", ref_key, fresh=cfg.fresh)
     if saved and all(e in saved[-1]["references"] for e in cfg.envs):
         refs = saved[-1]["references"]
     else:
         refs = references(cfg, shared, log=log)
-        append_record(out / "references.jsonl", {"key": key, "references": refs})
+        append_record(out / "references.jsonl", {"key": ref_key, "references": refs})
+    shared["references"] = refs
     runs = resume_records(out / "runs.jsonl", key, fresh=cfg.fresh)
     have = {(r["env"], r["seed"]) for r in runs}
     for env_id in cfg.envs:

@@ -93,13 +93,15 @@ def _random_legal(rng: np.random.Generator, masks: np.ndarray) -> np.ndarray:
 
 def q_learning(env, *, steps: int, rng: np.random.Generator, hyper: QLearning = QLearning(),
                evaluate: Callable[[np.ndarray], dict] | None = None, eval_at: Sequence[int] = (),
-               on_point: Callable[[dict], None] | None = None) -> QResult:
+               on_point: Callable[[dict], None] | None = None,
+               stop: Callable[[list], bool] | None = None) -> QResult:
     """Q-learning over every sub-env of the batched ``env`` for ``steps`` env steps (see the module docstring).
 
     ``env``: a batched env of this suite in next-step autoreset mode (``state_index`` and
     ``info["action_mask"]``); ``rng`` draws the exploration and the env's reset seed;
     ``evaluate(Q) -> dict`` is called before the first update at or past each of ``eval_at``
-    (env steps) and at the end, each point passed to ``on_point`` as it is made.
+    (env steps) and at the end, each point passed to ``on_point`` as it is made; ``stop(curve)``,
+    asked after each point, ends the training early when it returns True (a run that has converged).
     """
     if env.metadata.get("autoreset_mode") is not AutoresetMode.NEXT_STEP:
         raise ValueError(f"q_learning needs a next-step autoreset env, got {env.metadata.get('autoreset_mode')}")
@@ -123,6 +125,8 @@ def q_learning(env, *, steps: int, rng: np.random.Generator, hyper: QLearning = 
         while evaluate is not None and todo and todo[0] <= done_steps:
             todo = [x for x in todo if x > done_steps]
             point()
+        if stop is not None and curve and stop(curve):
+            break
         explore = rng.random(env.num_envs) < hyper.epsilon(done_steps)
         a = np.where(explore, _random_legal(rng, masks), greedy_actions(Q, s, masks))
         _, r, term, trunc, info = env.step(a)
@@ -135,7 +139,7 @@ def q_learning(env, *, steps: int, rng: np.random.Generator, hyper: QLearning = 
         done_steps += int(fresh.sum())
         fresh = ~(term | trunc)
         s, masks = s2, masks2
-    if evaluate is not None:
+    if evaluate is not None and (not curve or curve[-1]["steps"] != done_steps):
         point()
     return QResult(Q=Q, visits=visits, curve=curve, steps=done_steps, seconds=time.perf_counter() - t0)
 

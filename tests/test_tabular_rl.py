@@ -76,3 +76,14 @@ def test_bad_input(solo):
         QLearning(alpha_power=0.3)
     with pytest.raises(ValueError, match="one seed per sub-env"):
         batched_runs(BallSortVectorEnv(2, SMALL, model=solo), lambda o, s, m: np.zeros(2, int), [1, 2, 3])
+
+
+def test_q_learning_stops_when_asked(solo):
+    ev = BallSortVectorEnv(4, SMALL, model=solo)
+
+    def evaluate(Q):
+        return summarise_runs(batched_runs(ev, lambda o, s, m: greedy_actions(Q, s, m), SEEDS[:4]))
+
+    res = q_learning(BallSortVectorEnv(8, SMALL, model=solo), steps=100_000, rng=np.random.default_rng(0),
+                     evaluate=evaluate, eval_at=[100, 1_000, 2_000], stop=lambda curve: len(curve) == 2)
+    assert len(res.curve) == 2 and res.steps < 2_000
