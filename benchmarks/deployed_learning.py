@@ -1,7 +1,7 @@
 """Learning while deployed on the long table: certainty equivalence against exploring planners.
 
 No separate learning phase: the learner watches the expert once (IRL), then is deployed task
-after task from the uniform Dirichlet prior, counting the outcome of every interacting transition
+after task from a uniform Dirichlet prior (``--priors``: pseudo-counts per outcome), counting the outcome of every interacting transition
 it lives through (:class:`solvers.bayes_adaptive.DeployedLearner`).  Before each task it plans
 with the posterior mean (``ce``, certainty equivalence), a posterior draw (``psrl``, posterior
 sampling) or the posterior mean plus a Bayesian exploration bonus (``beb``).  Reported per planner,
@@ -49,8 +49,9 @@ class Settings:
     """Independent sequences per planner (seeds seed .. seed + sequences - 1)."""
     bonus: float = 4.0
     """BEB's exploration bonus, in units of one action."""
-    prior: float = 1.0
-    """Dirichlet pseudo-count of each outcome in every context before any learning (1: uniform, unit strength)."""
+    priors: tuple[float, ...] = (1.0, 0.1)
+    """Dirichlet pseudo-counts of each outcome in every context before any learning, one set of sequences each
+    (1: the paper's uniform counts; smaller trusts experience sooner)."""
     n_balls: int = 12
     """Balls on the table."""
     seed: int = 0
@@ -70,15 +71,17 @@ class Settings:
         bad = set(self.planners) - set(PLANNERS)
         if bad or not self.planners:
             raise ValueError(f"--planners={list(self.planners)} is invalid: choose among {list(PLANNERS)}")
+        if not self.priors or not all(q > 0 for q in self.priors):
+            raise ValueError(f"--priors={list(self.priors)} is invalid: one or more positive pseudo-counts")
         if self.tasks < 1 or self.sequences < 1:
             raise ValueError(f"--tasks={self.tasks} and --sequences={self.sequences} must be at least 1")
 
 
 def _key(cfg: Settings) -> str:
-    return settings_key(cfg, ignore=("planners", "sequences", "workers", "out", "fresh", "quick"))
+    return settings_key(cfg, ignore=("planners", "priors", "sequences", "workers", "out", "fresh", "quick"))
 
 
-def sequence(args: tuple[dict, str, int]) -> dict:
+def sequence(args: tuple[dict, float, str, int]) -> dict:
     """One sequence of deployments of one planner (the learner watched the expert once first)."""
     from solvers import ba_dec_mdp as bdm
     from solvers.agents import ExpertAgent
@@ -89,17 +92,17 @@ def sequence(args: tuple[dict, str, int]) -> dict:
     from sortenv.task import long_table_task
     from sortenv.team import TeamModel
 
-    d, planner, seq = args
+    d, q, planner, seq = args
     tc = long_table_task(n_balls=d["n_balls"])
     p = plan(DiscreteWorld(tc), seed=d["seed"] + seq, episodes=0, log=lambda *a: None)  # watch once: IRL only
     team = TeamModel(tc)
     _, expert_learned = best_respond(team, p.weights, p.irl_policy, bdm.InteractionCounts.empty(team.n_contexts))
-    prior = bdm.InteractionCounts.empty(team.n_contexts, d["prior"])
+    prior = bdm.InteractionCounts.empty(team.n_contexts, q)
     learner = DeployedLearner(bdm.JointModel(team, p.weights), expert_learned, prior,
                               planner=planner, rng=np.random.default_rng([d["seed"], seq, 3]), bonus=d["bonus"])
     t0 = time.perf_counter()
     recs = deploy(parallel_env(tc, model=team), ExpertAgent(tc), learner, tasks=d["tasks"], seed=10_000 * (seq + 1))
-    return {"planner": planner, "sequence": seq, "times": [r["time"] for r in recs],
+    return {"planner": planner, "prior": q, "sequence": seq, "times": [r["time"] for r in recs],
             "major": [r["collisions_major"] for r in recs], "minor": [r["collisions_minor"] for r in recs],
             "correct": [r["sorted_correctly"] for r in recs], "counted": recs[-1]["interacting_counted"],
             "seconds": time.perf_counter() - t0}
@@ -107,39 +110,48 @@ def sequence(args: tuple[dict, str, int]) -> dict:
 
 def run(cfg: Settings, out: Path, log=print) -> list[dict]:
     key, path = _key(cfg), out / "sequences.jsonl"
-    done = {(rec["planner"], rec["sequence"]): rec for rec in resume_records(path, key, fresh=cfg.fresh)}
-    todo = [(pl, s) for pl in cfg.planners for s in range(cfg.sequences) if (pl, s) not in done]
+    done = {(rec.get("prior", 1.0), rec["planner"], rec["sequence"]): rec
+            for rec in resume_records(path, key, fresh=cfg.fresh)}
+    want = [(q, pl, s) for q in cfg.priors for pl in cfg.planners for s in range(cfg.sequences)]
+    todo = [k for k in want if k not in done]
     if done:
         log(f"resuming: {len(done)} finished sequences read back from {path}, {len(todo)} to run")
-    args = [(dataclasses.asdict(cfg), pl, s) for pl, s in todo]
+    args = [(dataclasses.asdict(cfg), *k) for k in todo]
     with ProcessPoolExecutor(max_workers=cfg.workers or os.cpu_count() or 1) as pool:
         for rec in pool.map(sequence, args):
             rec["key"] = key
             append_record(path, rec)
-            done[(rec["planner"], rec["sequence"])] = rec
-            log(f"  {rec['planner']} sequence {rec['sequence']}: cumulative {sum(rec['times']):.0f} s, "
+            done[(rec["prior"], rec["planner"], rec["sequence"])] = rec
+            log(f"  {rec['planner']} (prior {rec['prior']:g}) sequence {rec['sequence']}: cumulative {sum(rec['times']):.0f} s, "
                 f"{sum(rec['major'])} major ({rec['seconds']:.0f} s)")
-    return [done[(pl, s)] for pl in cfg.planners for s in range(cfg.sequences)]
+    return [done[k] for k in want]
+
+
+def _label(planner: str, prior: float) -> str:
+    return f"{planner}, prior {prior:g}"
 
 
 def summarise(cfg: Settings, recs: list[dict]) -> dict:
     per = {}
-    for pl in cfg.planners:
-        r = [x for x in recs if x["planner"] == pl]
-        cum = np.array([sum(x["times"]) for x in r])
-        half = 1.96 * cum.std(ddof=1) / np.sqrt(len(cum)) if len(cum) > 1 else float("nan")
-        per[pl] = {"cumulative_mean": float(cum.mean()), "cumulative_ci95": float(half),
-                   "last5_mean": float(np.mean([np.mean(x["times"][-5:]) for x in r])),
-                   "first5_mean": float(np.mean([np.mean(x["times"][:5]) for x in r])),
-                   "major": int(sum(sum(x["major"]) for x in r)), "minor": int(sum(sum(x["minor"]) for x in r)),
-                   "counted": float(np.mean([x["counted"] for x in r])),
-                   "curve": np.mean([np.cumsum(x["times"]) for x in r], axis=0).tolist()}
+    for q in cfg.priors:
+        for pl in cfg.planners:
+            r = [x for x in recs if x["planner"] == pl and x["prior"] == q]
+            cum = np.array([sum(x["times"]) for x in r])
+            half = 1.96 * cum.std(ddof=1) / np.sqrt(len(cum)) if len(cum) > 1 else float("nan")
+            per[_label(pl, q)] = {
+                "planner": pl, "prior": q, "cumulative_mean": float(cum.mean()), "cumulative_ci95": float(half),
+                "last5_mean": float(np.mean([np.mean(x["times"][-5:]) for x in r])),
+                "first5_mean": float(np.mean([np.mean(x["times"][:5]) for x in r])),
+                "major": int(sum(sum(x["major"]) for x in r)), "minor": int(sum(sum(x["minor"]) for x in r)),
+                "counted": float(np.mean([x["counted"] for x in r])),
+                "curve": np.mean([np.cumsum(x["times"]) for x in r], axis=0).tolist()}
     goals = []
-    if "ce" in per:
+    for q in cfg.priors if "ce" in cfg.planners else ():
+        ce = per[_label("ce", q)]["cumulative_mean"]
         for pl in (p for p in cfg.planners if p != "ce"):
-            goals.append(goal(f"{pl} cumulative team time / certainty equivalence's, over {cfg.tasks} deployments "
-                              "(below 1: it beats certainty equivalence)",
-                              per[pl]["cumulative_mean"] / per["ce"]["cumulative_mean"], 0.999, higher_is_better=False))
+            goals.append(goal(f"prior {q:g}: {pl} cumulative team time / certainty equivalence's, over {cfg.tasks} "
+                              "deployments (below 1: it beats certainty equivalence)",
+                              per[_label(pl, q)]["cumulative_mean"] / ce, 0.999, higher_is_better=False))
     return {"planners": per, "goals": goals}
 
 

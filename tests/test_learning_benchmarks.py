@@ -28,7 +28,8 @@ def test_learning_matters_and_deployed_learning_run(tmp_path):
     assert [(p["prior"], p["episodes"]) for p in lm["points"]] == [(1.0, 0), (1.0, 100), (0.1, 0), (0.1, 100)]
     assert "oracle" in lm["references"] and len(lm["summary"]["goals"]) == 0  # goals need the 1,000-episode point
     dl = deployed_learning.main(["--quick", "--workers", "1", "--out", str(tmp_path / "dl")])
-    assert set(dl["planners"]) == {"ce", "psrl", "beb"} and len(dl["planners"]["ce"]["curve"]) == 3
+    assert set(dl["planners"]) == {f"{pl}, prior {q}" for pl in ("ce", "psrl", "beb") for q in ("1", "0.1")}
+    assert len(dl["planners"]["ce, prior 1"]["curve"]) == 3 and len(dl["goals"]) == 4
 
 
 @pytest.mark.expensive
