@@ -49,15 +49,16 @@ def test_tabular_q_runs_and_resumes(tmp_path):
     assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 4 and "steps to target" in again
 
 
-@pytest.mark.parametrize("package", ["rliable", "arch", "pandas"])
-def test_bench_extra_bounds_hold_for_the_installed_versions(package):
-    """The bench extra's bounds are the ones these benchmarks were run with (what is installed here)."""
+@pytest.mark.parametrize("extra, package", [("bench", "rliable"), ("bench", "arch"), ("bench", "pandas"),
+                                            ("datasets", "minari")])
+def test_extra_bounds_hold_for_the_installed_versions(extra, package):
+    """The extras' bounds are the ones these benchmarks and tests were run with (what is installed here)."""
     import importlib.metadata
 
     import tomllib
     from packaging.requirements import Requirement
 
-    extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]["bench"]
+    extra = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"][extra]
     req = next(Requirement(r) for r in extra if Requirement(r).name == package)
     installed = importlib.metadata.version(package)
     assert req.specifier.contains(installed), f"{package} {installed} is outside the bench extra's {req}"
