@@ -7,8 +7,10 @@ Dirichlet counts ``psi`` (uniform prior, posterior mean, eq. 4); the joint rewar
 learned expert reward plus the learner's (the same learned weights) outside S_I and a flat
 penalty inside.  With the expert's learned policy fixed, the Bellman equation (eq. 5)
 maximises over the learner's actions only, so the best response is the solution of an
-ordinary MDP over joint states; we build its sparse transition matrix and solve it with
-:func:`solvers.mdp.value_iteration`.
+ordinary MDP over joint states (:meth:`JointModel.best_response_mdp` writes its sparse matrix); it
+and the oracle's joint MDP are solved on factored backups (:mod:`solvers.factored`: the expert's
+individual step, then the learner's), by :func:`solvers.mdp.value_iteration`'s modified policy
+iteration, without building the matrices.
 
 Design decisions (documented in the README):
 
@@ -40,7 +42,8 @@ from typing import Protocol
 import numpy as np
 import scipy.sparse as sp
 
-from solvers import mdp
+from solvers.factored import FactoredJoint, row_view
+from solvers.factored import solve as solve_factored
 from sortenv._io import ArtifactError, atomic_write, read_npz
 from sortenv.team import MAJOR, MINOR, NONE, OUTCOMES, TeamModel
 
@@ -183,8 +186,9 @@ class JointModel:
         self.R_local = team.phi_local @ w
         S = team.n_states
         self._ar = np.arange(S)
-        self._L_blocks = [team.L_step[a * S:(a + 1) * S] for a in range(team.n_actions)]
-        self._E_blocks = [team.E_step[a * S:(a + 1) * S] for a in range(team.n_actions)]
+        # each action's (S, S) rows of the individual step matrices, as views (no copy of the non-zeros)
+        self._L_blocks = [row_view(team.L_step, a * S, (a + 1) * S) for a in range(team.n_actions)]
+        self._E_blocks = [row_view(team.E_step, a * S, (a + 1) * S) for a in range(team.n_actions)]
         self._special_rows = team.locked | team.terminal
 
     # ------------------------------------------------------------------ building blocks
@@ -280,29 +284,40 @@ class BestResponse:
                 f"solved in {self.solve_seconds:.2f} s ({self.iterations} backups)")
 
 
-def _solve(P, R, discount, epsilon, V0, t_build) -> BestResponse:
-    t0 = time.perf_counter()
-    res = mdp.value_iteration(P, R, discount=discount, epsilon=epsilon, V0=V0)
-    return BestResponse(policy=res.policy, V=res.V, Q=res.Q, states=R.shape[0], nonzeros=int(P.nnz),
-                        build_seconds=t_build, solve_seconds=time.perf_counter() - t0, iterations=res.iterations)
-
-
 def best_response(model: JointModel, expert_policy: np.ndarray, counts: InteractionCounts, *,
                   epsilon: float = 1e-4, V0=None) -> BestResponse:
     """The learner's best response to the expert's (joint) policy under the posterior-mean
-    interaction model of ``counts``."""
+    interaction model of ``counts``.
+
+    Solved on factored backups (:mod:`solvers.factored`: the expert's fixed step, then each
+    learner action's), by the same modified policy iteration as :func:`solvers.mdp.value_iteration`
+    on :meth:`JointModel.best_response_mdp`'s matrix (the same policy; a test compares them), whose
+    ``A`` composed blocks are never built: ``nonzeros`` counts the step matrices the backups read."""
     t0 = time.perf_counter()
-    P, R = model.best_response_mdp(expert_policy, counts.mean())
-    return _solve(P, R, model.discount, epsilon, V0, time.perf_counter() - t0)
+    fj = FactoredJoint(model, counts.mean(), expert_policy=expert_policy)
+    build = time.perf_counter() - t0
+    policy, V, iterations, seconds = solve_factored(fj, epsilon=epsilon, V0=V0)
+    Q = fj.q_block(0, V, fj.learner_values(V))
+    return BestResponse(policy=policy, V=V, Q=Q, states=model.team.n_states, nonzeros=fj.nonzeros,
+                        build_seconds=build, solve_seconds=seconds, iterations=iterations)
 
 
 def oracle(team: TeamModel, *, epsilon: float = 1e-4, collision_cost: float | None = None) -> BestResponse:
     """The centrally optimal joint policy for both robots under the *true* interaction model
-    and the true weights: an upper bound on teamwork (evaluation only)."""
+    and the true weights: an upper bound on teamwork (evaluation only).
+
+    Solved on factored backups (:mod:`solvers.factored`: the expert's step, then the learner's),
+    never building :meth:`JointModel.joint_mdp`'s ``A^2`` joint-action blocks, by the same modified
+    policy iteration as :func:`solvers.mdp.value_iteration` (the same policy on the two-robot
+    defaults; a test compares them).  ``Q`` is not kept (it would be ``(S, A^2)``); ``nonzeros``
+    counts the individual step matrices the backups read."""
     model = JointModel(team, team.task.weights, collision_cost=collision_cost)
     t0 = time.perf_counter()
-    P, R = model.joint_mdp(team.outcome_prob)
-    return _solve(P, R, model.discount, epsilon, None, time.perf_counter() - t0)
+    fj = FactoredJoint(model, team.outcome_prob)
+    build = time.perf_counter() - t0
+    policy, V, iterations, seconds = solve_factored(fj, epsilon=epsilon)
+    return BestResponse(policy=policy, V=V, Q=np.empty((0, 0)), states=team.n_states, nonzeros=fj.nonzeros,
+                        build_seconds=build, solve_seconds=seconds, iterations=iterations)
 
 
 # ---------------------------------------------------------------------- learning the model
