@@ -27,7 +27,7 @@ from sortenv.render import draw_scene, text_scene
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 
-__all__ = ["BallSortEnv", "SamplingTable", "start_state"]
+__all__ = ["BallSortEnv", "LazyRows", "SamplingTable", "start_state"]
 
 
 def start_state(options: dict[str, Any] | None, start: int, n_states: int) -> int:
@@ -44,12 +44,32 @@ def start_state(options: dict[str, Any] | None, start: int, n_states: int) -> in
     return s
 
 
-class SamplingTable:
-    """Row sampler over a CSR transition matrix: Python lists for a fast scalar path.
+class LazyRows:
+    """``rows[s]`` is ``array[s].tolist()``, made the first time it is asked for and kept: a per-state
+    table of Python lists for the scalar step path whose memory grows with the states an env visits,
+    not with the state space."""
 
-    ``sample(k, u)`` returns the column drawn from row ``k`` by the uniform number ``u``:
-    the first entry whose within-row cumulative probability exceeds ``u``.
-    """
+    __slots__ = ("_array", "_rows")
+
+    def __init__(self, array: np.ndarray):
+        self._array, self._rows = array, {}
+
+    def __getitem__(self, s: int) -> list:
+        r = self._rows.get(s)
+        if r is None:
+            r = self._rows[s] = self._array[s].tolist()
+        return r
+
+
+class SamplingTable:
+    """Row sampler over a CSR transition matrix: ``sample(k, u)`` returns the column drawn from row
+    ``k`` by the uniform number ``u``: the first entry whose within-row cumulative probability
+    exceeds ``u``.
+
+    The matrix stays in numpy arrays (12 bytes per non-zero); a row is turned into the Python
+    lists of the fast scalar path the first time it is sampled, so the memory grows with the rows
+    an env visits, not with the state space (a Python list per non-zero costs about 60 bytes: 1 GB
+    of the two-robot env at 12 balls of three colors)."""
 
     def __init__(self, P):
         P = P.tocsr()
@@ -57,15 +77,21 @@ class SamplingTable:
         cum = np.cumsum(P.data)
         start = np.concatenate([[0.0], cum])[indptr[:-1]]
         lengths = np.diff(indptr)
-        within = cum - np.repeat(start, lengths)
-        self.indptr = indptr.tolist()
-        self.indices = P.indices.tolist()
-        self.cum = within.tolist()
+        self._indptr, self._indices = indptr, P.indices
+        self._cum = cum - np.repeat(start, lengths)
+        self._rows: dict[int, tuple[list, list]] = {}
+
+    def row(self, k: int) -> tuple[list, list]:
+        """Row ``k`` as ``(columns, within-row cumulative probabilities)`` (lists, kept)."""
+        r = self._rows.get(k)
+        if r is None:
+            lo, hi = int(self._indptr[k]), int(self._indptr[k + 1])
+            r = self._rows[k] = (self._indices[lo:hi].tolist(), self._cum[lo:hi].tolist())
+        return r
 
     def sample(self, k: int, u: float) -> int:
-        lo = self.indptr[k]
-        hi = self.indptr[k + 1] - 1
-        return self.indices[bisect_right(self.cum, u, lo, hi)]
+        cols, cum = self._rows.get(k) or self.row(k)
+        return cols[bisect_right(cum, u, 0, len(cum) - 1)]
 
 
 class BallSortEnv(gym.Env):

@@ -32,7 +32,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from sortenv.discrete_solo import SamplingTable, start_state
+from sortenv.discrete_solo import LazyRows, SamplingTable, start_state
 from sortenv.render import draw_scene, text_scene
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, TeamModel
@@ -91,16 +91,16 @@ class TeamEnv(ParallelEnv):
         self._lock_next = m.lock_next.tolist()
         self._major_next = m.major_next.tolist()
         self._terminal = m.terminal.tolist()
-        self._RE = m.R_local[0].tolist()
-        self._RL = m.R_local[1].tolist()
+        self._RE = LazyRows(m.R_local[0])
+        self._RL = LazyRows(m.R_local[1])
         F = self.task.team_fields
         self._locE, self._heldE = tab[:, F["location_E"]].tolist(), tab[:, F["held_E"]].tolist()
         self._locL, self._heldL = tab[:, F["location_L"]].tolist(), tab[:, F["held_L"]].tolist()
         self._left_total = m.left.sum(axis=1).tolist()
         valid = m.action_masks.astype(np.int8)
         self._masks = (valid[0], valid[1])
-        self._durE = m.step_seconds[0].tolist()
-        self._durL = m.step_seconds[1].tolist()
+        self._durE = LazyRows(m.step_seconds[0])
+        self._durL = LazyRows(m.step_seconds[1])
         self._lock_dur = float(self.config.durations.noop)
         self._penalty = float(self.config.interaction_penalty)
         self.np_random, _ = seeding.np_random(None)
