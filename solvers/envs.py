@@ -22,10 +22,23 @@ import numpy as np
 from solvers.agents import ExpertAgent
 from sortenv.single_agent import SingleAgentView
 
-__all__ = ["ENTRY_POINT", "LearnerRoleEnv"]
+__all__ = ["ENTRY_POINT", "LearnerRoleEnv", "true_expert"]
 
 #: the Gymnasium entry point of ``BallSortTeam-v0``
 ENTRY_POINT = "solvers.envs:LearnerRoleEnv"
+
+
+def true_expert(expert, config) -> ExpertAgent:
+    """``expert`` if it is the true expert of ``config`` (:class:`solvers.agents.ExpertAgent` with the
+    configuration's true weights), built if ``None``; anything else raises ``ValueError``."""
+    if expert is None:
+        return ExpertAgent(config)
+    if not (type(expert) is ExpertAgent and expert.model.config == config
+            and np.array_equal(expert.weights, expert.model.task.weights)):
+        raise ValueError("expert must be the true expert of this configuration, "
+                         "solvers.agents.ExpertAgent(config) with the configuration's true weights; "
+                         f"got {type(expert).__name__}. Leave expert=None to build it")
+    return expert
 
 
 class LearnerRoleEnv(SingleAgentView):
@@ -47,14 +60,7 @@ class LearnerRoleEnv(SingleAgentView):
         from sortenv.discrete_team_v0 import parallel_env
 
         penv = parallel_env(config, render_mode=render_mode, model=model)
-        if expert is None:
-            expert = ExpertAgent(penv.config)
-        elif not (type(expert) is ExpertAgent and expert.model.config == penv.config
-                  and np.array_equal(expert.weights, penv.task.weights)):
-            raise ValueError("expert must be the true expert of this configuration, "
-                             "solvers.agents.ExpertAgent(config) with the configuration's true weights; "
-                             f"got {type(expert).__name__}. Leave expert=None to build it")
-        super().__init__(penv, agent="learner", others={"expert": expert})
+        super().__init__(penv, agent="learner", others={"expert": true_expert(expert, penv.config)})
         self.config = penv.config
 
     @property

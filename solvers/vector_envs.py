@@ -19,6 +19,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
 from solvers.agents import ExpertAgent
+from solvers.envs import true_expert
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 from sortenv.vector import TeamVectorEnv
@@ -42,14 +43,7 @@ class LearnerRoleVectorEnv(TeamVectorEnv):
     def __init__(self, num_envs: int = 1, config: TaskConfig | None = None, *, model: TeamModel | None = None,
                  expert: ExpertAgent | None = None, autoreset_mode=AutoresetMode.NEXT_STEP, block: int = 256):
         m = self._team_tables(config, model)
-        if expert is None:
-            expert = ExpertAgent(m.config)
-        elif not (type(expert) is ExpertAgent and expert.model.config == m.config
-                  and np.array_equal(expert.weights, m.task.weights)):
-            raise ValueError("expert must be the true expert of this configuration, "
-                             "solvers.agents.ExpertAgent(config) with the configuration's true weights; "
-                             f"got {type(expert).__name__}. Leave expert=None to build it")
-        self.expert = expert
+        self.expert = expert = true_expert(expert, m.config)
         #: expert_action[s]: the expert's action in joint state s (its act() of its own view)
         self.expert_action = expert.act_many(self._views[0])
         self.single_action_space = spaces.Discrete(m.n_actions)
