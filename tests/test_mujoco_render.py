@@ -79,7 +79,7 @@ def test_two_envs_render_their_own_scene_in_one_process():
 
 
 def test_scene_config_changes_the_look_never_the_physics():
-    from sortenv.mujoco.scene import PRETTY, SceneConfig
+    from sortenv.mujoco.scene import PRETTY
     from sortenv.mujoco.scripted import team_sort_policy
 
     looks = [None, dataclasses.replace(PRETTY, ball_rgb=((200, 80, 40), (60, 150, 60)), light_dir=(0.3, 0.2, -1.0),

@@ -240,6 +240,16 @@ class Physics:
         return self.data.site_xpos[self.grasp_site[role]]
 
     # --- balls -----------------------------------------------------------------------
+    def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+        """World position, orientation (3x3, columns: the camera's right, up and backward axes) and vertical
+        field of view (degrees) of the named camera (a robot's own camera follows from its own joints)."""
+        c = self.model.camera(name).id
+        return self.data.cam_xpos[c].copy(), self.data.cam_xmat[c].reshape(3, 3).copy(), float(self.model.cam_fovy[c])
+
+    def geom_pos(self, name: str) -> np.ndarray:
+        """World position of the named geom's centre."""
+        return self.data.geom_xpos[self.model.geom(name).id].copy()
+
     def ball_pos(self) -> np.ndarray:
         """``(n_balls, 3)`` ball centres."""
         return self.data.qpos[self._ball_q_idx].reshape(self.n_balls, 3)
