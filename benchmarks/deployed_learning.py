@@ -110,8 +110,10 @@ def sequence(args: tuple[dict, float, str, int]) -> dict:
 
 def run(cfg: Settings, out: Path, log=print) -> list[dict]:
     key, path = _key(cfg), out / "sequences.jsonl"
-    done = {(rec.get("prior", 1.0), rec["planner"], rec["sequence"]): rec
-            for rec in resume_records(path, key, fresh=cfg.fresh)}
+    done = {}
+    for rec in resume_records(path, key, fresh=cfg.fresh):
+        rec.setdefault("prior", 1.0)  # records written before --priors were all of the unit prior
+        done[(rec["prior"], rec["planner"], rec["sequence"])] = rec
     want = [(q, pl, s) for q in cfg.priors for pl in cfg.planners for s in range(cfg.sequences)]
     todo = [k for k in want if k not in done]
     if done:
