@@ -10,8 +10,9 @@ discount per elapsed time) and the oracle plans both robots on it with the true 
 runs ``--trials`` times in ``discrete_team_v0.parallel_env(timing="async")``: the expert alone (the
 learner waits at home), the team (true expert + best response) and the oracle's joint policy.
 
-Also measured: the grid's rounding (the predicted task time on ``--tick`` against a grid half as
-fine, and the expert alone on the grid against its exact durations), the semi-Markov problem's size
+Also measured: the grid's rounding (the predicted task time of each plan on ``--tick`` against the
+same plan on a grid half as fine, the best response re-planned there, and the expert alone on the
+grid against its exact durations), the semi-Markov problem's size
 and cost for ``--cost-balls`` (each in a fresh process: joint states, non-zeros, build and solve
 seconds, peak resident memory), and the async env's steps per second against MPE2's newest
 ``simple_spread`` in this same process (the median of interleaved rounds, as benchmarks/throughput.py).
@@ -92,22 +93,31 @@ def _plan(cfg: Settings):
 
 
 def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
-    """Predicted task times of the plans on the grid, on a grid half as fine, and the expert alone's."""
+    """Predicted task times of the plans on the grid; of the same plans on a grid half as fine
+    (:func:`solvers.async_plan.refine_policy`: what the grid's rounding does to one policy's time);
+    of the best response re-planned on that grid; of the expert alone, on the grid and exact."""
     from solvers import async_plan as ap
     from solvers.agents import ExpertAgent
     from sortenv.async_team import AsyncTeamModel
 
-    br_smdp = ap.build_smdp(model, jm, p.interaction_counts().mean(), expert_policy=p.expert_learned)
+    counts = p.interaction_counts()
     orc_jm = type(jm)(model.team, model.task.weights, collision_cost=p.collision_cost)
-    orc_smdp = ap.build_smdp(model, orc_jm, model.team.outcome_prob)
     fine = AsyncTeamModel(tick=cfg.tick / 2, team=model.team)
-    fine_br = ap.async_best_response(fine, jm, p.expert_learned, p.interaction_counts())
-    fine_smdp = ap.build_smdp(fine, jm, p.interaction_counts().mean(), expert_policy=p.expert_learned)
+    out = {}
+    for name, m in (("", model), ("_half_tick", fine)):
+        br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
+        orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
+        if m is model:
+            out |= {"team": ap.task_time(m, br_smdp, br.policy), "oracle": ap.task_time(m, orc_smdp, orc.policy)}
+        else:
+            out |= {"team_half_tick": ap.task_time(m, br_smdp, ap.refine_policy(model, m, br.policy)),
+                    "oracle_half_tick": ap.task_time(m, orc_smdp, ap.refine_policy(model, m, orc.policy)),
+                    "team_replanned_half_tick": ap.task_time(
+                        m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)}
+        del br_smdp, orc_smdp
     ex = ExpertAgent(tc)
-    return {"team": ap.task_time(model, br_smdp, br.policy), "oracle": ap.task_time(model, orc_smdp, orc.policy),
-            "team_half_tick": ap.task_time(fine, fine_smdp, fine_br.policy),
-            "solo_grid": ap.solo_task_time(ex.model, ex.policy, model.seconds),
-            "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations)}
+    return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, model.seconds),
+                  "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations)}
 
 
 def _runs(cfg: Settings, tc, model, br, orc, path: Path, key: str) -> dict[str, list[dict]]:
@@ -165,7 +175,19 @@ def _cost_child(n_balls: int, tick: float, seed: int) -> dict:
             "model_seconds": t_model, "states": br.states, "nonzeros": br.nonzeros,
             "build_seconds": br.build_seconds, "solve_seconds": br.solve_seconds,
             "total_seconds": t_model + br.build_seconds + br.solve_seconds,
-            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+            "peak_mb": _peak_mb()}
+
+
+def _peak_mb() -> float:
+    """This process's peak resident memory in MB: Linux's ``VmHWM`` (``ru_maxrss`` would keep the
+    high-water mark of the parent this process was forked from, across exec)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def _costs(cfg: Settings, path: Path, key: str) -> list[dict]:
@@ -237,13 +259,18 @@ def run(cfg: Settings) -> dict:
 def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) -> dict:
     team_t, orc_t, solo_t = (summary[a]["time_mean"] for a in ("team", "oracle", "solo"))
     rounding = {"team": abs(pred["team"] - pred["team_half_tick"]) / pred["team_half_tick"],
+                "oracle": abs(pred["oracle"] - pred["oracle_half_tick"]) / pred["oracle_half_tick"],
+                "team_replanned": abs(pred["team"] - pred["team_replanned_half_tick"]) / pred["team_replanned_half_tick"],
                 "solo": abs(pred["solo_grid"] - pred["solo_exact"]) / pred["solo_exact"]}
     c12 = next((c for c in costs if c["n_balls"] == 12), None)
     goals = [goal("team over the async oracle's task time - 1", team_t / orc_t - 1, 0.03, higher_is_better=False),
              goal("major collisions (team)", summary["team"]["major"], 0, higher_is_better=False),
              goal("team runs with every ball correct", summary["team"]["all_correct"], cfg.trials,
                   higher_is_better=True),
-             goal("grid rounding of the team's predicted time", rounding["team"], 0.01, higher_is_better=False),
+             goal("grid rounding of the team's predicted time (its plan on a grid half as fine)", rounding["team"],
+                  0.01, higher_is_better=False),
+             goal("grid rounding of the oracle's predicted time (its plan on a grid half as fine)", rounding["oracle"],
+                  0.01, higher_is_better=False),
              goal("grid rounding of the expert alone's time", rounding["solo"], 0.01, higher_is_better=False),
              goal(f"async env steps per s over {speed['reference']}'s", speed["ratio"], 10.0, higher_is_better=True)]
     if c12 is not None:
@@ -268,8 +295,9 @@ def main(argv=None) -> dict:
              s["major"]] for a, s in res["runs"].items()]
     print(table(rows, ["agent", "task time (s)", "all correct", "minor", "major"]))
     pr, sv = res["predicted"], res["saving"]
-    print(f"predicted: team {pr['team']:.2f} s (half tick {pr['team_half_tick']:.2f} s), oracle {pr['oracle']:.2f} s; "
-          f"expert alone {pr['solo_grid']:.2f} s on the grid, {pr['solo_exact']:.2f} s exact")
+    print(f"predicted: team {pr['team']:.2f} s (its plan on half the tick {pr['team_half_tick']:.2f} s, re-planned there "
+          f"{pr['team_replanned_half_tick']:.2f} s), oracle {pr['oracle']:.2f} s (on half the tick "
+          f"{pr['oracle_half_tick']:.2f} s); expert alone {pr['solo_grid']:.2f} s on the grid, {pr['solo_exact']:.2f} s exact")
     print(f"saving: team {100 * sv['team']:.1f} % (predicted {100 * sv['team_predicted']:.1f} %), oracle "
           f"{100 * sv['oracle']:.1f} % (predicted {100 * sv['oracle_predicted']:.1f} %)")
     print(table([[c["n_balls"], f"{c['sync_states']:,}", f"{c['async_states']:,}", f"{c['states']:,}",

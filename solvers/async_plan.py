@@ -15,8 +15,8 @@ the epoch they are decided in: each free robot's own reward for its new action, 
 interaction penalty once per epoch in an interaction state, minus the expected collision cost of
 an interacting pair (as :class:`solvers.ba_dec_mdp.JointModel`).  The discount is folded into
 the transitions exactly: with ``g = discount ** (tick / time_unit)`` the solver's discount is
-``g`` (one tick, the shortest epoch) and an epoch of ``dt`` ticks keeps ``g ** (dt - 1)`` of its
-probability, the rest going to an absorbing zero-reward sink state (index ``n_states``).
+``g`` (one tick, the shortest epoch) and an outcome ``dt`` ticks later keeps ``g ** (dt - 1)`` of its
+probability, the rest going to an absorbing zero-reward sink state (the last state).
 
 Indexing: ``state[k]``, ``choice[k]`` of the ``k``-th (state, choice) pair, sorted by state;
 ``choice`` is the learner's action (best response) or the joint action ``aE * A + aL`` (oracle).
@@ -36,7 +36,7 @@ from sortenv.async_team import AsyncTeamModel
 from sortenv.team import NONE
 
 __all__ = ["AsyncAgent", "SemiMarkov", "WhenFree", "async_best_response", "async_oracle", "build_smdp", "solo_task_time",
-           "task_time"]
+           "refine_policy", "task_time"]
 
 _CHUNK = 400_000  # (state, choice) pairs built at a time
 
@@ -52,9 +52,9 @@ class SemiMarkov:
     state: np.ndarray
     choice: np.ndarray
     dt: np.ndarray
-    """``(K,)`` ticks of each pair's epoch."""
-    keep: np.ndarray
-    """``(K,)`` share of probability kept by the discount, ``g ** (dt - 1)``."""
+    """``(K,)`` mean ticks of each pair's epoch."""
+    T: sp.csr_matrix
+    """``(K - 1, n)`` the transitions without the discount (the sink's pair left out)."""
     discount: float
     """The solver's discount ``g``, per tick."""
     states: np.ndarray
@@ -112,32 +112,32 @@ def build_smdp(model: AsyncTeamModel, jm: JointModel, outcome_prob: np.ndarray, 
         pe = np.asarray(expert_policy, dtype=np.int64)
         if pe.shape != (model.team.n_states,):
             raise ValueError(f"expert_policy has shape {pe.shape}, expected ({model.team.n_states},) over joint states")
-    parts = _reachable_epochs(model, jm, outcome_prob, pe)
+    g = float(jm.discount) ** (model.tick / unit)
+    parts = _reachable_epochs(model, jm, outcome_prob, pe, g)
     states = np.flatnonzero(parts.pop("seen"))
     new = np.full(model.n_states, -1, dtype=np.int64)
     new[states] = np.arange(states.size)
     x = new[np.concatenate(parts["x"])]
     order = np.lexsort((np.concatenate(parts["choice"]), x))
-    P = sp.vstack(parts["P"], format="csr")[order][:, states]
-    dt = np.concatenate(parts["dt"])[order]
-    g = float(jm.discount) ** (model.tick / unit)
-    keep = g ** (dt - 1.0)
-    n, N = dt.size, states.size
+    T = sp.vstack(parts["P"], format="csr")[order][:, states]
+    Pg = sp.vstack(parts["Pg"], format="csr")[order][:, states]
+    n, N = T.shape
+    keep = np.asarray(Pg.sum(axis=1)).ravel()
     sink = sp.csr_matrix((1.0 - keep, (np.arange(n), np.full(n, N))), shape=(n, N + 1))
-    P = sp.diags(keep) @ sp.hstack([P, sp.csr_matrix((n, 1))], format="csr") + sink
+    P = sp.hstack([Pg, sp.csr_matrix((n, 1))], format="csr") + sink
     P = sp.vstack([P, sp.csr_matrix(([1.0], ([0], [N])), shape=(1, N + 1))], format="csr")
     P.eliminate_zeros()
     return SemiMarkov(P=P, R=np.r_[np.concatenate(parts["R"])[order], 0.0], state=np.r_[x[order], N],
-                      choice=np.r_[np.concatenate(parts["choice"])[order], 0], dt=np.r_[dt, 1],
-                      keep=np.r_[keep, 1.0], discount=g, states=states)
+                      choice=np.r_[np.concatenate(parts["choice"])[order], 0],
+                      dt=np.r_[np.concatenate(parts["dt"])[order], 1.0], T=T, discount=g, states=states)
 
 
-def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe) -> dict:
+def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe, g: float) -> dict:
     """Breadth-first from the start: the epochs of every reachable async state's choices."""
     seen = np.zeros(model.n_states, dtype=bool)
     seen[model.start] = True
     frontier = np.array([model.start])
-    parts: dict = {"x": [], "choice": [], "P": [], "dt": [], "R": []}
+    parts: dict = {"x": [], "choice": [], "P": [], "Pg": [], "dt": [], "R": []}
     while frontier.size:
         nxt = []
         for lo in range(0, frontier.size, _CHUNK // 16):
@@ -145,7 +145,7 @@ def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe) -
             if pe is not None:
                 aE = pe[model.base[x]]
             ep = model.epochs(x, aE, aL, outcome_prob)
-            for k, v in (("x", x), ("choice", choice), ("P", ep.P), ("dt", ep.dt),
+            for k, v in (("x", x), ("choice", choice), ("P", ep.P), ("Pg", ep.discounted(g, ep.P.shape)), ("dt", ep.dt),
                          ("R", _rewards(model, jm, x, aE, aL, ep.ctx, outcome_prob))):
                 parts[k].append(v)
             c = ep.P.indices
@@ -204,7 +204,7 @@ def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, to
     k = np.minimum(np.searchsorted(key, want), key.size - 1)
     if np.any(key[k] != want):
         raise ValueError("policy chooses a choice the semi-Markov problem does not have in some state")
-    P = (sp.diags(1.0 / smdp.keep[k]) @ smdp.P[k][:, :n]).tocsr()
+    P = smdp.T[k]
     c = np.where(model.terminal[smdp.states], 0.0, smdp.dt[k] * model.tick)
     seen = np.zeros(n, dtype=bool)  # only the states this policy reaches
     start = int(np.searchsorted(smdp.states, model.start))
@@ -283,3 +283,19 @@ def solo_task_time(solo, policy: np.ndarray, seconds: np.ndarray, *, tol: float 
             return float(T2[solo.start])
         T = T2
     return float("inf")
+
+
+def refine_policy(coarse: AsyncTeamModel, fine: AsyncTeamModel, policy: np.ndarray) -> np.ndarray:
+    """``policy`` (over ``coarse``'s async states) as a policy over the states of ``fine``, the same
+    task on a finer grid: each fine state acts as the coarse state with the nearest remaining time
+    (so that evaluating it on ``fine``, :func:`task_time`, measures what the coarse grid's rounding
+    of the durations did to the predicted time of one fixed policy)."""
+    if fine.team is not coarse.team and fine.config != coarse.config:
+        raise ValueError("refine_policy needs two grids of the same task")
+    busy = fine.busy >= 0
+    run = np.maximum(fine.run, 0)
+    rem = np.where(busy, np.clip(np.rint(fine.rem * fine.tick / coarse.tick), 1, coarse.ticks[run] - 1), 0)
+    x = coarse.index(fine.base, fine.busy, fine.run, rem.astype(np.int64), check=False)
+    if np.any(x < 0):
+        raise ValueError("some fine states have no coarse counterpart: is the coarse grid coarser?")
+    return np.asarray(policy)[x]

@@ -2,8 +2,8 @@
 
 In the synchronous model (:mod:`sortenv.team`) both robots decide at once and a joint step lasts
 as long as the slower action.  Here each robot's action runs for its duration
-(:class:`sortenv.task.ActionDurations`) on a time grid of ``tick`` seconds (``ticks[a] =
-max(1, round(duration / tick))``), the model advances to the next moment an action ends, and only
+(:class:`sortenv.task.ActionDurations`) on a time grid of ``tick`` seconds (an action of ``d``
+seconds lasts ``floor(d / tick)`` ticks or one more, drawn when it starts, at the exact mean ``d``), the model advances to the next moment an action ends, and only
 the robots whose action ended choose a new one (a *decision epoch*; the semi-Markov decision
 process of macro-actions, Amato et al.'s MacDec-POMDP setting).
 
@@ -32,7 +32,7 @@ duration if it starts now) and the learner's ``aL`` (``tL``) lasts ``dt = min(tE
   its precondition fails) is a wait (``noop``) instead;
 * otherwise the actions that end at ``dt`` take effect (the expert's first if both end), a robot
   still running stays busy with ``t - dt`` ticks to go;
-* a locked state counts down by one wait (``ticks[noop]``) per epoch, as in the synchronous model;
+* a locked state counts down by one wait (``lock_ticks``) per epoch, as in the synchronous model;
   a terminal base state (table and hands empty) ends the task whatever is still running.
 
 With every duration equal (the paper's abstraction, the default :class:`ActionDurations`) both
@@ -58,13 +58,24 @@ DEFAULT_TICK = 0.25
 
 
 class Epochs:
-    """The decision epochs of a batch of async states under given joint actions, as sparse rows.
+    """The decision epochs of a batch of ``n`` async states under given joint actions.
 
-    ``P`` is CSR ``(n, n_states)`` (row ``i``: the next async state of source ``i``), ``dt`` the
-    epoch's ticks, ``ctx`` its interaction context (-1: none)."""
+    Each outcome ``k`` of source ``row[k]`` leads to async state ``col[k]`` with probability
+    ``prob[k]`` after ``ticks[k]`` grid steps (the durations drawn make an epoch's length random);
+    ``P`` is their CSR ``(n, n_states)`` distribution, ``dt`` each source's mean ticks, ``ctx`` its
+    interaction context (-1: none)."""
 
-    def __init__(self, P: sp.csr_matrix, dt: np.ndarray, ctx: np.ndarray):
-        self.P, self.dt, self.ctx = P, dt, ctx
+    def __init__(self, row, col, prob, ticks, n: int, n_states: int, ctx: np.ndarray):
+        self.row, self.col, self.prob, self.ticks, self.ctx = row, col, prob, ticks, ctx
+        self.dt = np.bincount(row, weights=prob * ticks, minlength=n)
+        self.P = self.discounted(1.0, (n, n_states))
+
+    def discounted(self, g: float, shape) -> sp.csr_matrix:
+        """CSR ``shape`` of ``prob * g ** (ticks - 1)``: the distribution with the discount folded in."""
+        P = sp.csr_matrix((self.prob * g ** (self.ticks - 1.0), (self.row, self.col)), shape=shape)
+        P.sum_duplicates()
+        P.eliminate_zeros()
+        return P
 
 
 class AsyncTeamModel:
@@ -74,9 +85,13 @@ class AsyncTeamModel:
         config: the task (``drive_steps`` must be 1).
         tick: seconds per grid step (> 0).
         team: an already built synchronous model of ``config`` (built if omitted).
+        rounding: ``"draw"`` (default): an action of ``d`` seconds lasts ``floor(d / tick)`` ticks or
+            one more, drawn when it starts, so that its mean is ``d`` exactly; ``"nearest"``: always
+            ``round(d / tick)`` ticks.
     """
 
-    def __init__(self, config: TaskConfig | None = None, *, tick: float = DEFAULT_TICK, team: TeamModel | None = None):
+    def __init__(self, config: TaskConfig | None = None, *, tick: float = DEFAULT_TICK, team: TeamModel | None = None,
+                 rounding: str = "draw"):
         team = team if team is not None else TeamModel(config)
         if config is not None and team.config != config:
             raise ValueError("team was built for another configuration than config")
@@ -87,9 +102,19 @@ class AsyncTeamModel:
             raise ValueError(f"tick={tick!r} is invalid: expected a positive number of seconds")
         self.team, self.task, self.config = team, team.task, team.config
         self.tick = float(tick)
-        #: ticks[a]: grid steps of action a; seconds[a] its duration on the grid
-        self.ticks = np.maximum(1, np.rint(self.task.durations / self.tick)).astype(np.int64)
-        self.seconds = self.ticks * self.tick
+        if rounding not in ("draw", "nearest"):
+            raise ValueError(f"rounding={rounding!r} is invalid: allowed 'draw' (a duration is one of its two grid "
+                             "neighbours, at its exact mean) or 'nearest'")
+        self.rounding = rounding
+        exact = self.task.durations / self.tick
+        #: each action lasts ``short[a]`` ticks, or one more with probability ``p_long[a]``
+        self.short = np.maximum(1, np.floor(exact) if rounding == "draw" else np.rint(exact)).astype(np.int64)
+        self.p_long = np.where(exact > self.short, exact - self.short, 0.0) if rounding == "draw" else np.zeros(exact.size)
+        #: ticks[a]: the most grid steps action a lasts; seconds[a] its mean duration on the grid
+        self.ticks = self.short + (self.p_long > 0)
+        self.seconds = (self.short + self.p_long) * self.tick
+        #: grid steps of one wait while the arms are locked
+        self.lock_ticks = max(1, int(np.rint(self.task.durations[self.task.NOOP] / self.tick)))
         self.n_actions = team.n_actions
         self._enumerate()
         F = self.task.team_fields
@@ -123,7 +148,9 @@ class AsyncTeamModel:
         self.key = key[order]
         self.base, self.busy, self.run, self.rem = base[order], busy[order], run[order], rem[order]
         self.n_states = int(self.key.size)
-        self.start = int(self.index(team.start))
+        #: free[b]: the async state of base state b with both robots free
+        self.free = self.index(np.arange(S))
+        self.start = int(self.free[team.start])
         self.terminal = team.terminal[self.base]
         self.locked = team.locked[self.base]
 
@@ -189,23 +216,33 @@ class AsyncTeamModel:
         aE, aL = np.asarray(aE, dtype=np.int64), np.asarray(aL, dtype=np.int64)
         aE = np.where(busy == 0, self.run[x], np.where(masks[0, b, aE], aE, noop))
         aL = np.where(busy == 1, self.run[x], np.where(masks[1, b, aL], aL, noop))
-        tE = np.where(busy == 0, self.rem[x], self.ticks[aE])
-        tL = np.where(busy == 1, self.rem[x], self.ticks[aL])
-        dt = np.minimum(tE, tL)
         special = self.locked[x] | self.terminal[x]
-        dt = np.where(self.locked[x], self.ticks[self.task.NOOP], np.where(self.terminal[x], 1, dt))
         ctx = np.where(special, -1, team.contexts(b, aE, aL))
-        i, col, val = self._effects(x, b, aE, aL, tE, tL, special)
-        p = outcome_prob[np.maximum(ctx, 0)]
-        hit = np.flatnonzero(ctx >= 0)
-        val = val * np.where(ctx >= 0, p[:, NONE], 1.0)[i]
+        # every pair of durations the two actions can have (a busy robot's: its remaining ticks)
+        rows, tE, tL, w = self._durations(x, busy, aE, aL)
+        dt = np.minimum(tE, tL)
+        dt = np.where(self.locked[x][rows], self.lock_ticks, np.where(self.terminal[x][rows], 1, dt))
+        i, col, val = self._effects(x[rows], b[rows], aE[rows], aL[rows], tE, tL, special[rows])
+        p = outcome_prob[np.maximum(ctx, 0)][rows]
+        hit = np.flatnonzero(ctx[rows] >= 0)
+        val = val * np.where(ctx[rows] >= 0, p[:, NONE], 1.0)[i]
         i = np.concatenate([i, hit, hit])
-        col = np.concatenate([col, self.index(b[hit]), self.index(team.major_next[b[hit]])])
-        val = np.concatenate([val, p[hit, MINOR], p[hit, MAJOR]])
-        P = sp.csr_matrix((val, (i, col)), shape=(x.size, self.n_states))
-        P.sum_duplicates()
-        P.eliminate_zeros()
-        return Epochs(P, dt, ctx)
+        col = np.concatenate([col, self.free[b[rows[hit]]], self.free[team.major_next[b[rows[hit]]]]])
+        val = np.concatenate([val, p[hit, MINOR], p[hit, MAJOR]]) * w[i]
+        return Epochs(rows[i], col, val, dt[i], x.size, self.n_states, ctx)
+
+    def _durations(self, x, busy, aE, aL):
+        """``(row, tE, tL, probability)`` of each pair of durations of the rows' two actions."""
+        out = []
+        for longE in (0, 1):
+            for longL in (0, 1):
+                tE = np.where(busy == 0, self.rem[x], self.short[aE] + longE)
+                tL = np.where(busy == 1, self.rem[x], self.short[aL] + longL)
+                wE = np.where(busy == 0, 1.0 - longE, np.where(longE, self.p_long[aE], 1.0 - self.p_long[aE]))
+                wL = np.where(busy == 1, 1.0 - longL, np.where(longL, self.p_long[aL], 1.0 - self.p_long[aL]))
+                keep = np.flatnonzero(wE * wL > 0)
+                out.append((keep, tE[keep], tL[keep], (wE * wL)[keep]))
+        return tuple(np.concatenate([o[k] for o in out]) for k in range(4))
 
     def _effects(self, x, b, aE, aL, tE, tL, special):
         """``(row, next async state, probability)`` triples: where no collision happens, the actions
@@ -221,7 +258,10 @@ class AsyncTeamModel:
         done = team.terminal[b2] | special[i]
         busy2, run2, rem2 = np.where(done, -1, busy2), np.where(done, -1, run2), np.where(done, 0, rem2)
         b2 = np.where(self.locked[x][i], team.lock_next[b[i]], np.where(special[i], b[i], b2))
-        return i, self.index(b2, busy2, run2, rem2), p
+        col = self.free[b2]
+        busy = busy2 >= 0
+        col[busy] = self.index(b2[busy], busy2[busy], run2[busy], rem2[busy])
+        return i, col, p
 
     def describe(self, x: int) -> str:
         """Human-readable async state: the base state and what is still running."""

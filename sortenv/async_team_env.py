@@ -1,7 +1,7 @@
 """The two-robot discrete env with asynchronous timing (``discrete_team_v0.parallel_env(timing="async")``).
 
 Each robot's action runs for its own duration on the time grid of
-:class:`sortenv.async_team.AsyncTeamModel`; a ``step`` advances to the next moment an action ends
+:class:`sortenv.async_team.AsyncTeamModel` (drawn when it starts, as the model draws it); a ``step`` advances to the next moment an action ends
 (a decision epoch) and samples it from the model's rules: the actions that end take effect, two
 actions that overlap at the table interact (their kinds: what each robot is doing meanwhile), a
 robot still running keeps its remaining time.  The PettingZoo parallel API stays as it is: every
@@ -64,7 +64,7 @@ class AsyncTeamEnv(TeamEnv):
         else:
             self.observation_spaces = {a: spaces.Discrete(am.n_states) for a in AGENTS}
         self.state_space = spaces.MultiDiscrete(radices)
-        self._ticks = am.ticks.tolist()
+        self._short, self._p_long, self._lock_ticks = am.short.tolist(), am.p_long.tolist(), am.lock_ticks
         self._tick = am.tick
         self._noop = self.task.NOOP
         self._valid = (self._masks[0].astype(bool).tolist(), self._masks[1].astype(bool).tolist())
@@ -95,7 +95,7 @@ class AsyncTeamEnv(TeamEnv):
         r = self._reward(b, a)
         outcome = "none"
         if self._locked[b]:
-            dt, b2, run, rem = self._ticks[self._noop], self._lock_next[b], [-1, -1], [0, 0]
+            dt, b2, run, rem = self._lock_ticks, self._lock_next[b], [-1, -1], [0, 0]
         else:
             dt, b2, run, rem, outcome = self._epoch(b, a, rand)
         self._set(self._index(b2, *_busy_of(run, rem)) if not self._terminal[b2] else self._index(b2, -1, -1, 0))
@@ -137,7 +137,8 @@ class AsyncTeamEnv(TeamEnv):
     def _epoch(self, b: int, a: list[int], rand):
         """One decision epoch from base state ``b``: ``(ticks, next base, runs, remaining, outcome)``."""
         aE, aL = self._actions(b, a)
-        t = [self._rem[0] if self._run[0] >= 0 else self._ticks[aE], self._rem[1] if self._run[1] >= 0 else self._ticks[aL]]
+        t = [self._rem[0] if self._run[0] >= 0 else self._duration(aE, rand),
+             self._rem[1] if self._run[1] >= 0 else self._duration(aL, rand)]
         dt = min(t)
         k = b * self._A
         ctx = self._ctx_of[self._kindE[k + aE]][self._kindL[k + aL]]
@@ -163,6 +164,11 @@ class AsyncTeamEnv(TeamEnv):
             self._sorted(self._heldL[mid], self._heldL[b2], self._locL[mid])
         run = [aE if t[0] > dt else -1, aL if t[1] > dt else -1]
         return dt, b2, run, [t[0] - dt, t[1] - dt], "none"
+
+    def _duration(self, a: int, rand) -> int:
+        """Ticks of an action starting now: its short duration, or one more with its probability."""
+        p = self._p_long[a]
+        return self._short[a] + (1 if p > 0.0 and rand() < p else 0)
 
     def _index(self, b: int, busy: int, run: int, rem: int) -> int:
         """:meth:`AsyncTeamModel.index` of one state, on the scalar path."""

@@ -56,7 +56,8 @@ def test_every_step_is_an_epoch_of_the_model_with_its_time_and_reward(model, rng
             aE, aL = np.array([acts["expert"]]), np.array([acts["learner"]])
             ep = model.epochs(np.array([x]), aE, aL, model.team.outcome_prob)
             assert ep.P[0, x2] > 0, (model.describe(x), acts, model.describe(x2))
-            assert infos["expert"]["epoch_time"] == pytest.approx(ep.dt[0] * model.tick)
+            lengths = ep.ticks[(ep.col == x2) & (ep.prob > 0)] * model.tick  # the model's lengths of that outcome
+            assert np.isclose(lengths, infos["expert"]["epoch_time"]).any()
             want = ap._rewards(model, jm, np.array([x]), aE, aL, ep.ctx, model.team.outcome_prob)[0]
             assert rewards["expert"] == pytest.approx(want)
             elapsed += infos["expert"]["epoch_time"]

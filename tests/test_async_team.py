@@ -35,7 +35,7 @@ def test_epochs_are_distributions_and_observations_round_trip(measured, rng):
     ep = m.epochs(x, rng.integers(m.n_actions, size=x.size), rng.integers(m.n_actions, size=x.size),
                   m.team.outcome_prob)
     np.testing.assert_allclose(np.asarray(ep.P.sum(axis=1)).ravel(), 1.0, atol=1e-12)
-    assert (ep.dt >= 1).all()
+    assert (ep.dt >= 1 - 1e-9).all() and (ep.ticks >= 1).all()
     for s in x[:300]:
         for r in (0, 1):
             assert m.state_of_observation(m.observation(s, r), r) == s
@@ -52,11 +52,15 @@ def test_the_shorter_action_ends_first_and_the_other_keeps_its_remaining_time(me
     m, t = measured, measured.task
     b = _base(m, location_E=t.TABLE, location_L=t.TABLE)
     ep = m.epochs(np.array([m.index(b)]), np.array([t.EXTEND]), np.array([t.goto_bin(0)]), m.team.outcome_prob)
-    assert ep.dt[0] == m.ticks[t.EXTEND] == 2  # 0.519 s on a 0.25 s grid
+    assert m.short[t.EXTEND] == 2 and m.p_long[t.EXTEND] == pytest.approx(0.076)  # 0.519 s on a 0.25 s grid
+    assert ep.dt[0] == pytest.approx(2 + m.p_long[t.EXTEND])
     extended = _base(m, location_E=t.TABLE, location_L=t.TABLE, arm_E=EXTENDED)
-    rest = m.ticks[t.goto_bin(0)] - m.ticks[t.EXTEND]
-    got = ep.P[0, m.index(extended, 1, t.goto_bin(0), rest)]
-    assert got == pytest.approx(t.success[t.EXTEND])  # the extend's own dynamics; the learner still driving
+    drive = t.goto_bin(0)  # 5.151 s: 20 ticks or 21
+    p_ext, p_drive = m.p_long[t.EXTEND], m.p_long[drive]
+    for rest, p in ((18, (1 - p_ext) * (1 - p_drive) + p_ext * p_drive), (19, (1 - p_ext) * p_drive),
+                    (17, p_ext * (1 - p_drive))):  # 20 - 2 = 21 - 3, 21 - 2, 20 - 3 ticks of the drive to go
+        got = ep.P[0, m.index(extended, 1, drive, rest)]  # the extend's own dynamics, the drive goes on
+        assert got == pytest.approx(t.success[t.EXTEND] * p)
     assert ep.ctx[0] == -1  # a drive does not interact
 
 
@@ -160,3 +164,12 @@ def test_solving_by_levels_matches_solving_at_once(measured):
     np.testing.assert_allclose(by.V, once.V, atol=2e-6)
     with pytest.raises(ValueError, match="never climb"):
         mdp.value_iteration_levels(smdp.P, smdp.R, smdp.state, level.max() - level, discount=smdp.discount)
+
+
+def test_refining_a_policy_to_its_own_grid_changes_nothing(measured, rng):
+    pol = rng.integers(measured.n_actions, size=measured.n_states)
+    np.testing.assert_array_equal(ap.refine_policy(measured, measured, pol), pol)
+    fine = AsyncTeamModel(tick=0.125, team=measured.team)
+    refined = ap.refine_policy(measured, fine, pol)
+    free = np.flatnonzero(fine.busy < 0)
+    np.testing.assert_array_equal(refined[free], pol[measured.free[fine.base[free]]])  # free states: the same base
