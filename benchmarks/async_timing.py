@@ -111,7 +111,7 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
             out |= {"team": ap.task_time(m, br_smdp, br.policy), "oracle": ap.task_time(m, orc_smdp, orc.policy)}
         else:
             out |= {"team_half_tick": ap.task_time(m, br_smdp, ap.refine_policy(model, m, br.policy)),
-                    "oracle_half_tick": ap.task_time(m, orc_smdp, ap.refine_policy(model, m, orc.policy)),
+                    "oracle_half_tick": ap.task_time(m, orc_smdp, ap.refine_policy(model, m, orc.policy, joint_actions=True)),
                     "team_replanned_half_tick": ap.task_time(
                         m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)}
         del br_smdp, orc_smdp

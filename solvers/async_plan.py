@@ -285,17 +285,22 @@ def solo_task_time(solo, policy: np.ndarray, seconds: np.ndarray, *, tol: float 
     return float("inf")
 
 
-def refine_policy(coarse: AsyncTeamModel, fine: AsyncTeamModel, policy: np.ndarray) -> np.ndarray:
+def refine_policy(coarse: AsyncTeamModel, fine: AsyncTeamModel, policy: np.ndarray, *,
+                  joint_actions: bool = False) -> np.ndarray:
     """``policy`` (over ``coarse``'s async states) as a policy over the states of ``fine``, the same
     task on a finer grid: each fine state acts as the coarse state with the nearest remaining time
     (so that evaluating it on ``fine``, :func:`task_time`, measures what the coarse grid's rounding
-    of the durations did to the predicted time of one fixed policy)."""
+    of the durations did to the predicted time of one fixed policy); ``joint_actions``: the policy
+    gives joint actions ``aE * A + aL`` (the oracle's)."""
     if fine.team is not coarse.team and fine.config != coarse.config:
         raise ValueError("refine_policy needs two grids of the same task")
     busy = fine.busy >= 0
     run = np.maximum(fine.run, 0)
     rem = np.where(busy, np.clip(np.rint(fine.rem * fine.tick / coarse.tick), 1, coarse.ticks[run] - 1), 0)
     x = coarse.index(fine.base, fine.busy, fine.run, rem.astype(np.int64), check=False)
-    if np.any(x < 0):
-        raise ValueError("some fine states have no coarse counterpart: is the coarse grid coarser?")
-    return np.asarray(policy)[x]
+    x = np.where(x < 0, coarse.free[fine.base], x)  # an action the coarse grid ends within one tick: as ended
+    pol = np.asarray(policy)[x]
+    noop, A = coarse.task.NOOP, coarse.n_actions
+    if joint_actions:  # a busy robot's part continues
+        pol = np.where(fine.busy == 0, noop * A + pol % A, np.where(fine.busy == 1, (pol // A) * A + noop, pol))
+    return np.where(fine.busy == 1, noop, pol) if not joint_actions else pol

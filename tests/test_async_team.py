@@ -168,7 +168,9 @@ def test_solving_by_levels_matches_solving_at_once(measured):
 
 def test_refining_a_policy_to_its_own_grid_changes_nothing(measured, rng):
     pol = rng.integers(measured.n_actions, size=measured.n_states)
-    np.testing.assert_array_equal(ap.refine_policy(measured, measured, pol), pol)
+    noop = measured.task.NOOP
+    np.testing.assert_array_equal(ap.refine_policy(measured, measured, pol),
+                                  np.where(measured.busy == 1, noop, pol))  # a busy learner continues
     fine = AsyncTeamModel(tick=0.125, team=measured.team)
     refined = ap.refine_policy(measured, fine, pol)
     free = np.flatnonzero(fine.busy < 0)
