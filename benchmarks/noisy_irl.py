@@ -59,6 +59,9 @@ class Settings:
     """Output folder."""
     fresh: bool = False
     """Discard finished trials in --out and start over."""
+    sim: str = "discrete"
+    """World the demonstration is recorded in: 'discrete' (BallSort-v0) or 'mujoco' (physics, with the package's
+    calibration; IRL on the calibrated discrete model, as the main job's learner does)."""
     quick: bool = False
     """Tiny settings for a smoke run (4 balls, 2 trials, levels 0 and 0.1)."""
 
@@ -68,10 +71,14 @@ class Settings:
         bad = [x for x in self.noise_levels if not 0.0 <= x < 1.0]
         if bad or not self.noise_levels:
             raise ValueError(f"--noise-levels={list(self.noise_levels)} is invalid: probabilities in [0, 1)")
+        if self.sim not in ("discrete", "mujoco"):
+            raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
 
 
 def _key(cfg: Settings) -> str:
-    return settings_key(cfg, ignore=("trials", "workers", "out", "fresh", "quick"))
+    # the discrete world's records were keyed before --sim existed: leave it out of their key
+    sim = ("sim",) if cfg.sim == "discrete" else ()
+    return settings_key(cfg, ignore=("trials", "workers", "out", "fresh", "quick", *sim))
 
 
 def trial(args: tuple[dict, float, int]) -> dict:
@@ -85,9 +92,18 @@ def trial(args: tuple[dict, float, int]) -> dict:
     from sortenv.task import TaskConfig
 
     cfg_d, level, seed = args
-    model = SoloModel(TaskConfig(n_balls=cfg_d["n_balls"]))
     noise = DemoNoise(p_state=level, p_action=level)
-    demo = record_demonstration(BallSortEnv(model.config), ExpertAgent(model.config), seed=seed, noise=noise)
+    if cfg_d["sim"] == "mujoco":
+        from solvers.worlds import MujocoWorld
+
+        world = MujocoWorld(TaskConfig(n_balls=cfg_d["n_balls"]))
+        # the watcher sees one step per skill: a drive is one step, not the calibrated drive_steps en route
+        model = SoloModel(world.task_config().replace(drive_steps=1))
+        demo = world.demonstration(model, ExpertAgent(model.config), seed=seed, noise=noise,
+                                   rng=np.random.default_rng([seed, 5]))
+    else:
+        model = SoloModel(TaskConfig(n_balls=cfg_d["n_balls"]))
+        demo = record_demonstration(BallSortEnv(model.config), ExpertAgent(model.config), seed=seed, noise=noise)
     t0 = time.perf_counter()
     res = noise_aware_irl(model, demo, noise, rng=np.random.default_rng([seed, 7]), n_samples=cfg_d["n_samples"],
                           em_iterations=cfg_d["em_iterations"])
@@ -164,7 +180,7 @@ def markdown(cfg: Settings, summ: dict) -> str:
         rows.append([f"{100 * lvl:g} %", f"{100 * r['misread_steps']:.1f} %", cell(r["naive"]), cell(r["aware"]),
                      f"{r['seconds']:.1f}"])
     head = ["noise", "steps misread", "naive divergence", "noise-aware divergence", "s per trial"]
-    return (f"# IRL from a noisy observer ({cfg.n_balls} balls, {cfg.trials} seeds per level)\n\n"
+    return (f"# IRL from a noisy observer ({cfg.sim} world, {cfg.n_balls} balls, {cfg.trials} seeds per level)\n\n"
             + table(rows, head) + "\n\n" + goal_lines(summ["goals"]) + "\n")
 
 

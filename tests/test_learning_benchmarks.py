@@ -39,3 +39,15 @@ def test_ablations_run_every_variant(tmp_path):
     res = ablations.main(["--quick", "--out", str(tmp_path)])
     assert list(res) == [name for name, _, _ in ablations.variants()]
     assert res["ours"]["divergence"] == 0.0 and res["paper"]["welch_p"] < 0.05
+
+
+def test_noisy_irl_in_physics_reads_one_step_per_skill():
+    """A physics demonstration is one step per skill (a drive is one step), so the noise-aware EM runs on
+    the calibrated model with drives of one step; on the calibrated drive_steps every drive looked impossible."""
+    import dataclasses
+
+    from benchmarks import noisy_irl
+
+    cfg = dataclasses.replace(noisy_irl.Settings(), n_balls=4, sim="mujoco", n_samples=4, em_iterations=2)
+    rec = noisy_irl.trial((dataclasses.asdict(cfg), 0.1, 0))
+    assert rec["misread"] > 0 and 0.0 <= rec["aware"] <= rec["naive"] + 0.05 and rec["steps"] > 10
