@@ -266,7 +266,8 @@ def _pool(n: int, spec: dict | None = None):
 class MujocoWorld(_Trials):
     """The MuJoCo world: physics demonstration, interaction learning and runs; the learner plans
     over the calibrated abstraction (``calibration``: a file of :func:`sortenv.mujoco.calibration.save_calibration`,
-    default the package's), with ``config``'s ball count and the flat ``interaction_penalty``.
+    default the package's), with ``config``'s ball count and weights (the expert's preferences) and the flat
+    ``interaction_penalty``.
 
     Args:
         config: the ball count (and, for a calibration made here, the task) -- default 12 balls.
@@ -305,7 +306,9 @@ class MujocoWorld(_Trials):
                                         discrete_episodes=50 if q else 200, seed=self.seed, log=self.log)
                     cal.save_calibration(rec, path)
             tc, rec = cal.load_calibration(path, n_balls=self.base.n_balls)
-            self._tc = tc.replace(interaction_penalty=self.interaction_penalty)
+            # the base config's weights are the expert's preferences (a teammate's, solvers.teammates):
+            # physics measures how the robots move, not what the expert wants
+            self._tc = tc.replace(interaction_penalty=self.interaction_penalty, weights=self.base.weights)
             self.calibration = rec | {"path": str(path)}
         return self._tc
 

@@ -104,3 +104,14 @@ def test_goal_states_and_the_arm_out_habit():
     assert np.array_equal(habit_policy(team, None, pi), pi)
     with pytest.raises(ValueError, match="habit='dance' is invalid"):
         habit_policy(team, "dance", pi)
+
+
+def test_a_teammates_preferences_carry_into_the_mujoco_world():
+    from solvers.worlds import MujocoWorld
+
+    default = MujocoWorld().task_config()
+    assert default.weights == TaskConfig().weights  # the main job's physics config is unchanged
+    for name in ("mis_sorter", "red_only"):
+        cfg = teammate(name).config()
+        tc = MujocoWorld(cfg).task_config()
+        assert tc.weights == cfg.weights and tc.replace(weights=default.weights) == default  # only the weights differ
