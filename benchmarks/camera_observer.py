@@ -14,7 +14,11 @@ The noise model of the default scene's readings (``p_state``: a frame's robot st
 ``p_action``: its last action misread) is :class:`solvers.demos.DemoNoise`'s, what
 ``solvers.noisy_irl.noise_aware_irl`` takes.
 
-Goal (issue 18): per-field accuracy >= 99 % on the default scene over 10,000 frames.
+Then MaxEnt IRL from camera-observed demonstrations (``--irl-seeds``: the expert sorts alone while the
+learner watches from home; :func:`solvers.demos.record_camera_demonstration` segments the readings into
+steps) and the learned policy's divergence from the expert's.
+
+Goals (issue 18): per-field accuracy >= 99 % on the default scene over 10,000 frames; 0 % divergence.
 Resumable: each finished episode is a line of ``<out>/episodes.jsonl`` (``--fresh`` starts over);
 writes ``<out>/camera_observer.json``.
 """
@@ -49,6 +53,9 @@ class Settings:
     """Ball colors of the close-color scene, r,g,b;r,g,b ('' skips that scene)."""
     n_balls: int = 12
     """Balls on the table."""
+    irl_seeds: int = 3
+    """Camera-observed demonstrations (the expert sorting alone, the learner watching from home) learned from by
+    MaxEnt IRL, one per seed (0 skips)."""
     seed: int = 0
     """First episode seed."""
     fresh: bool = False
@@ -108,7 +115,7 @@ def main(argv=None) -> dict:
 
     s = parse_settings(Settings, argv, prog=COMMAND)
     if s.quick:
-        s = dataclasses.replace(s, episodes=2, max_steps=6, width=160, height=120, quick=False, n_balls=4)
+        s = dataclasses.replace(s, episodes=2, max_steps=6, width=160, height=120, quick=False, n_balls=4, irl_seeds=1)
     t0 = time.perf_counter()
     out = Path(s.out)
     path = out / "episodes.jsonl"
@@ -131,6 +138,7 @@ def main(argv=None) -> dict:
         cam.close()
         env.close()
         res["scenes"][name] = _scene_summary(frames, env.task) | {"wall_s": time.perf_counter() - w}
+    res["irl"] = [_irl(cfg, s, seed) for seed in range(s.seed, s.seed + s.irl_seeds)]
     text, goals = _report(res)
     print(f"{COMMAND}: {s.episodes} episodes per scene, {s.width}x{s.height} RGB-D")
     print(text)
@@ -138,6 +146,27 @@ def main(argv=None) -> dict:
     res["goals"], res["wall_seconds"] = goals, time.perf_counter() - t0
     print(f"wrote {write_json_atomic(out / 'camera_observer.json', res)}")
     return res
+
+
+def _irl(cfg, s: Settings, seed: int) -> dict:
+    """MaxEnt IRL from one camera-observed demonstration: the learned policy's divergence from the expert's."""
+    from solvers.agents import ExpertAgent
+    from solvers.demos import record_camera_demonstration
+    from solvers.irl import maxent_irl
+    from solvers.metrics import policy_divergence
+    from sortenv import mujoco_team_v0
+    from sortenv.mujoco.camera import CameraObserver
+    from sortenv.tabular import SoloModel
+
+    env = mujoco_team_v0.parallel_env(config=cfg)
+    cam = CameraObserver(env.sim, width=s.width, height=s.height)
+    model = SoloModel(env.sim.config)
+    demo = record_camera_demonstration(env, ExpertAgent(model), cam, seed=seed)
+    cam.close()
+    env.close()
+    div = policy_divergence(model, maxent_irl(model, demo).policy)
+    return {"seed": seed, "steps": len(demo), "states_misread": float((demo.states != demo.true_states).mean()),
+            "actions_misread": float((demo.actions != demo.true_actions).mean()), "divergence": float(div)}
 
 
 def _report(res: dict) -> tuple[str, list[dict]]:
@@ -151,7 +180,15 @@ def _report(res: dict) -> tuple[str, list[dict]]:
     goals = [goal(f"default scene: {f} accuracy", d["fields"][f]["accuracy"], 0.99, higher_is_better=True)
              for f in ("location", "arm", "held", "left", "last_action")]
     goals.append(goal("default scene: frames", float(d["frames"]), 10000.0, higher_is_better=True))
-    return table(rows, ["field"] + names), goals
+    text = table(rows, ["field"] + names)
+    if res["irl"]:
+        irl = [[r["seed"], r["steps"], f"{100 * r['states_misread']:.1f} %", f"{100 * r['actions_misread']:.1f} %",
+                f"{100 * r['divergence']:.2f} %"] for r in res["irl"]]
+        text += "\n\nMaxEnt IRL from one camera-observed demonstration per seed:\n" + table(
+            irl, ["seed", "steps seen", "states misread", "actions misread", "policy divergence"])
+        goals.append(goal("IRL from a camera demonstration: worst policy divergence",
+                          max(r["divergence"] for r in res["irl"]), 0.0, higher_is_better=False))
+    return text, goals
 
 
 if __name__ == "__main__":

@@ -45,7 +45,7 @@ import numpy as np
 from sortenv._io import atomic_write, read_npz
 
 __all__ = ["FORMAT", "VERSION", "DemoNoise", "Demonstrations", "record_demonstration", "record_episodes",
-           "record_physics_demonstration"]
+           "record_camera_demonstration", "record_physics_demonstration"]
 
 FORMAT = "ballsort-demonstrations"
 VERSION = 1
@@ -282,3 +282,64 @@ def record_physics_demonstration(env, agent, *, seed: int, n_episodes: int = 1, 
     # the bare env class has no TimeLimit (gym.make adds one): stop at the configured step limit
     return record_episodes(env, lambda obs: agent.act(obs["task"]), lambda obs, info: enc(*obs["task"].tolist()), model,
                            seed=seed, n_episodes=n_episodes, noise=noise, rng=rng, max_steps=base.config.max_steps)
+
+
+def record_camera_demonstration(env, agent, observer, *, seed: int, max_steps: int | None = None) -> Demonstrations:
+    """One demonstration seen through a camera: ``agent`` (``act(team observation) -> action``, e.g.
+    :class:`solvers.agents.ExpertAgent`) sorts the table alone in the two-robot skills env ``env``
+    (``BallSortMujocoTeam``: :func:`sortenv.mujoco_team_v0.parallel_env`) while the learner waits at
+    home and watches through ``observer`` (:class:`sortenv.mujoco.camera.CameraObserver` of ``env.sim``).
+
+    The watcher does not know when the expert decides, so the demonstration is what it can segment: each
+    change of the camera's reading of the expert (location, arm, held, balls left) is one step, its action
+    the one whose intended effect explains the change (:func:`sortenv.mujoco.camera.explain`; waits and
+    failed skills change nothing and are not seen).  ``true_states`` / ``true_actions`` are the noise-free
+    physics observer's reading (the learner's team observation) of the same frames, and the action that
+    explains its change between them; ``rewards`` are not seen (zeros)."""
+    from sortenv.mujoco.camera import explain
+    from sortenv.tabular import SoloModel
+
+    sim = env.sim
+    model = SoloModel(sim.config)
+    fields = sim.task_fields
+    other = [fields.index(f) for f in ("other_location", "other_arm", "other_held")]
+    left = [i for i, f in enumerate(fields) if f.startswith("left_")]
+    obs, _ = env.reset(seed=int(seed))
+    cam = observer.reset()
+    read = [(cam.location, cam.arm, cam.held, *cam.left.tolist())]
+    true = [tuple(int(obs["learner"]["task"][i]) for i in other + left)]
+    terminated = False
+    for _ in range(max_steps if max_steps is not None else sim.config.max_steps):
+        obs, _, terms, _, _ = env.step({"expert": int(agent.act(obs["expert"]["task"])), "learner": sim.task.NOOP})
+        if not env.agents:
+            terminated = bool(terms.get("expert", False))
+            break
+        cam = observer.read()
+        read.append((cam.location, cam.arm, cam.held, *cam.left.tolist()))
+        true.append(tuple(int(obs["learner"]["task"][i]) for i in other + left))
+    return _segmented(model, read, true, terminated, seed, explain)
+
+
+def _segmented(model, read, true, terminated, seed, explain) -> Demonstrations:
+    """The :func:`record_camera_demonstration` of the per-frame readings ``read`` and ``true`` (tuples of
+    location, arm, held, balls left per color); a reading that differs from the two around it while they agree
+    is taken as theirs (the recording is segmented after the episode, so it may look ahead), and readings that
+    are no state of the model (a ball held while every ball of its color is read on the table) are skipped."""
+    full = model.codec.state_of_full
+    read = [read[k - 1] if 0 < k < len(read) - 1 and read[k - 1] == read[k + 1] != r else r
+            for k, r in enumerate(read)]  # a one-frame glitch between two equal readings is a misreading
+    ok = [k for k, r in enumerate(read) if full[model.codec.full_index(*r, 0)] >= 0]
+    kept = [k for j, k in enumerate(ok) if j == 0 or read[k] != read[ok[j - 1]]]
+
+    def states_actions(rows):
+        s = np.asarray([model.codec.encode(*rows[k], 0) for k in kept], dtype=np.int64)
+        a = np.asarray([explain(model.task, rows[k][:3], rows[n][:3]) for k, n in zip(kept, kept[1:])], dtype=np.int64)
+        return s[:-1], a, int(s[-1])
+
+    s, a, final = states_actions(read)
+    ts, ta, _ = states_actions(true)
+    config = model.config.to_dict() if hasattr(model.config, "to_dict") else {}
+    return Demonstrations(states=s, actions=a, true_states=ts, true_actions=ta, rewards=np.zeros(len(s)),
+                          episode_starts=np.array([0, len(s)], dtype=np.int64), final_states=np.array([final]),
+                          terminated=np.array([terminated]), n_states=int(model.n_states), n_actions=int(model.n_actions),
+                          config=config, noise=DemoNoise().to_dict(), seed=int(seed))

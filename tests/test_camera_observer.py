@@ -88,3 +88,23 @@ def test_bad_use_says_what_is_wrong():
     with pytest.raises(ValueError, match="camera frame"):
         CameraObserver(env.sim, width=10_000, height=120)
     cam.close()
+
+
+def test_a_camera_demonstration_is_a_valid_demonstration_close_to_the_truth():
+    from solvers.agents import ExpertAgent
+    from solvers.demos import record_camera_demonstration
+    from sortenv.tabular import SoloModel
+    from sortenv.task import TaskConfig
+
+    env = mujoco_team_v0.parallel_env(config=TaskConfig(n_balls=4))
+    try:
+        cam = CameraObserver(env.sim, width=320, height=240)
+    except Exception as exc:
+        pytest.skip(f"no headless GL backend: {exc}")
+    model = SoloModel(env.sim.config)
+    demo = record_camera_demonstration(env, ExpertAgent(model), cam, seed=0)
+    assert demo.n_episodes == 1 and len(demo) >= 4 * 5  # at least five steps per ball seen
+    assert np.mean(demo.states == demo.true_states) >= 0.75 and np.mean(demo.actions == demo.true_actions) >= 0.6
+    t = model.task
+    assert demo.actions[0] == t.GOTO_TABLE and demo.true_actions[0] == t.GOTO_TABLE
+    cam.close()

@@ -271,20 +271,21 @@ class CameraObserver:
         # a change is the action that made it; no change: the last action still (the other is busy with its next
         # skill, whose effect has not shown yet)
         action = None if first else explain(self.task, before, now) if now != before else prev.last_action
-        left = counted.copy() if first else self._track_left(prev, loc, held)
+        # an episode starts with every ball on the table (the task says how many): from there, tracked
+        left = prev.left.copy() if first else self._track_left(prev, loc, held)
         self.reading = CameraReading(loc, arm, held, left, action, seen, counted)
         return self.reading
 
     def _track_left(self, prev: CameraReading, loc: int, held: int) -> np.ndarray:
         """Balls left: the last reading's, less a ball either robot was seen to take at the table (its hand
-        empty before, holding now), plus one it put back there (the rules of :class:`~sortenv.task.Task`);
+        empty before, holding now, at the table then or now), plus one it put back there (the rules of :class:`~sortenv.task.Task`);
         the watcher's own hand it reads from its own state."""
         t = self.task
         left = prev.left.copy()
         own = self.sim._states[self.watcher]
         own_now = (int(own[0]), int(own[2]))
-        for (_, h0), (l1, h1) in (((prev.location, prev.held), (loc, held)), (self._own_prev, own_now)):
-            if l1 == t.TABLE and h0 == t.NOTHING and h1 != t.NOTHING:
+        for (l0, h0), (l1, h1) in (((prev.location, prev.held), (loc, held)), (self._own_prev, own_now)):
+            if t.TABLE in (l0, l1) and h0 == t.NOTHING and h1 != t.NOTHING:  # taken at the table, or seen as it left
                 left[h1 - 1] -= 1
             elif l1 == t.TABLE and h0 != t.NOTHING and h1 == t.NOTHING:
                 left[h0 - 1] += 1
