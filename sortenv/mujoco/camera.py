@@ -263,7 +263,7 @@ class CameraObserver:
         seen = {}
         loc, pose, seen["base"] = self._locate(xyz[lab == self.BASE], prev.location)
         arm, grasp, seen["hand"] = self._arm(xyz[lab == self.HAND], pose, prev.arm)
-        held = self._held(lab, xyz, grasp, prev.held if seen["hand"] else None)
+        held = self._held(lab, xyz, grasp) if seen["hand"] and grasp is not None else prev.held
         seen["table"] = self._table_in_view()
         counted = self._left(lab, xyz, z, vu, f, grasp) if seen["table"] else prev.counted
         before = (prev.location, prev.arm, prev.held)
@@ -278,8 +278,8 @@ class CameraObserver:
 
     def _track_left(self, prev: CameraReading, loc: int, held: int) -> np.ndarray:
         """Balls left: the last reading's, less a ball either robot was seen to take at the table (its hand
-        empty before, holding now, at the table then or now), plus one it put back there (the rules of :class:`~sortenv.task.Task`);
-        the watcher's own hand it reads from its own state."""
+        empty before, holding now, at the table then or now), plus one it put back there (the rules of
+        :class:`~sortenv.task.Task`); the watcher's own hand it reads from its own state."""
         t = self.task
         left = prev.left.copy()
         own = self.sim._states[self.watcher]
@@ -318,10 +318,8 @@ class CameraObserver:
         yaw = math.atan2(hand[1] - pose[1], hand[0] - pose[0]) - math.atan2(rh[1], rh[0])  # the way it faces now
         return RETRACTED, to_world((pose[0], pose[1], yaw), self.retract_grasp), True
 
-    def _held(self, lab, xyz, grasp, prev_held):
+    def _held(self, lab, xyz, grasp) -> int:
         t = self.task
-        if grasp is None:
-            return prev_held if prev_held is not None else t.NOTHING
         near = (lab < t.n_colors) & (np.linalg.norm(xyz - grasp, axis=1) <= HOLD_RADIUS)
         if near.sum() < 3:
             return t.NOTHING
