@@ -163,15 +163,17 @@ def _cost_child(n_balls: int, tick: float, seed: int) -> dict:
     from sortenv.team import TeamModel
 
     tc = task_config(n_balls)
-    t0 = time.perf_counter()
+    cpu0, t0 = time.process_time(), time.perf_counter()
     team = TeamModel(tc)
     model = AsyncTeamModel(tick=tick, team=team)
-    t_model = time.perf_counter() - t0
+    t_model, cpu_model = time.perf_counter() - t0, time.process_time() - cpu0
     pe = bdm.expert_joint_policy(team, ExpertAgent(tc).policy)
     jm = bdm.JointModel(team, team.task.weights)
     counts = bdm.InteractionCounts.empty(team.n_contexts)
+    cpu1 = time.process_time()
     br = ap.async_best_response(model, jm, pe, counts)
-    return {"n_balls": n_balls, "sync_states": team.n_states, "async_states": model.n_states,
+    cpu = time.process_time() - cpu1 + cpu_model
+    return {"cpu_seconds": cpu, "n_balls": n_balls, "sync_states": team.n_states, "async_states": model.n_states,
             "model_seconds": t_model, "states": br.states, "nonzeros": br.nonzeros,
             "build_seconds": br.build_seconds, "solve_seconds": br.solve_seconds,
             "total_seconds": t_model + br.build_seconds + br.solve_seconds,
@@ -276,6 +278,8 @@ def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) 
     if c12 is not None:
         goals += [goal("12-ball best response: model, build and solve seconds", c12["total_seconds"], 10.0,
                        higher_is_better=False),
+                  goal("12-ball best response: model, build and solve CPU seconds", c12["cpu_seconds"], 10.0,
+                       higher_is_better=False),
                   goal("12-ball best response: peak MB", c12["peak_mb"], 2048.0, higher_is_better=False)]
     result = {"settings": dataclasses.asdict(cfg), "versions": versions("mpe2"), "config": tc.to_dict(),
               "ticks": dict(zip(model.task.actions, model.ticks.tolist())), "plan_seconds": plan_seconds,
@@ -302,9 +306,9 @@ def main(argv=None) -> dict:
           f"{100 * sv['oracle']:.1f} % (predicted {100 * sv['oracle_predicted']:.1f} %)")
     print(table([[c["n_balls"], f"{c['sync_states']:,}", f"{c['async_states']:,}", f"{c['states']:,}",
                   f"{c['nonzeros']:,}", f"{c['model_seconds']:.2f}", f"{c['build_seconds']:.2f}",
-                  f"{c['solve_seconds']:.2f}", f"{c['peak_mb']:.0f}"] for c in res["costs"]],
+                  f"{c['solve_seconds']:.2f}", f"{c['cpu_seconds']:.2f}", f"{c['peak_mb']:.0f}"] for c in res["costs"]],
                 ["balls", "sync states", "async states", "reached", "non-zeros", "model s", "build s", "solve s",
-                 "peak MB"]))
+                 "CPU s (all three)", "peak MB"]))
     th = res["throughput"]
     print(f"async env {th['median']['async']:,.0f} steps/s, {th['reference']} {th['median'][th['reference']]:,.0f}: "
           f"{th['ratio']:.1f}x")

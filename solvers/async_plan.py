@@ -145,10 +145,11 @@ def _reachable_epochs(model: AsyncTeamModel, jm: JointModel, outcome_prob, pe, g
             if pe is not None:
                 aE = pe[model.base[x]]
             ep = model.epochs(x, aE, aL, outcome_prob)
-            for k, v in (("x", x), ("choice", choice), ("P", ep.P), ("Pg", ep.discounted(g, ep.P.shape)), ("dt", ep.dt),
+            P, Pg = ep.matrices(g)
+            for k, v in (("x", x), ("choice", choice), ("P", P), ("Pg", Pg), ("dt", ep.dt),
                          ("R", _rewards(model, jm, x, aE, aL, ep.ctx, outcome_prob))):
                 parts[k].append(v)
-            c = ep.P.indices
+            c = P.indices
             nxt.append(c[~seen[c]])
         succ = np.unique(np.concatenate(nxt))
         frontier = succ[~seen[succ]]

@@ -68,14 +68,28 @@ class Epochs:
     def __init__(self, row, col, prob, ticks, n: int, n_states: int, ctx: np.ndarray):
         self.row, self.col, self.prob, self.ticks, self.ctx = row, col, prob, ticks, ctx
         self.dt = np.bincount(row, weights=prob * ticks, minlength=n)
-        self.P = self.discounted(1.0, (n, n_states))
+        self.shape = (n, n_states)
 
-    def discounted(self, g: float, shape) -> sp.csr_matrix:
-        """CSR ``shape`` of ``prob * g ** (ticks - 1)``: the distribution with the discount folded in."""
-        P = sp.csr_matrix((self.prob * g ** (self.ticks - 1.0), (self.row, self.col)), shape=shape)
-        P.sum_duplicates()
-        P.eliminate_zeros()
-        return P
+    @property
+    def P(self) -> sp.csr_matrix:
+        """The CSR ``(n, n_states)`` distribution of the next async state."""
+        return self.matrices()[0]
+
+    def matrices(self, g: float = 1.0) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """CSR ``(n, n_states)`` of ``prob`` and of ``prob * g ** (ticks - 1)`` (the discount folded in),
+        the outcomes that lead to the same state summed (one sort for both)."""
+        n, N = self.shape
+        key = self.row * N + self.col
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]]) if k.size else np.zeros(0, dtype=np.int64)
+        p = np.add.reduceat(self.prob[order], starts) if k.size else np.zeros(0)
+        pg = np.add.reduceat((self.prob * g ** (self.ticks - 1.0))[order], starts) if k.size else np.zeros(0)
+        keep = p > 0
+        rows, cols = (k[starts] // N)[keep], (k[starts] % N)[keep]
+        indptr = np.r_[0, np.cumsum(np.bincount(rows, minlength=n))]
+        return (sp.csr_matrix((p[keep], cols, indptr), shape=self.shape),
+                sp.csr_matrix((pg[keep], cols, indptr), shape=self.shape))
 
 
 class AsyncTeamModel:
@@ -149,7 +163,10 @@ class AsyncTeamModel:
         self.base, self.busy, self.run, self.rem = base[order], busy[order], run[order], rem[order]
         self.n_states = int(self.key.size)
         #: free[b]: the async state of base state b with both robots free
-        self.free = self.index(np.arange(S))
+        self.free = np.searchsorted(self.key, self._key(np.arange(S), -1, -1, 0))
+        busy_at = np.flatnonzero((self.busy >= 0) & (self.rem == 1))  # a (base, robot, action)'s first state
+        self._first = np.full(S * 2 * A, -1, dtype=np.int64)
+        self._first[(self.base[busy_at] * 2 + self.busy[busy_at]) * A + self.run[busy_at]] = busy_at
         self.start = int(self.free[team.start])
         self.terminal = team.terminal[self.base]
         self.locked = team.locked[self.base]
@@ -162,8 +179,12 @@ class AsyncTeamModel:
         tuple that is not a state (``check=False``: -1 there)."""
         base, busy, run, rem = np.broadcast_arrays(*(np.asarray(v, dtype=np.int64) for v in (base, busy, run, rem)))
         key = self._key(base, busy, run, rem)
-        i = np.minimum(np.searchsorted(self.key, key), self.n_states - 1)
-        ok = self.key[i] == key
+        A, S = self.n_actions, self.free.size
+        inside = (base >= 0) & (base < S) & (run >= -1) & (run < A) & (busy >= -1) & (busy <= 1)
+        b, r, a = np.where(inside, base, 0), np.where(inside, busy, -1), np.where(inside, run, 0)
+        i = np.where(r < 0, self.free[b], self._first[(b * 2 + np.maximum(r, 0)) * A + a] + rem - 1)
+        i = np.clip(i, 0, self.n_states - 1)  # (a direct look-up; the key check below catches what it cannot)
+        ok = inside & (self.key[i] == key)
         if check and not ok.all():
             bad = np.flatnonzero(~ok.ravel())[0]
             raise ValueError(f"(base={base.ravel()[bad]}, busy={busy.ravel()[bad]}, run={run.ravel()[bad]}, "
