@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sortenv.mujoco.calibration import load_measured_durations, write_measured_durations
@@ -51,6 +52,19 @@ def test_render_speed_quick(tmp_path):
     assert {"Pusher-v5", "shipped", "pretty"} <= set(rec["rate_vs_pusher"]) and rec["rate_vs_pusher"]["Pusher-v5"] == 1.0
     assert rec["versions"]["mujoco"] and rec["geoms_drawn"]["ours"] > rec["geoms_drawn"]["Pusher-v5"]
     assert "rate / Pusher-v5" in out.stdout and res["goals"]
+
+
+def test_camera_observer_quick_and_resumes(tmp_path):
+    out = _run("benchmarks.camera_observer", tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads((tmp_path / "camera_observer.json").read_text())
+    assert set(res["scenes"]) == {"default", "close colors"} and res["versions"]["mujoco"]
+    for f in ("location", "arm", "held", "left", "counted", "last_action"):
+        M = np.array(res["scenes"]["default"]["fields"][f]["confusion"])
+        assert M.ndim == 2 and M.shape[0] == M.shape[1] and M.sum() > 0, f
+    assert 0 <= res["scenes"]["default"]["noise_model"]["p_state"] <= 1 and len(res["irl"]) == 1
+    again = _run("benchmarks.camera_observer", tmp_path)
+    assert again.returncode == 0 and "resuming: 4 finished episodes" in again.stdout
 
 
 def test_help_explains_every_setting():
