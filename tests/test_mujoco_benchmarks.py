@@ -54,6 +54,7 @@ def test_render_speed_quick(tmp_path):
     assert "rate / Pusher-v5" in out.stdout and res["goals"]
 
 
+@pytest.mark.expensive
 def test_camera_observer_quick_and_resumes(tmp_path):
     out = _run("benchmarks.camera_observer", tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
