@@ -232,14 +232,8 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     t0 = time.perf_counter()
     solo, team = SoloModel(tc), TeamModel(tc)
     timings["models"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    demo = watch(world, solo, seeds=seeds, demo_noise=demo_noise)
-    timings["demonstration"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    noise = DemoNoise(p_state=demo_noise, p_action=demo_noise) if noise_aware and demo_noise else None
-    irl, ile, div = learn_reward(solo, demo, objective=irl_objective, noise=noise,
-                                 rng=np.random.default_rng([seeds.noise, 1]))  # not the misreading's own stream
-    timings["irl"] = time.perf_counter() - t0
+    demo, irl, ile, div = _reward_phases(world, solo, seeds, demo_noise=demo_noise, noise_aware=noise_aware,
+                                         objective=irl_objective, timings=timings)
     log(f"IRL: weights {np.round(irl.weights, 3).tolist()} (true {list(tc.weights)}), ILE {ile['ile']:.4g}, "
         f"divergence {100 * div:.2f} %, {timings['irl']:.2f} s")
     learned = _learn_all(world, team, episodes, seeds, timings, log, prior)
@@ -264,6 +258,34 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     return Plan(world=world.name, config=tc, weights=irl.weights, irl_policy=irl.policy, expert_learned=expert_learned,
                 counts=counts.counts, counts_prior=counts.prior, br_policy=br.policy, br_V=br.V,
                 oracle_policy=orc.policy, collision_cost=collision_cost, info=info)
+
+
+def _reward_phases(world, solo: SoloModel, seeds: PhaseSeeds, *, demo_noise: float, noise_aware: bool, objective: str,
+                   timings: dict) -> tuple[Demonstrations, IRLResult, dict, float]:
+    """Phases 1-2.  A noise-aware learner explains every reading by the dynamics, so it watches with the
+    model of the steps it sees (``world.watcher_config``: in physics one step per skill, a drive too, where
+    the planning model splits drives into ``drive_steps``); its IRL runs there and the expert's policy is
+    then planned on ``solo`` with the learned weights."""
+    noise = DemoNoise(p_state=demo_noise, p_action=demo_noise) if noise_aware and demo_noise else None
+    seen = solo
+    if noise is not None and world.watcher_config(solo.config) != solo.config:
+        seen = SoloModel(world.watcher_config(solo.config))
+    t0 = time.perf_counter()
+    demo = watch(world, seen, seeds=seeds, demo_noise=demo_noise)
+    timings["demonstration"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    irl, ile, div = learn_reward(seen, demo, objective=objective, noise=noise,
+                                 rng=np.random.default_rng([seeds.noise, 1]))  # not the misreading's own stream
+    if seen is not solo:
+        from solvers import mdp
+
+        reward = solo.phi @ irl.weights
+        hard = mdp.value_iteration(solo.P, reward, discount=solo.config.discount, epsilon=1e-8)
+        soft = mdp.soft_value_iteration(solo.P, reward, discount=solo.config.discount, terminal=solo.terminal)
+        irl = dataclasses.replace(irl, reward=reward, policy=hard.policy, soft_policy=soft.policy)
+        ile, div = inverse_learning_error(solo, irl.policy), policy_divergence(solo, irl.policy)
+    timings["irl"] = time.perf_counter() - t0
+    return demo, irl, ile, div
 
 
 def _learn_all(world, team: TeamModel, episodes: int, seeds: PhaseSeeds, timings: dict, log, prior: float) -> dict:

@@ -56,6 +56,8 @@ class World(Protocol):
 
     def demonstration(self, solo: SoloModel, expert, *, seed: int, noise, rng: np.random.Generator): ...
 
+    def watcher_config(self, config: TaskConfig) -> TaskConfig: ...
+
     def reference_prob(self, team: TeamModel) -> np.ndarray: ...
 
     def learn_interactions(self, team: TeamModel, counts: bdm.InteractionCounts, *, strategy: str, episodes: int,
@@ -157,6 +159,10 @@ class DiscreteWorld(_Trials):
 
     def task_config(self) -> TaskConfig:
         return self.config
+
+    def watcher_config(self, config: TaskConfig) -> TaskConfig:
+        """The task as the watcher sees it: the demonstration's steps are the model's."""
+        return config
 
     def demonstration(self, solo, expert, *, seed: int, noise, rng):
         from solvers.demos import record_demonstration
@@ -316,6 +322,11 @@ class MujocoWorld(_Trials):
         return self.workers or os.cpu_count() or 1
 
     # ----------------------------------------------------------------- phases
+    def watcher_config(self, config: TaskConfig) -> TaskConfig:
+        """The task as a watcher of the physics demonstration sees it: one step per skill (a drive is one
+        step, however many ``drive_steps`` the planning model splits it into)."""
+        return config.replace(drive_steps=1)
+
     def demonstration(self, solo, expert, *, seed: int, noise, rng):
         from gymnasium.wrappers import TimeLimit
 
@@ -343,8 +354,8 @@ class MujocoWorld(_Trials):
         chunk_seeds = np.random.SeedSequence([seeds.master, 7]).generate_state(len(chunks))
         t0 = time.perf_counter()
         args = [(self.task_config().to_dict(), int(n), int(s)) for n, s in zip(chunks, chunk_seeds)]
-        if len(args) == 1:
-            results = [_learning_chunk(args[0])]
+        if len(args) <= 1:  # none at all for 0 episodes
+            results = [_learning_chunk(a) for a in args]
         else:
             with _pool(len(args)) as pool:
                 results = pool.map(_learning_chunk, args)

@@ -185,3 +185,19 @@ def test_physics_readings_the_model_has_no_state_for_are_projected_to_a_near_one
     v = project_team_vector(team, [t.TABLE, EXTENDED, 1, t.TABLE, RETRACTED, 0, 2, 2, 0, 0, 0])
     assert v[6:8].tolist() == [1, 2]
     team.codec.encode(*v.tolist())
+
+
+def test_noise_aware_irl_from_a_physics_demonstration():
+    """--noise-aware in MuJoCo: the physics demonstration has one step per skill, so the EM watches with
+    drives of one step (on the planning model's 5-step drives every recorded drive was impossible and
+    the plan raised); the expert's policy is then planned on the planning model with the learned weights."""
+    from solvers.method import plan
+    from solvers.worlds import MujocoWorld
+    from sortenv.tabular import SoloModel
+    from sortenv.task import TaskConfig
+
+    world = MujocoWorld(TaskConfig(n_balls=4))
+    assert world.watcher_config(world.task_config()).drive_steps == 1 < world.task_config().drive_steps
+    p = plan(world, seed=0, episodes=0, demo_noise=0.1, noise_aware=True, log=lambda *a: None)
+    assert p.irl_policy.shape == (SoloModel(world.task_config()).n_states,)
+    assert p.info["divergence"] == 0.0 and p.info["irl_history"]["objective_kind"] == "likelihood"
