@@ -61,6 +61,28 @@ class LazyRows:
         return r
 
 
+def row_cumulative(P) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(indptr, indices, cum)`` of a CSR matrix, ``cum`` the within-row cumulative probabilities
+    (what :class:`SamplingTable` and the batched envs' :class:`sortenv.vector.CsrSampler` sample from)."""
+    P = P.tocsr()
+    cum = np.cumsum(P.data)
+    start = np.concatenate([[0.0], cum])[P.indptr[:-1]]
+    within = cum - np.repeat(start, np.diff(P.indptr))
+    return P.indptr.astype(np.int64), P.indices.astype(np.int64), within
+
+
+def solo_model(config, model, observation: str) -> SoloModel:
+    """The absorbing :class:`~sortenv.tabular.SoloModel` an env of ``config`` samples from (``model`` if
+    given and right, else built), the arguments checked as ``BallSort-v0`` checks them."""
+    if config is not None and not isinstance(config, TaskConfig):
+        raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+    if model is not None and (not model.absorbing or (config is not None and model.config != config)):
+        raise ValueError("model must be the absorbing SoloModel of the same configuration")
+    if observation not in ("fields", "index"):
+        raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
+    return model if model is not None else SoloModel(config)
+
+
 class SamplingTable:
     """Row sampler over a CSR transition matrix: ``sample(k, u)`` returns the column drawn from row
     ``k`` by the uniform number ``u``: the first entry whose within-row cumulative probability
@@ -72,13 +94,7 @@ class SamplingTable:
     of the two-robot env at 12 balls of three colors)."""
 
     def __init__(self, P):
-        P = P.tocsr()
-        indptr = P.indptr
-        cum = np.cumsum(P.data)
-        start = np.concatenate([[0.0], cum])[indptr[:-1]]
-        lengths = np.diff(indptr)
-        self._indptr, self._indices = indptr, P.indices
-        self._cum = cum - np.repeat(start, lengths)
+        self._indptr, self._indices, self._cum = row_cumulative(P)
         self._rows: dict[int, tuple[list, list]] = {}
 
     def row(self, k: int) -> tuple[list, list]:
@@ -101,15 +117,9 @@ class BallSortEnv(gym.Env):
 
     def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
                  render_mode: str | None = None, model: SoloModel | None = None):
-        if config is not None and not isinstance(config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        if model is not None and (not model.absorbing or (config is not None and model.config != config)):
-            raise ValueError("model must be the absorbing SoloModel of the same configuration")
-        if observation not in ("fields", "index"):
-            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
-        self.model = model if model is not None else SoloModel(config)
+        self.model = solo_model(config, model, observation)
         self.task = self.model.task
         self.config = self.model.config
         self.render_mode = render_mode

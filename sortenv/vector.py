@@ -37,22 +37,12 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from sortenv.discrete_solo import row_cumulative, solo_model
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, OUTCOMES, TeamModel
 
-__all__ = ["BallSortVectorEnv", "CsrSampler", "TabularVectorEnv", "TeamVectorEnv", "UniformStreams", "row_cumulative"]
-
-
-def row_cumulative(P) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(indptr, indices, cum)`` of a CSR matrix, ``cum`` the within-row cumulative probabilities
-    (the tables both the scalar :class:`sortenv.discrete_solo.SamplingTable` and
-    :class:`CsrSampler` sample from)."""
-    P = P.tocsr()
-    cum = np.cumsum(P.data)
-    start = np.concatenate([[0.0], cum])[P.indptr[:-1]]
-    within = cum - np.repeat(start, np.diff(P.indptr))
-    return P.indptr.astype(np.int64), P.indices.astype(np.int64), within
+__all__ = ["BallSortVectorEnv", "CsrSampler", "TabularVectorEnv", "TeamVectorEnv", "UniformStreams"]
 
 
 class CsrSampler:
@@ -317,13 +307,7 @@ class BallSortVectorEnv(TabularVectorEnv):
 
     def __init__(self, num_envs: int = 1, config: TaskConfig | None = None, *, observation: str = "fields",
                  model: SoloModel | None = None, autoreset_mode=AutoresetMode.NEXT_STEP, block: int = 256):
-        if config is not None and not isinstance(config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        if model is not None and (not model.absorbing or (config is not None and model.config != config)):
-            raise ValueError("model must be the absorbing SoloModel of the same configuration")
-        if observation not in ("fields", "index"):
-            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
-        m = self.model = model if model is not None else SoloModel(config)
+        m = self.model = solo_model(config, model, observation)
         self.config, self.task, self.observation_mode = m.config, m.task, observation
         S, A = m.n_states, m.n_actions
         self.single_action_space = spaces.Discrete(A)
