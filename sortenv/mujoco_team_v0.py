@@ -71,11 +71,12 @@ class MujocoTeamEnv(ParallelEnv):
 
     def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
                  noise: SensorNoise | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
-                 camera: str = "perspective", scene: SceneConfig | None = None):
+                 camera: str = "perspective", scene: SceneConfig | None = None, observer: str = "physics"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
         self.sim = BallSortSim(config, roles=AGENTS, mode=action_mode, frame_skip=frame_skip, noise=noise,
-                               render_mode=render_mode, width=width, height=height, camera=camera, scene=scene)
+                               render_mode=render_mode, width=width, height=height, camera=camera, scene=scene,
+                               observer=observer)
         self.task, self.config = self.sim.task, self.sim.config
         self.action_mode, self.render_mode = action_mode, render_mode
         self.possible_agents = list(AGENTS)

@@ -108,3 +108,38 @@ def test_a_camera_demonstration_is_a_valid_demonstration_close_to_the_truth():
     t = model.task
     assert demo.actions[0] == t.GOTO_TABLE and demo.true_actions[0] == t.GOTO_TABLE
     cam.close()
+
+
+def test_the_team_env_with_the_camera_observer_changes_only_what_the_learner_reads():
+    envs = {}
+    for kind in ("physics", "camera"):
+        envs[kind] = env = mujoco_team_v0.parallel_env(observer=kind)
+        try:
+            env.reset(seed=0)
+        except Exception as exc:
+            pytest.skip(f"no headless GL backend: {exc}")
+    obs = {k: e.reset(seed=0)[0] for k, e in envs.items()}
+    fields = envs["camera"].sim.task_fields
+    seen = [i for i, f in enumerate(fields) if f.startswith(("other_location", "other_arm", "other_held", "left_"))]
+    same = []
+    for _ in range(25):
+        acts = {a: team_sort_policy(envs["physics"].task, obs["physics"][a]["task"], yield_to_other=a == "learner")
+                for a in envs["physics"].agents}
+        out = {k: e.step(acts) for k, e in envs.items()}
+        obs = {k: o[0] for k, o in out.items()}
+        if not envs["physics"].agents:
+            break
+        p, c = obs["physics"], obs["camera"]
+        assert np.array_equal(envs["physics"].sim.data.qpos, envs["camera"].sim.data.qpos)  # physics untouched
+        assert np.array_equal(p["expert"]["task"], c["expert"]["task"])
+        rest = [i for i in range(len(fields)) if i not in seen]
+        assert np.array_equal(p["learner"]["task"][rest], c["learner"]["task"][rest])
+        r = envs["camera"].sim.camera_reading()
+        assert c["learner"]["task"][fields.index("other_arm")] == r.arm
+        assert out["camera"][4]["learner"]["other_last_action"] == r.last_action
+        same.append(np.array_equal(p["learner"]["task"][seen], c["learner"]["task"][seen]))
+    assert np.mean(same) >= 0.7, same
+    for e in envs.values():
+        e.close()
+    with pytest.raises(ValueError, match="observer"):
+        mujoco_team_v0.parallel_env(observer="telepathy")

@@ -57,6 +57,8 @@ __all__ = ["LOCK_TIME", "MODES", "BallSortSim", "observation_names", "observatio
 log = logging.getLogger("sortenv.mujoco")
 
 MODES = ("low_level", "skills")
+#: how the learner reads the other robot and the table (see :meth:`BallSortSim.task_vector`)
+OBSERVERS = ("physics", "camera")
 #: physics steps per control step by mode: 0.05 s for low-level control, 0.1 s (10 Hz, a
 #: typical ROS rate) for the skill controllers, whose Python then costs little next to the physics
 DEFAULT_FRAME_SKIP = {"low_level": 10, "skills": 20}
@@ -73,13 +75,17 @@ class BallSortSim:
 
     def __init__(self, config: TaskConfig | None = None, *, roles: tuple[str, ...], mode: str = "skills",
                  frame_skip: int | None = None, noise: SensorNoise | None = None, render_mode: str | None = None,
-                 width: int = 640, height: int = 480, camera: str = "perspective", scene: SceneConfig | None = None):
+                 width: int = 640, height: int = 480, camera: str = "perspective", scene: SceneConfig | None = None,
+                 observer: str = "physics"):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is invalid: choose one of {MODES}")
         if frame_skip is None:
             frame_skip = DEFAULT_FRAME_SKIP[mode]
         if isinstance(frame_skip, bool) or not isinstance(frame_skip, int) or frame_skip < 1:
             raise ValueError(f"frame_skip={frame_skip!r} is invalid: a positive integer")
+        if observer not in OBSERVERS or (observer == "camera" and len(roles) != 2):
+            raise ValueError(f"observer={observer!r} is invalid: one of {OBSERVERS} ('camera' needs two robots: the "
+                             "learner watches the expert through its head camera)")
         if noise is not None and not isinstance(noise, SensorNoise):
             raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.SensorNoise or None")
         self.task = Task(config)
@@ -87,6 +93,9 @@ class BallSortSim:
         self.mode, self.frame_skip, self.noise = mode, frame_skip, noise
         #: the look of the world (:class:`~sortenv.mujoco.scene.SceneConfig`; None: as the MJCF has it)
         self.scene = scene
+        #: how the learner reads the expert and the table: "physics" (the observer) or "camera"
+        #: (:class:`~sortenv.mujoco.camera.CameraObserver`, made at the first reset)
+        self.observer_kind, self.watch, self._watch_key, self._seen = observer, None, None, None
         self.model, self.layout = build_model(self.config, roles, scene)
         self.data = mujoco.MjData(self.model)
         self.phys = Physics(self.model, self.data, self.layout)
@@ -179,6 +188,12 @@ class BallSortSim:
         self._any_gripper = bool((self._places == GRIPPER).any())
         self._lost = bool((self._places == LOST).any())
         self._states = self._read_states()
+        if self.observer_kind == "camera":
+            if self.watch is None:
+                from sortenv.mujoco.camera import CameraObserver
+
+                self.watch = CameraObserver(self, watcher=self.roles[1])
+            self._seen, self._watch_key = self.watch.reset(), (self.steps, self.time)
         self.ready = True
 
     # --- physics and events ---------------------------------------------------------------
@@ -395,9 +410,20 @@ class BallSortSim:
         """The discrete team (or solo) observation of ``role`` (:attr:`task_fields`)."""
         if len(self.roles) == 1:
             return self.obs.task_vector(self._states[role], None, 0, rng)
-        other = self._states[self.roles[1 - self.roles.index(role)]]
+        own, other = self._states[role], self._states[self.roles[1 - self.roles.index(role)]]
         lock = min(self.config.lock_steps, 1 if self.events.locked else 0)
-        return self.obs.task_vector(self._states[role], other, lock, rng)
+        if self.watch is not None and role == self.watch.watcher:  # what its camera saw (transit, lock: not seen)
+            seen = self.camera_reading()
+            own, other = own.copy(), other.copy()
+            own[3:3 + self.task.n_colors] = seen.left
+            other[:3] = seen.location, seen.arm, seen.held
+        return self.obs.task_vector(own, other, lock, rng)
+
+    def camera_reading(self):
+        """The camera observer's reading after the latest step (one frame per step, read when first asked)."""
+        if self._watch_key != (self.steps, self.time):
+            self._seen, self._watch_key = self.watch.read(), (self.steps, self.time)
+        return self._seen
 
     def action_mask(self, role: str) -> np.ndarray:
         """1 where the action's precondition holds on the (noise-free) observed state; only noop while busy."""
@@ -450,6 +476,8 @@ class BallSortSim:
             o = self.roles[1 - k]
             info["other_last_action"] = self.observer.misread_action(
                 self.last_action[o], self.noise, rng) if rng is not None else self.last_action[o]
+            if self.watch is not None and role == self.watch.watcher:
+                info["other_last_action"] = self.camera_reading().last_action
         info.update(self.events.counts)
         if self.unstable is not None:
             info["truncated_reason"] = self.unstable
@@ -488,4 +516,7 @@ class BallSortSim:
         for r in self._renderers.values():
             r.close()
         self._renderers.clear()
+        if self.watch is not None:
+            self.watch.close()
+            self.watch = None
 
