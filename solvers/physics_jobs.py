@@ -257,7 +257,7 @@ def _still(cfg, t, s: DemoVideoSettings, out: Path) -> list[str]:
 def demo_video(s: DemoVideoSettings, *, log=print) -> dict:
     """``<out>/solo.gif``, ``<out>/team.gif``, a still and ``<out>/render_demo.json``; returns the record."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     from sortenv.mujoco.scripted import sort_policy, team_sort_policy
     from sortenv.mujoco_solo import BallSortMujocoEnv
     from sortenv.mujoco_team_v0 import parallel_env
@@ -286,7 +286,8 @@ def demo_video(s: DemoVideoSettings, *, log=print) -> dict:
             f"{r['sorted_correctly']} sorted -> {r['gif']}")
     if "still" in res:
         log(f"still -> {', '.join(res['still'])}")
-    res["wall_s"] = time.perf_counter() - t0
-    log(f"{res['wall_s']:.1f} s of wall time in all (goal: under 60 s; load average {res['versions'].get('load_average_1min')})")
+    res["wall_s"], res["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+    log(f"{res['wall_s']:.1f} s of wall time in all, {res['cpu_s']:.1f} s of CPU time (every thread of this process; "
+        f"goal: under 60 s; load average {res['versions'].get('load_average_1min')})")
     log(f"wrote {write_json_atomic(out / 'render_demo.json', res)}")
     return res
