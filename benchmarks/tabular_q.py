@@ -56,6 +56,8 @@ class Settings:
     """Env steps over which the exploration rate falls from 1 to 0.05."""
     alpha_power: float = 0.6
     """Step size n(s, a) ** -alpha_power."""
+    initial_q: float = 0.0
+    """Initial value of every Q[s, a] (solvers.tabular_rl.QLearning.initial_q: optimistic values against greedy noops)."""
     tolerance: float = 0.01
     """Slack of reaching the target: time within (1 + tolerance) x its time, correct sorts within tolerance x balls
     (1%: about two standard errors of a 100-episode mean time; a policy as good as the target's that breaks
@@ -156,7 +158,7 @@ def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dic
             steps_to_reach([p], target, tolerance=cfg.tolerance, n_balls=cfg.n_balls) is not None for p in tail)
 
     target = shared["references"][env_id][TARGET[env_id]]
-    hyper = QLearning(alpha_power=cfg.alpha_power, epsilon_steps=cfg.epsilon_steps)
+    hyper = QLearning(alpha_power=cfg.alpha_power, epsilon_steps=cfg.epsilon_steps, initial_q=cfg.initial_q)
     res = q_learning(make_env(cfg, env_id, cfg.num_envs, shared), steps=cfg.budget,
                      rng=np.random.default_rng([cfg.seed, seed]), hyper=hyper, evaluate=evaluate,
                      eval_at=eval_at(cfg), on_point=show, stop=converged)
@@ -243,7 +245,8 @@ def main(argv=None, log=print) -> dict:
     cfg = quick(cfg) if cfg.quick else cfg
     out, t0 = Path(cfg.out), time.perf_counter()
     shared = _shared(cfg)
-    key = settings_key(cfg, ignore=("out", "fresh", "seeds", "envs"))
+    # initial_q at its default leaves the key of the records made before the setting existed
+    key = settings_key(cfg, ignore=("out", "fresh", "seeds", "envs") + (("initial_q",) if cfg.initial_q == 0.0 else ()))
     # the references depend on the task, the plan and the evaluation seeds only
     ref_key = settings_key(cfg, ignore=tuple(f.name for f in dataclasses.fields(cfg) if f.name not in
                                              ("n_balls", "learning_episodes", "eval_episodes", "seed")))

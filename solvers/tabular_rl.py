@@ -46,6 +46,11 @@ class QLearning:
     """Env steps over which the exploration rate falls linearly."""
     discount: float | None = None
     """Discount of the targets; ``None``: the task's ``TaskConfig.discount`` (the expert's)."""
+    initial_q: float = 0.0
+    """Initial value of every ``Q[s, a]``.  With 0, ``noop`` (no cost, the state stays) has the fixed
+    point ``Q[s, noop] = gamma * max_a Q[s, a] = 0`` while the working actions' estimates are still
+    negative, so the greedy policy does nothing in states whose value has not propagated back yet;
+    an optimistic value (above every state's value) makes each state's actions be tried first."""
 
     def __post_init__(self):
         if not 0.5 < self.alpha_power <= 1.0:
@@ -109,7 +114,8 @@ def q_learning(env, *, steps: int, rng: np.random.Generator, hyper: QLearning = 
         raise ValueError(f"steps={steps} is invalid: train for at least one env step")
     n_states, n_actions = env.model.n_states, env.single_action_space.n
     gamma = env.config.discount if hyper.discount is None else hyper.discount
-    Q, visits = np.zeros((n_states, n_actions)), np.zeros((n_states, n_actions), dtype=np.int64)
+    Q = np.full((n_states, n_actions), float(hyper.initial_q))
+    visits = np.zeros((n_states, n_actions), dtype=np.int64)
     _, info = env.reset(seed=int(rng.integers(2**31)))
     s, masks = env.state_index, info["action_mask"].astype(bool)
     fresh = np.ones(env.num_envs, dtype=bool)  # False: this step is the autoreset into the next episode

@@ -87,3 +87,9 @@ def test_q_learning_stops_when_asked(solo):
     res = q_learning(BallSortVectorEnv(8, SMALL, model=solo), steps=100_000, rng=np.random.default_rng(0),
                      evaluate=evaluate, eval_at=[100, 1_000, 2_000], stop=lambda curve: len(curve) == 2)
     assert len(res.curve) == 2 and res.steps < 2_000
+
+
+def test_initial_values_are_kept_where_nothing_was_learned(solo):
+    res = q_learning(BallSortVectorEnv(4, SMALL, model=solo), steps=200, rng=np.random.default_rng(0),
+                     hyper=QLearning(initial_q=7.5))
+    assert np.all(res.Q[res.visits == 0] == 7.5) and np.any(res.Q[res.visits > 0] != 7.5)
