@@ -102,7 +102,7 @@ def test_a_learner_of_ones_own_is_evaluated_beside_the_reference_agents(tmp_path
     monkeypatch.syspath_prepend(str(mods))
     out = tmp_path / "run"
     cfg = Settings(quick=True, trials=3, learner="polite_learner:make", out=str(out), progress=False,
-                   max_active_episodes=0)
+                   max_active_episodes=0, beside="off")  # the paper's preset beside: tests/test_ba_dec_mdp.py
     res = run(cfg)
     A = res["summary"]["agents"]
     assert set(A) == {"solo", "team", "naive", "oracle", "custom"}
@@ -127,7 +127,7 @@ def test_a_learner_of_ones_own_is_evaluated_beside_the_reference_agents(tmp_path
 
 
 def test_summary_lists_each_missed_goal_once(tmp_path):
-    res = run(Settings(quick=True, trials=2, out=str(tmp_path), progress=False, max_active_episodes=0))
+    res = run(Settings(quick=True, trials=2, out=str(tmp_path), progress=False, max_active_episodes=0, beside="off"))
     md = (tmp_path / "summary.md").read_text()
     for goal in res["summary"]["goals"]:
         assert md.count(goal) == 1, goal
