@@ -154,15 +154,22 @@ class Settings:
         """``--quick`` applied and the default ``--out`` filled in."""
         cfg = self
         if cfg.preset == "paper":
-            p = method.PRESETS["paper"]
-            cfg = dataclasses.replace(cfg, irl_objective=p["irl_objective"], normalise=p["normalise"],
-                                      collision_cost=p["collision_cost"], exploration=p["exploration"])
+            cfg = dataclasses.replace(cfg, **preset_fields("paper"))
         if cfg.quick:
             cfg = dataclasses.replace(cfg, n_balls=4, trials=min(cfg.trials, 10), learning_episodes=100,
                                       max_active_episodes=20_000, physics_episodes=min(cfg.physics_episodes, 40))
         if not cfg.out:
             cfg = dataclasses.replace(cfg, out="results/solo_vs_team" + ("_mujoco" if cfg.sim == "mujoco" else ""))
         return cfg
+
+
+def preset_fields(name: str) -> dict:
+    """The :class:`Settings` fields of :data:`solvers.method.PRESETS` ``name`` (a collision cost of ``None``,
+    the largest learned weight, is the settings' -1)."""
+    p = method.PRESETS[name]
+    cc = p["collision_cost"]
+    return {"irl_objective": p["irl_objective"], "normalise": p["normalise"], "exploration": p["exploration"],
+            "collision_cost": -1.0 if cc is None else cc}
 
 
 _PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "calibration", "workers",
@@ -330,9 +337,7 @@ def _beside(cfg: Settings, out: Path, command: str, log) -> dict | None:
         return None
     name = "paper" if cfg.preset == "ours" else "ours"
     sub = dataclasses.replace(cfg, preset=name, beside="off", out=str(out / name), learner="", video=False,
-                              **{k: v for k, v in method.PRESETS[name].items() if k != "collision_cost"},
-                              collision_cost=-1.0 if method.PRESETS[name]["collision_cost"] is None
-                              else method.PRESETS[name]["collision_cost"])
+                              **preset_fields(name))
     log(f"--beside: the {name} preset on the same seeds, into {sub.out}")
     return {"preset": name, "results": run(sub, command=f"{command} --preset {name}", log=lambda *a: None)}
 

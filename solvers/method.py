@@ -268,8 +268,8 @@ def _reward_phases(world, solo: SoloModel, seeds: PhaseSeeds, *, demo_noise: flo
     then planned on ``solo`` with the learned weights."""
     noise = DemoNoise(p_state=demo_noise, p_action=demo_noise) if noise_aware and demo_noise else None
     seen = solo
-    if noise is not None and world.watcher_config(solo.config) != solo.config:
-        seen = SoloModel(world.watcher_config(solo.config))
+    if noise is not None and (watched := world.watcher_config(solo.config)) != solo.config:
+        seen = SoloModel(watched)
     t0 = time.perf_counter()
     demo = watch(world, seen, seeds=seeds, demo_noise=demo_noise)
     timings["demonstration"] = time.perf_counter() - t0
