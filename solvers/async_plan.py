@@ -35,8 +35,8 @@ from solvers.ba_dec_mdp import BestResponse, InteractionCounts, JointModel
 from sortenv.async_team import AsyncTeamModel
 from sortenv.team import NONE
 
-__all__ = ["AsyncAgent", "SemiMarkov", "WhenFree", "async_best_response", "async_oracle", "build_smdp", "solo_task_time",
-           "refine_policy", "task_time"]
+__all__ = ["AsyncAgent", "AsyncPlan", "SemiMarkov", "WhenFree", "async_agents", "async_best_response", "async_oracle",
+           "build_smdp", "plan_async", "refine_policy", "solo_task_time", "task_time"]
 
 _CHUNK = 400_000  # (state, choice) pairs built at a time
 
@@ -305,3 +305,81 @@ def refine_policy(coarse: AsyncTeamModel, fine: AsyncTeamModel, policy: np.ndarr
     if joint_actions:  # a busy robot's part continues
         pol = np.where(fine.busy == 0, noop * A + pol % A, np.where(fine.busy == 1, (pol // A) * A + noop, pol))
     return np.where(fine.busy == 1, noop, pol) if not joint_actions else pol
+
+
+@dataclasses.dataclass
+class AsyncPlan:
+    """The method's plan (:class:`solvers.method.Plan`, made with ``drive_steps=1``) carried to the
+    asynchronous model: the learner's best response and the oracle on :class:`AsyncTeamModel` of
+    ``tick`` seconds, and what the model predicts (``predicted``: expected task time in seconds of
+    the expert alone on the grid, the team and the oracle, and the savings).  It pickles without its
+    model (a worker process rebuilds it, :meth:`async_model`)."""
+
+    tick: float
+    br_policy: np.ndarray
+    oracle_policy: np.ndarray
+    predicted: dict
+    info: dict
+    model: AsyncTeamModel | None = None
+
+    def async_model(self, team) -> AsyncTeamModel:
+        """The async model over ``team`` (a :class:`sortenv.team.TeamModel` of the plan's config), built once."""
+        if self.model is None or self.model.team.config != team.config:
+            self.model = AsyncTeamModel(tick=self.tick, team=team)
+            if self.model.n_states != self.br_policy.size:
+                raise ValueError(f"this async plan has {self.br_policy.size} states; the model of this team has "
+                                 f"{self.model.n_states}: it was made for another configuration or tick")
+        return self.model
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "model"} | {"model": None}
+
+
+def plan_async(plan, *, tick: float | None = None, team=None, log=print) -> AsyncPlan:
+    """The best response to the plan's learned expert (its weights, collision cost and learned
+    counts) and the oracle (true weights and interaction model), both on the async model of the
+    plan's configuration (``drive_steps`` must be 1), with their predicted task times
+    (:func:`task_time`) and the expert alone's (:func:`solo_task_time`, the true expert's policy)."""
+    from solvers.agents import ExpertAgent
+    from sortenv.async_team import DEFAULT_TICK
+    from sortenv.team import TeamModel
+
+    t0 = time.perf_counter()
+    team = team if team is not None else TeamModel(plan.config)
+    model = AsyncTeamModel(tick=DEFAULT_TICK if tick is None else tick, team=team)
+    jm = JointModel(team, plan.weights, collision_cost=plan.collision_cost)
+    true = JointModel(team, team.task.weights, collision_cost=plan.collision_cost)
+    pred, solved = {}, {}
+    for name, m, prob, pe, idle in (("team", jm, plan.interaction_counts().mean(), plan.expert_learned, model.task.NOOP),
+                                    ("oracle", true, team.outcome_prob, None, model.task.NOOP * (model.n_actions + 1))):
+        t1 = time.perf_counter()
+        smdp = build_smdp(model, m, prob, expert_policy=pe)
+        solved[name] = _solve(model, smdp, time.perf_counter() - t1, 1e-4, idle)
+        pred[name] = task_time(model, smdp, solved[name].policy)
+        del smdp
+    br, orc = solved["team"], solved["oracle"]
+    ex = ExpertAgent(plan.config)
+    pred["solo"] = solo_task_time(ex.model, ex.policy, model.seconds)
+    pred |= {"team_saving": 1 - pred["team"] / pred["solo"], "oracle_saving": 1 - pred["oracle"] / pred["solo"]}
+    info = {"tick": model.tick, "async_states": model.n_states, "best_response": br.summary(), "oracle": orc.summary(),
+            "seconds": time.perf_counter() - t0, "predicted": pred}
+    log(f"async plan (tick {model.tick:g} s, {model.n_states:,} async states): predicted expert alone {pred['solo']:.1f} s, "
+        f"team {pred['team']:.1f} s ({100 * pred['team_saving']:.1f} % less), oracle {pred['oracle']:.1f} s "
+        f"({100 * pred['oracle_saving']:.1f} % less), in {info['seconds']:.1f} s")
+    return AsyncPlan(tick=model.tick, br_policy=br.policy, oracle_policy=orc.policy, predicted=pred, info=info, model=model)
+
+
+def async_agents(aplan: AsyncPlan, team, expert, naive, custom=None) -> dict:
+    """The reference pairs on the async model (as :func:`solvers.worlds.build_agents` names them):
+    ``team`` the true ``expert`` (acting when free, :class:`WhenFree`) with the async best response,
+    ``naive`` the expert with ``naive`` acting when free, ``oracle`` the async oracle's joint policy
+    driving both; ``custom`` (an agent acting on the async observation) beside the expert."""
+    model = aplan.async_model(team)
+    ex = WhenFree(expert, model)
+    out = {"team": (ex, AsyncAgent(model, aplan.br_policy, role="learner")),
+           "naive": (ex, WhenFree(naive, model)),
+           "oracle": tuple(AsyncAgent(model, aplan.oracle_policy, role=r, joint_actions=True)
+                           for r in ("expert", "learner"))}
+    if custom is not None:
+        out["custom"] = (ex, custom)
+    return out

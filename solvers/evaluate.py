@@ -22,6 +22,8 @@ import numpy as np
 
 __all__ = ["RUN_FIELDS", "run_physics_solo", "run_physics_team", "run_solo", "run_team"]
 
+#: each robot's index in the joint observations (the expert's fields first)
+AGENT_INDEX = {"expert": 0, "learner": 1}
 #: keys of every run record
 RUN_FIELDS = ("sorted_correctly", "sorted_wrongly", "time", "steps", "collisions_minor", "collisions_major",
               "floor", "finished")
@@ -106,21 +108,35 @@ class _CollisionLog:
 
 def run_physics_team(env, team, expert, learner, *, seed: int) -> dict[str, Any]:
     """One episode of the MuJoCo team env (skills mode): each robot acts whenever it is free, on its
-    reading of the team state (:func:`sortenv.mujoco.abstraction.project_team_vector`).  A learner
+    reading of the team state (:func:`sortenv.mujoco.abstraction.project_team_vector`; with
+    ``team`` an :class:`sortenv.async_team.AsyncTeamModel`, the env's async observation,
+    :func:`~sortenv.mujoco.abstraction.project_async_vector`).  A learner
     with ``observe`` is told of every interacting transition where both robots start reaching actions
     at once, with the worst collision label the physics reports until both skills end."""
     from sortenv.mujoco.abstraction import project_team_vector
     from sortenv.team import worse
+
+    from sortenv.async_team import AsyncTeamModel
+    from sortenv.mujoco.abstraction import project_async_vector
 
     t = team.task
     log = _CollisionLog(t)
     obs, infos = env.reset(seed=seed)
     observe = getattr(learner, "observe", None)
     _reset(learner)
+    if isinstance(team, AsyncTeamModel):  # timing="async": the async observation, no deployed learning
+        model = team
+
+        def project(a, v):
+            return project_async_vector(model, v, AGENT_INDEX[a])
+        observe, team = None, model.team
+    else:
+        def project(a, v):
+            return project_team_vector(team, v)
     replans0, pending, steps, terms = int(getattr(learner, "replans", 0)), None, 0, {"expert": False}
     while env.agents:
         free = {a: not infos[a]["busy"] for a in env.agents}
-        seen = {a: project_team_vector(team, obs[a]["task"]) for a in env.agents}
+        seen = {a: project(a, obs[a]["task"]) for a in env.agents}
         acts = {"expert": expert.act(seen["expert"]) if free["expert"] else t.NOOP,
                 "learner": learner.act(seen["learner"]) if free["learner"] else t.NOOP}
         if observe is not None and pending is None and free["expert"] and free["learner"]:

@@ -125,6 +125,13 @@ class Settings:
     """MuJoCo: worker processes for the physics runs (0: os.cpu_count())."""
     video: bool = True
     """MuJoCo: render one team run to team_run.gif (or .mp4 with imageio-ffmpeg)."""
+    timing: str = "sync"
+    """'sync' (the paper's joint steps: both robots decide at once, a step lasts as long as the slower action) or
+    'async' (each robot's action lasts its own duration and only a robot whose action ended decides: the
+    semi-Markov model of sortenv.async_team; drives are one action; the best response and the oracle are planned
+    on it, solvers.async_plan.plan_async, and the summary puts the model's predicted saving beside the measured)."""
+    tick: float = 0.25
+    """--timing async: seconds of the model's time grid."""
 
     def __post_init__(self):
         if self.trials < 1:
@@ -147,6 +154,13 @@ class Settings:
             raise ValueError(f"--beside={self.beside!r} is invalid: allowed 'auto', 'on' or 'off'")
         if self.irl_objective not in ("likelihood", "dual"):
             raise ValueError(f"--irl-objective={self.irl_objective!r} is invalid: allowed 'likelihood' or 'dual'")
+        if self.timing not in ("sync", "async"):
+            raise ValueError(f"--timing={self.timing!r} is invalid: allowed 'sync' or 'async'")
+        if not self.tick > 0:
+            raise ValueError(f"--tick={self.tick} is invalid: a positive number of seconds")
+        if self.timing == "async" and self.replan_every:
+            raise ValueError("--replan-every is not available with --timing async (the deployed learner does not "
+                             "re-plan on the async model): use --replan-every 0")
         if self.learner and ":" not in self.learner:
             raise ValueError(f"--learner={self.learner!r} is invalid: expected 'module:factory'")
 
@@ -191,7 +205,7 @@ def make_world(cfg: Settings, out: Path, log=print):
     return MujocoWorld(TaskConfig(n_balls=cfg.n_balls, colors=tuple(cfg.colors)), calibration=cfg.calibration or None,
                        interaction_penalty=cfg.physics_interaction_penalty, sensor_noise=cfg.sensor_noise,
                        workers=cfg.workers, calibrate_into=out / "physics_calibration.json", seed=cfg.seed,
-                       quick=cfg.quick, log=log)
+                       quick=cfg.quick, drive_steps=1 if cfg.timing == "async" else None, log=log)
 
 
 def settings_key(cfg: Settings, world=None) -> str:
@@ -200,6 +214,9 @@ def settings_key(cfg: Settings, world=None) -> str:
     d = dataclasses.asdict(cfg)
     for k in _NOT_RESULTS:
         d.pop(k)
+    if cfg.timing == "sync":  # the synchronous default's keys are those of before timing existed
+        d.pop("timing")
+        d.pop("tick")
     if cfg.sim == "discrete":
         for k in _PHYSICS_ONLY:
             d.pop(k, None)
@@ -242,7 +259,7 @@ def _make_plan(cfg: Settings, world, key: str, log) -> Plan:
                     exploration=cfg.exploration, demo_noise=cfg.demo_noise, collision_cost=cc, linf_target=cfg.linf_target,
                     max_active_episodes=cfg.max_active_episodes, irl_objective=cfg.irl_objective,
                     normalise=cfg.normalise, noise_aware=cfg.noise_aware, log=log)
-    if world.name == "mujoco":
+    if world.name == "mujoco" and cfg.timing == "sync":  # async: the async plan predicts (_async_plan)
         t0 = time.perf_counter()
         d = world.discrete_prediction(p, cfg.trials, cfg.seed)
         p = p.with_info(discrete_prediction=d, timings=p.info["timings"] | {"discrete_prediction": time.perf_counter() - t0})
@@ -311,20 +328,28 @@ def run(cfg: Settings, *, command: str = "ballsort solo-vs-team", log=print) -> 
     if p is None:
         p = _make_plan(cfg, world, key, log)
         p.save(out / "plan.npz")
+    ap = None
+    if cfg.timing == "async":
+        from solvers.async_plan import plan_async
+
+        ap = plan_async(p, tick=cfg.tick, log=log)
     trial_log = _TrialLog(out / "trials.jsonl", key, cfg.learner, todo, cfg.progress)
     t_eval = time.perf_counter()
     try:
         runs = world.run_trials(p, cfg.trials, seed=cfg.seed, learner=cfg.learner or None, replan_every=cfg.replan_every,
-                                done=done, on_done=trial_log)
+                                done=done, on_done=trial_log, async_plan=ap)
     finally:
         trial_log.close()
     eval_seconds = time.perf_counter() - t_eval
     other = _beside(cfg, out, command, log)
     pj = p.summary() | {"contexts": int(np.asarray(p.counts).shape[0])}
+    if ap is not None:
+        pj["async"] = ap.info
     if world.calibration is not None:
         pj["calibration"] = {"path": world.calibration["path"], "success_prob": p.config.to_dict()["success_prob"],
                              "created": world.calibration.get("created")}
-    res = _finish(cfg, world, p, pj, runs, out, command, log, eval_seconds, t_all, resumed=len(done), other=other)
+    res = _finish(cfg, world, p, pj, runs, out, command, log, eval_seconds, t_all, resumed=len(done), other=other,
+                  async_plan=ap)
     return res
 
 
@@ -343,7 +368,7 @@ def _beside(cfg: Settings, out: Path, command: str, log) -> dict | None:
 
 
 def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, log, eval_seconds: float,
-            t_all: float, resumed: int, other: dict | None = None) -> dict:
+            t_all: float, resumed: int, other: dict | None = None, async_plan=None) -> dict:
     summ = report.summarise(cfg, pj, runs)
     if other is not None:
         figs = {cfg.preset: report.configuration_figures(runs, pj, cfg.n_balls, cfg.exploration),
@@ -353,7 +378,7 @@ def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, 
     files = report.plots(out, cfg, pj, runs, summ)
     if world.name == "mujoco" and cfg.video:
         v = world.video(p, int(np.random.SeedSequence([cfg.seed, 1]).generate_state(1)[0]), out / "team_run",
-                        replan_every=cfg.replan_every)
+                        replan_every=cfg.replan_every, async_plan=async_plan)
         if v:
             files.append(v)
     wall = time.perf_counter() - t_all

@@ -41,9 +41,49 @@ def run_stats(rs: list[dict], N: int) -> dict:
     return out
 
 
+def predicted_against_measured(p: dict, per: dict) -> dict | None:
+    """With asynchronous timing: the async model's predicted saving of the team and of the oracle
+    beside the measured one, and how far apart (relative to the measured)."""
+    pred = (p.get("async") or {}).get("predicted")
+    if pred is None:
+        return None
+    solo = per["solo"]["time_mean"]
+    out = {}
+    for a in ("team", "oracle"):
+        if a in per:
+            m = 1.0 - per[a]["time_mean"] / solo
+            out[a] = {"predicted": pred[f"{a}_saving"], "measured": m,
+                      "apart": abs(pred[f"{a}_saving"] - m) / abs(m) if m else float("inf")}
+    return out
+
+
+def _async_goals(cfg, p: dict, per: dict, reduction: float, ratio_oracle) -> dict:
+    """Issue 14's goals for ``--timing async``: in MuJoCo the team within 1 % of the oracle, every ball
+    correct in every run, no major collision, at least the synchronous pipeline's 50.1 % saved; in the
+    discrete world within 3 % of the async oracle; in both the prediction within 3 % of the measured."""
+    n, team = cfg.trials, per["team"]
+    phys = p.get("world") == "mujoco"
+    goals = {f"team sorts all balls correctly in {'all' if phys else '>= 99 % of'} runs": (
+                team["all_sorted_correctly"] >= (n if phys else 0.99 * n), f"{team['all_sorted_correctly']}/{n}"),
+             "zero major collisions": (team["major_collisions"] == 0, f"{team['major_collisions']}")}
+    lim = 1.01 if phys else 1.03
+    if ratio_oracle is not None:
+        goals[f"team time within {round(100 * (lim - 1))} % of the async oracle's"] = (ratio_oracle <= lim,
+                                                                                       f"{ratio_oracle:.3f}x")
+    if phys:
+        goals["team time reduction >= 50.1 % (the synchronous pipeline's)"] = (reduction >= 0.501, f"{100 * reduction:.1f} %")
+    for a, v in (predicted_against_measured(p, per) or {}).items():
+        goals[f"{a}: predicted saving within 3 % (relative) of the measured"] = (
+            v["apart"] <= 0.03, f"{100 * v['predicted']:.1f} % predicted, {100 * v['measured']:.1f} % measured, "
+                                f"{100 * v['apart']:.1f} % apart")
+    return goals
+
+
 def _goals(cfg, p: dict, per: dict, reduction: float, ratio_oracle) -> dict:
     n = cfg.trials
     team = per["team"]
+    if "async" in p:
+        return _async_goals(cfg, p, per, reduction, ratio_oracle)
     if p.get("world") == "mujoco":
         pred = p["discrete_prediction"]["oracle_reduction"]
         rel = abs(reduction - pred) / abs(pred) if pred else float("inf")
@@ -90,6 +130,7 @@ def summarise(cfg, p: dict, runs: dict[str, list[dict]]) -> dict:
         "linf_after_learning": {k: (v[-1] if v else None) for k, v in p["curves"].items()},
         "active_episodes_to_target": p["active_episodes_to_target"],
         "goals": {k: {"met": bool(v[0]), "value": v[1]} for k, v in goals.items()},
+        "predicted_saving": predicted_against_measured(p, per),
     }
 
 
@@ -173,8 +214,10 @@ def markdown(cfg, p: dict, summ: dict, command: str = "ballsort solo-vs-team", f
         f"- Best response: {p['br_stats']['states']:,} joint states, {p['br_stats']['nonzeros']:,} non-zeros, "
         f"built in {p['br_stats']['build_seconds']:.2f} s, solved in {p['br_stats']['solve_seconds']:.2f} s.",
         ]
-    if world == "mujoco":
+    if world == "mujoco" and "async" not in p:
         lines += _physics_lines(cfg, p, summ)
+    if "async" in p:
+        lines += _async_lines(p, summ)
     lines += ["", "## Goals", ""]
     for k, v in summ["goals"].items():
         lines.append(f"- {'met' if v['met'] else 'MISSED'}: {k} ({v['value']})")
@@ -191,6 +234,18 @@ def markdown(cfg, p: dict, summ: dict, command: str = "ballsort solo-vs-team", f
     files = files if files is not None else ["balls_sorted.png", "task_time.png", "linf.png"]
     lines += ["", f"Plots: {', '.join(f'`{f}`' for f in files)}."]
     return "\n".join(lines) + "\n"
+
+
+def _async_lines(p: dict, summ: dict) -> list[str]:
+    a = p["async"]
+    pred = a["predicted"]
+    out = [f"- Asynchronous timing (`--timing async`, a {a['tick']:g} s grid, {a['async_states']:,} async states; "
+           f"planned in {a['seconds']:.1f} s): the model predicts the expert alone {pred['solo']:.1f} s, the team "
+           f"{pred['team']:.1f} s and the oracle {pred['oracle']:.1f} s."]
+    for k, v in (summ.get("predicted_saving") or {}).items():
+        out.append(f"- {k}: predicted saving {100 * v['predicted']:.1f} %, measured {100 * v['measured']:.1f} % "
+                   f"({100 * v['apart']:.1f} % apart, relative).")
+    return out
 
 
 def _linf_line(cfg, p: dict, summ: dict, needed) -> str:

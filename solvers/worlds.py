@@ -94,13 +94,18 @@ def _factory(learner) -> Callable:
 
 
 def build_agents(plan, team: TeamModel, solo: SoloModel, *, learner=None, replan_every: int = 0,
-                 names=None) -> dict[str, tuple[Any, Any]]:
+                 names=None, async_plan=None) -> dict[str, tuple[Any, Any]]:
     """``{agent name: (expert-side agent, learner-side agent)}`` (``"solo"``: ``(expert, None)``):
     the true expert alone; with the deployed best response; with the naive teammate; the oracle's
     pair (:func:`solvers.ba_dec_mdp.oracle_agents`); with ``learner`` (a ``"module:factory"`` string
-    or a callable ``factory(team, plan) -> TeamAgent``) as :data:`CUSTOM`."""
+    or a callable ``factory(team, plan) -> TeamAgent``) as :data:`CUSTOM`.  With ``async_plan``
+    (:class:`solvers.async_plan.AsyncPlan`) the pairs act on the async observation
+    (:func:`solvers.async_plan.async_agents`; the factory gets the
+    :class:`~sortenv.async_team.AsyncTeamModel` as ``team``)."""
     names = tuple(names) if names is not None else REFERENCE_AGENTS + ((CUSTOM,) if learner else ())
     expert = ExpertAgent(solo)  # the true expert, in every run
+    if async_plan is not None:
+        return _async_pairs(plan, async_plan, team, solo, expert, learner, replan_every, names)
     make = {
         "solo": lambda: (expert, None),
         "team": lambda: (expert, deployed_learner(plan, team, replan_every)),
@@ -115,6 +120,26 @@ def build_agents(plan, team: TeamModel, solo: SoloModel, *, learner=None, replan
     return {n: make[n]() for n in names}
 
 
+def _async_pairs(plan, aplan, team, solo, expert, learner, replan_every: int, names) -> dict:
+    from solvers.async_plan import async_agents
+
+    if replan_every:
+        raise ValueError(f"replan_every={replan_every} is invalid with asynchronous timing: the deployed learner does "
+                         "not re-plan on the async model (use 0)")
+    if CUSTOM in names and not learner:
+        raise ValueError(f"{CUSTOM!r} needs learner='module:factory'")
+    custom = None
+    if CUSTOM in names:
+        model = aplan.async_model(team)
+        custom = check_agent(_factory(learner)(model, plan), f"learner factory {learner!r}")
+    pairs = async_agents(aplan, team, expert, ExpertAgent(solo, weights=plan.weights), custom)
+    pairs["solo"] = (expert, None)  # the expert alone runs in the solo env, as with synchronous timing
+    unknown = set(names) - set(pairs)
+    if unknown:
+        raise ValueError(f"agents {sorted(unknown)} cannot be built: known {sorted(pairs)}")
+    return {n: pairs[n] for n in names}
+
+
 class _Trials:
     """The evaluation loop both worlds share: which runs are left, their seeds, the records."""
 
@@ -123,10 +148,12 @@ class _Trials:
 
     def run_trials(self, plan, trials: int, *, seed: int = 0, learner=None, replan_every: int = 0,
                    done: dict | None = None, on_done: Callable | None = None, agents=None,
-                   stream: int = 1) -> dict[str, list[dict]]:
+                   stream: int = 1, async_plan=None) -> dict[str, list[dict]]:
         """``trials`` runs of each agent (``agents``; default :meth:`agents`), skipping those in
         ``done`` (``{(agent, trial): record}``), calling ``on_done(agent, trial, record)`` as each
-        ends.  Returns ``{agent: [record of trial 0, 1, ...]}``."""
+        ends; with ``async_plan`` (:func:`solvers.async_plan.plan_async`) each robot's action lasts
+        its own duration (the discrete async env; in MuJoCo the team env's ``timing="async"``) and
+        the pairs plan on the async model.  Returns ``{agent: [record of trial 0, 1, ...]}``."""
         if trials < 1:
             raise ValueError(f"trials={trials} is invalid: expected at least 1")
         agents = tuple(agents) if agents is not None else self.agents(learner)
@@ -141,7 +168,7 @@ class _Trials:
 
         if todo:
             self._run(plan, todo, finish, learner=learner, replan_every=replan_every,
-                      names=sorted({a for a, _, _ in todo}))
+                      names=sorted({a for a, _, _ in todo}), async_plan=async_plan)
         return {a: [done[(a, i)] for i in range(trials)] for a in agents}
 
 
@@ -184,14 +211,17 @@ class DiscreteWorld(_Trials):
     def plan_extras(self, demo, learned) -> dict:
         return {}
 
-    def _run(self, plan, todo, finish, *, learner, replan_every, names) -> None:
+    def _run(self, plan, todo, finish, *, learner, replan_every, names, async_plan=None) -> None:
         from sortenv.discrete_solo import BallSortEnv
         from sortenv.discrete_team_v0 import parallel_env
 
         tc = plan.config
         solo, team = SoloModel(tc), TeamModel(tc)
-        agents = build_agents(plan, team, solo, learner=learner, replan_every=replan_every, names=names)
-        solo_env, team_env = BallSortEnv(tc, model=solo), parallel_env(tc, model=team)
+        agents = build_agents(plan, team, solo, learner=learner, replan_every=replan_every, names=names,
+                              async_plan=async_plan)
+        solo_env = BallSortEnv(tc, model=solo)
+        team_env = parallel_env(tc, model=team) if async_plan is None else \
+            parallel_env(tc, timing="async", model=async_plan.async_model(team))
         for agent, i, s in todo:
             e, l = agents[agent]
             finish(agent, i, run_solo(solo_env, e, seed=s) if l is None else run_team(team_env, e, l, seed=s))
@@ -281,6 +311,8 @@ class MujocoWorld(_Trials):
         interaction_penalty: the flat team reward per step in interaction states (-2 in physics).
         sensor_noise: the observer's probability of misreading each field of the other robot and its action.
         workers: processes for learning and runs (0: ``os.cpu_count()``).
+        drive_steps: plan with drives in this many steps instead of the calibration's (1 for
+            asynchronous timing, where a drive is one action that lasts its duration).
     """
 
     name = "mujoco"
@@ -288,11 +320,12 @@ class MujocoWorld(_Trials):
 
     def __init__(self, config: TaskConfig | None = None, *, calibration=None, interaction_penalty: float = -2.0,
                  sensor_noise: float = 0.0, workers: int = 0, calibrate_into=None, seed: int = 0, quick: bool = False,
-                 log=print):
+                 drive_steps: int | None = None, log=print):
         self.base = config if config is not None else TaskConfig()
         self.calibration_path = calibration
         self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
         self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
+        self.drive_steps = drive_steps
         self._tc: TaskConfig | None = None
         self.calibration: dict | None = None
 
@@ -315,6 +348,8 @@ class MujocoWorld(_Trials):
             # the base config's weights are the expert's preferences (a teammate's, solvers.teammates):
             # physics measures how the robots move, not what the expert wants
             self._tc = tc.replace(interaction_penalty=self.interaction_penalty, weights=self.base.weights)
+            if self.drive_steps is not None:  # e.g. 1 for asynchronous timing: a drive is one action
+                self._tc = self._tc.replace(drive_steps=self.drive_steps)
             self.calibration = rec | {"path": str(path)}
         return self._tc
 
@@ -377,13 +412,13 @@ class MujocoWorld(_Trials):
                 "demo_true_states_match": float(np.mean(demo.states == demo.true_states))}
 
     # ----------------------------------------------------------------- runs
-    def _spec(self, plan, learner=None, replan_every: int = 0, names=None) -> dict:
+    def _spec(self, plan, learner=None, replan_every: int = 0, names=None, async_plan=None) -> dict:
         """What a worker needs to rebuild the agents: the plan, plain settings, never envs."""
         return {"plan": plan, "sensor_noise": self.sensor_noise, "learner": learner, "replan_every": replan_every,
-                "names": names}
+                "names": names, "async_plan": async_plan}
 
-    def _run(self, plan, todo, finish, *, learner, replan_every, names) -> None:
-        spec = self._spec(plan, learner, replan_every, names)
+    def _run(self, plan, todo, finish, *, learner, replan_every, names, async_plan=None) -> None:
+        spec = self._spec(plan, learner, replan_every, names, async_plan)
         n = max(1, min(self.n_workers(), len(todo)))
         if n == 1:
             _init_worker(spec)
@@ -414,11 +449,11 @@ class MujocoWorld(_Trials):
         out["drive_steps"] = tc.drive_steps
         return out
 
-    def video(self, plan, seed: int, path: Path, *, replan_every: int = 0) -> str | None:
+    def video(self, plan, seed: int, path: Path, *, replan_every: int = 0, async_plan=None) -> str | None:
         """One team run rendered headless, written as MP4 (imageio-ffmpeg) or GIF."""
         import imageio.v2 as imageio
 
-        w = _Worker(self._spec(plan, replan_every=replan_every, names=("team",)), render=True)
+        w = _Worker(self._spec(plan, replan_every=replan_every, names=("team",), async_plan=async_plan), render=True)
         sim = w.team_env.sim
         every = max(1, int(round(0.5 / sim.dt)))
         frames: list[np.ndarray] = []
@@ -467,14 +502,17 @@ class _Worker:
         from sortenv.mujoco_solo import BallSortMujocoEnv
         from sortenv.mujoco_team_v0 import parallel_env
 
-        plan = spec["plan"]
+        plan, aplan = spec["plan"], spec.get("async_plan")
         tc = plan.config
         self.team = TeamModel(tc)
         self.agents = build_agents(plan, self.team, SoloModel(tc), learner=spec["learner"],
-                                   replan_every=spec["replan_every"], names=spec["names"])
+                                   replan_every=spec["replan_every"], names=spec["names"], async_plan=aplan)
         s = spec["sensor_noise"]
         noise = SensorNoise(state_error=s, action_error=s) if s > 0 else None
         kw = {"render_mode": "rgb_array", "width": 320, "height": 240} if render else {}
+        if aplan is not None:  # each robot's skill on its own clock, read on the plan's grid
+            kw |= {"timing": "async", "tick": aplan.tick}
+            self.team = aplan.async_model(self.team)
         self.team_env = parallel_env(config=tc, noise=noise, **kw)
         self.solo_env = None if render else BallSortMujocoEnv(tc)
 

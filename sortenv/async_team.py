@@ -50,11 +50,48 @@ from sortenv.codec import Fields
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, NONE, TeamModel
 
-__all__ = ["AsyncTeamModel", "DEFAULT_TICK", "Epochs"]
+__all__ = ["AsyncTeamModel", "DEFAULT_TICK", "Epochs", "TimeGrid"]
 
 #: seconds of the default time grid (rounding the measured durations to it changes predicted task
 #: times by well under 1 %, :mod:`benchmarks.async_timing` measures it)
 DEFAULT_TICK = 0.25
+
+
+class TimeGrid:
+    """Action durations on a time grid of ``tick`` seconds, the one rounding both worlds use (the
+    async model draws an action's ticks from it; the MuJoCo env reads a running skill's remaining
+    ticks on it, :meth:`remaining`).
+
+    Args:
+        durations: seconds per action (``Task.durations``).
+        tick: seconds per grid step (> 0).
+        rounding: ``"draw"``: an action of ``d`` seconds lasts ``floor(d / tick)`` ticks or one more,
+            drawn when it starts, so that its mean is ``d`` exactly; ``"nearest"``: ``round(d / tick)``.
+        noop: the wait's action index (a wait while the arms are locked lasts :attr:`lock_ticks`).
+    """
+
+    def __init__(self, durations, tick: float, rounding: str = "draw", *, noop: int):
+        if isinstance(tick, bool) or not isinstance(tick, (int, float)) or not np.isfinite(tick) or tick <= 0:
+            raise ValueError(f"tick={tick!r} is invalid: expected a positive number of seconds")
+        if rounding not in ("draw", "nearest"):
+            raise ValueError(f"rounding={rounding!r} is invalid: allowed 'draw' (a duration is one of its two grid "
+                             "neighbours, at its exact mean) or 'nearest'")
+        self.tick, self.rounding = float(tick), rounding
+        exact = np.asarray(durations, dtype=float) / self.tick
+        self.short = np.maximum(1, np.floor(exact) if rounding == "draw" else np.rint(exact)).astype(np.int64)
+        self.p_long = np.where(exact > self.short, exact - self.short, 0.0) if rounding == "draw" else np.zeros(exact.size)
+        #: ticks[a]: the most grid steps action a lasts; seconds[a] its mean duration on the grid
+        self.ticks = self.short + (self.p_long > 0)
+        self.seconds = (self.short + self.p_long) * self.tick
+        #: grid steps of one wait while the arms are locked
+        self.lock_ticks = max(1, int(np.rint(float(np.asarray(durations)[noop]) / self.tick)))
+
+    def remaining(self, action: int, elapsed: float) -> int:
+        """Ticks still to go on ``action`` after ``elapsed`` seconds of it, read from its mean on the
+        grid: ``round((seconds[a] - elapsed) / tick)`` kept within ``1 .. ticks[a] - 1`` (an action that
+        has run longer than its mean is one tick from its end)."""
+        left = (self.seconds[action] - elapsed) / self.tick
+        return int(min(self.ticks[action] - 1, max(1, round(left))))
 
 
 class Epochs:
@@ -112,23 +149,13 @@ class AsyncTeamModel:
         if team.config.drive_steps != 1:
             raise ValueError(f"TaskConfig.drive_steps={team.config.drive_steps} is invalid for async timing: a drive "
                              "is one action that lasts its duration (use drive_steps=1)")
-        if not isinstance(tick, (int, float)) or not np.isfinite(tick) or tick <= 0:
-            raise ValueError(f"tick={tick!r} is invalid: expected a positive number of seconds")
+        g = TimeGrid(team.task.durations, tick, rounding, noop=team.task.NOOP)
         self.team, self.task, self.config = team, team.task, team.config
-        self.tick = float(tick)
-        if rounding not in ("draw", "nearest"):
-            raise ValueError(f"rounding={rounding!r} is invalid: allowed 'draw' (a duration is one of its two grid "
-                             "neighbours, at its exact mean) or 'nearest'")
-        self.rounding = rounding
-        exact = self.task.durations / self.tick
-        #: each action lasts ``short[a]`` ticks, or one more with probability ``p_long[a]``
-        self.short = np.maximum(1, np.floor(exact) if rounding == "draw" else np.rint(exact)).astype(np.int64)
-        self.p_long = np.where(exact > self.short, exact - self.short, 0.0) if rounding == "draw" else np.zeros(exact.size)
-        #: ticks[a]: the most grid steps action a lasts; seconds[a] its mean duration on the grid
-        self.ticks = self.short + (self.p_long > 0)
-        self.seconds = (self.short + self.p_long) * self.tick
-        #: grid steps of one wait while the arms are locked
-        self.lock_ticks = max(1, int(np.rint(self.task.durations[self.task.NOOP] / self.tick)))
+        #: the time grid (:class:`TimeGrid`): each action lasts ``short[a]`` ticks, or one more with
+        #: probability ``p_long[a]``; ``ticks[a]`` the most, ``seconds[a]`` its mean on the grid
+        self.grid = g
+        self.tick, self.rounding, self.short, self.p_long, self.ticks, self.seconds, self.lock_ticks = (
+            g.tick, g.rounding, g.short, g.p_long, g.ticks, g.seconds, g.lock_ticks)
         self.n_actions = team.n_actions
         self._enumerate()
         F = self.task.team_fields

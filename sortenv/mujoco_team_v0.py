@@ -17,6 +17,17 @@ prefixes).  ``action_mode`` is chosen at construction:
   ``[own location, own arm, own held, other location, other arm, other held, left_<color>..., lock, own transit, other transit]``
   read by the observer (:mod:`sortenv.mujoco.observer`), so the same agents act in both worlds.
 
+``timing="async"`` (with ``config.drive_steps == 1``, the skills mode and the physics observer):
+``task`` is instead the discrete async team env's observation (:mod:`sortenv.async_team_env`,
+``discrete_team_v0.parallel_env(timing="async")``) on a grid of ``tick`` seconds: the fields
+above, where a robot running a skill keeps its own location, arm and held as they were when the
+skill started (its action takes effect when it ends, as in the semi-Markov model), then
+``own run, own rem, other run, other rem`` (``run``: 0 free, ``1 + a`` running skill ``a``;
+``rem``: grid ticks still to go on it, from the skill's elapsed time against its mean duration on
+the grid, :meth:`sortenv.async_team.TimeGrid.remaining`), and ``info[agent]["remaining_time"]``
+is ``rem * tick`` seconds.  The physics is the same in both timings (skills always end at their
+own times); so the agents and planner of :mod:`solvers.async_plan` act in both worlds.
+
 Actions: ``step`` takes a dict with exactly one action for every live agent, in both modes (as
 PettingZoo's parallel API expects; a missing agent is a ``ValueError``, not a silent noop).
 Every action is validated before anything changes: a non-dict is a ``TypeError``, an unknown
@@ -53,6 +64,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from sortenv.async_team import DEFAULT_TICK
 from sortenv.mujoco.base import BallSortSim
 from sortenv.mujoco.observer import SensorNoise
 from sortenv.mujoco.scene import SceneConfig
@@ -71,12 +83,14 @@ class MujocoTeamEnv(ParallelEnv):
 
     def __init__(self, config: TaskConfig | None = None, *, action_mode: str = "skills", render_mode: str | None = None,
                  noise: SensorNoise | None = None, frame_skip: int | None = None, width: int = 640, height: int = 480,
-                 camera: str = "perspective", scene: SceneConfig | None = None, observer: str = "physics"):
+                 camera: str = "perspective", scene: SceneConfig | None = None, observer: str = "physics",
+                 timing: str = "sync", tick: float = DEFAULT_TICK):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
         self.sim = BallSortSim(config, roles=AGENTS, mode=action_mode, frame_skip=frame_skip, noise=noise,
                                render_mode=render_mode, width=width, height=height, camera=camera, scene=scene,
-                               observer=observer)
+                               observer=observer, timing=timing, tick=tick)
+        self.timing = timing
         self.task, self.config = self.sim.task, self.sim.config
         self.action_mode, self.render_mode = action_mode, render_mode
         self.possible_agents = list(AGENTS)

@@ -14,7 +14,9 @@ once).  This module is the one bridge between them, built on the env's public su
 * :class:`TableEnvs` / :func:`drive_to_table` -- two-robot episodes that start with both robots
   at the table and a random number of balls on it (interaction trials and learning episodes);
 * :func:`project_team_vector` / :func:`joint_state` -- the (nearest valid) joint state index
-  of :class:`sortenv.team.TeamModel` from a robot's team task vector read by the observer.
+  of :class:`sortenv.team.TeamModel` from a robot's team task vector read by the observer;
+  :func:`project_async_vector` the same for the async observation (``timing="async"``) and
+  :class:`sortenv.async_team.AsyncTeamModel`.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ import numpy as np
 from sortenv.task import RETRACTED, Task, TaskConfig
 from sortenv.team import worse
 
-__all__ = ["TableEnvs", "blink", "drive_to_table", "joint_state", "joint_step", "project_team_vector"]
+__all__ = ["TableEnvs", "blink", "drive_to_table", "joint_state", "joint_step", "project_async_vector",
+           "project_team_vector"]
 
 
 def blink(task: Task, mask) -> int:
@@ -90,6 +93,22 @@ def project_team_vector(team, task_vector) -> np.ndarray:
         if _valid(team, v):
             return v
     raise ValueError(f"task vector {np.asarray(task_vector).tolist()} has no valid joint state near it")
+
+
+def project_async_vector(model, task_vector, role: int) -> np.ndarray:
+    """The nearest async observation of ``model`` (:class:`sortenv.async_team.AsyncTeamModel`) to
+    robot ``role``'s (0 expert, 1 learner) async task vector read from physics: the synchronous
+    fields projected by :func:`project_team_vector`; a running skill the model has no state for (its
+    remaining time read as 0, the busy robot's fields not allowing it, or both robots read busy) is
+    read as ended."""
+    v = np.asarray(task_vector, dtype=np.int64).copy()
+    n = len(model.task.team_fields)
+    v[:n] = project_team_vector(model.team, v[:n])
+    try:
+        model.state_of_observation(v, role)
+    except ValueError:
+        v[n:] = 0
+    return v
 
 
 def _valid(team, v: np.ndarray) -> bool:

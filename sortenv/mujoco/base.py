@@ -49,6 +49,7 @@ from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE, Physics
 from sortenv.mujoco.scene import SceneConfig
 from sortenv.mujoco.world import build_model
+from sortenv.async_team import DEFAULT_TICK, TimeGrid
 from sortenv.task import EXTENDED, Task, TaskConfig
 from sortenv.team import SEVERITY
 
@@ -68,6 +69,19 @@ WHEEL_MAX = 15.0
 ARM_SERVO_SPEED = 2.0
 """rad/s: in low-level mode an arm joint's set point moves towards its commanded target at most this fast."""
 _ = (BIN, TABLE)  # place codes re-exported for readers of this module
+TIMINGS = ("sync", "async")
+
+
+def _check_timing(timing: str, mode: str, observer: str, roles, config: TaskConfig | None) -> None:
+    if timing not in TIMINGS:
+        raise ValueError(f"timing={timing!r} is invalid: one of {TIMINGS}")
+    if timing == "sync":
+        return
+    ds = (config or TaskConfig()).drive_steps
+    if mode != "skills" or len(roles) != 2 or observer != "physics" or ds != 1:
+        raise ValueError(f"timing='async' needs the skills mode, two robots, the physics observer and "
+                         f"TaskConfig.drive_steps=1 (a drive is one skill); got mode={mode!r}, {len(roles)} robot(s), "
+                         f"observer={observer!r}, drive_steps={ds}")
 
 
 class BallSortSim:
@@ -76,7 +90,7 @@ class BallSortSim:
     def __init__(self, config: TaskConfig | None = None, *, roles: tuple[str, ...], mode: str = "skills",
                  frame_skip: int | None = None, noise: SensorNoise | None = None, render_mode: str | None = None,
                  width: int = 640, height: int = 480, camera: str = "perspective", scene: SceneConfig | None = None,
-                 observer: str = "physics"):
+                 observer: str = "physics", timing: str = "sync", tick: float = DEFAULT_TICK):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is invalid: choose one of {MODES}")
         if frame_skip is None:
@@ -86,6 +100,7 @@ class BallSortSim:
         if observer not in OBSERVERS or (observer == "camera" and len(roles) != 2):
             raise ValueError(f"observer={observer!r} is invalid: one of {OBSERVERS} ('camera' needs two robots: the "
                              "learner watches the expert through its head camera)")
+        _check_timing(timing, mode, observer, roles, config)
         if noise is not None and not isinstance(noise, SensorNoise):
             raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.SensorNoise or None")
         self.task = Task(config)
@@ -112,6 +127,7 @@ class BallSortSim:
         self.obs_names = self.obs.names
         #: the task vector's entry names and radices (:mod:`sortenv.mujoco.observation`)
         self.task_fields, self.task_radices = self.obs.fields, self.obs.radices
+        self._set_timing(timing, tick)
         self._build_spaces()
         #: wall-clock seconds spent inside mj_step (for the overhead benchmark); CPU seconds too when
         #: ``measure_cpu`` is set (off by default: reading the process CPU clock is a system call that
@@ -125,6 +141,19 @@ class BallSortSim:
         self.tick_callback = None
         #: whether reset() has run (step() before it is an error)
         self.ready = False
+
+    def _set_timing(self, timing: str, tick: float) -> None:
+        #: "sync" or "async": with "async" the task vector is the async team env's observation
+        #: (:mod:`sortenv.async_team_env`): a busy robot's own fields as they were when its skill
+        #: started (its action takes effect when it ends), then each robot's running action and the
+        #: ticks still to go on it on :attr:`grid`, read from the skill's progress
+        self.timing = timing
+        self.grid = TimeGrid(self.task.durations, tick, noop=self.task.NOOP) if timing == "async" else None
+        if self.grid is not None:
+            k = int(self.grid.ticks.max())
+            self.task_fields = tuple(self.task_fields) + ("run", "rem", "other_run", "other_rem")
+            self.task_radices = np.r_[self.task_radices, [self.task.n_actions + 1, k] * 2].astype(np.int64)
+        self._at_start: dict[str, np.ndarray] = {}
 
     def _build_spaces(self) -> None:
         t, p = self.task, self.phys
@@ -347,6 +376,7 @@ class BallSortSim:
                     if not run.busy:
                         self._started[r] = (t.PICKUP, True, self.time)
                     run.release()
+                    self._at_start[r] = self._released(r)
             if severity[tick_label] > severity[label]:
                 label = tick_label
             for run in runners:
@@ -371,6 +401,7 @@ class BallSortSim:
             st = self._states[r]
             ok = bool(t.valid(a, st[i_loc], st[i_arm], st[i_held], self.observer.left_total(st), st[i_tr]))
             run.start(a, ok, int(st[i_loc]), st[i_arm] == EXTENDED)
+            self._at_start[r] = st
             started[r] = a
             self._started[r] = (a, ok, self.time)
             if a != t.NOOP:
@@ -410,14 +441,52 @@ class BallSortSim:
         """The discrete team (or solo) observation of ``role`` (:attr:`task_fields`)."""
         if len(self.roles) == 1:
             return self.obs.task_vector(self._states[role], None, 0, rng)
-        own, other = self._states[role], self._states[self.roles[1 - self.roles.index(role)]]
+        o = self.roles[1 - self.roles.index(role)]
+        own, other = self._states[role], self._states[o]
         lock = min(self.config.lock_steps, 1 if self.events.locked else 0)
+        if self.grid is not None:
+            (own, other), running = self._as_started((role, o)), [self.running(r) for r in (role, o)]
+            v = self.obs.task_vector(own, other, lock, rng)
+            return np.r_[v, running[0], running[1]].astype(np.int64)
         if self.watch is not None and role == self.watch.watcher:  # what its camera saw (transit, lock: not seen)
             seen = self.camera_reading()
             own, other = own.copy(), other.copy()
             own[3:3 + self.task.n_colors] = seen.left
             other[:3] = seen.location, seen.arm, seen.held
         return self.obs.task_vector(own, other, lock, rng)
+
+    def running(self, role: str) -> tuple[int, int]:
+        """``(run, rem)`` of ``role`` on :attr:`grid`: 0 and 0 when free, else ``1 + a`` for its running
+        skill ``a`` and the ticks still to go on it (:meth:`sortenv.async_team.TimeGrid.remaining` of
+        the skill's elapsed time)."""
+        run = self.runners[role]
+        if not run.busy or run.action is None or not self._started.get(role, (None, False))[1]:
+            return 0, 0
+        return 1 + run.action, self.grid.remaining(run.action, run.elapsed)
+
+    def _released(self, role: str) -> np.ndarray:
+        """``role``'s local state as its protective stop's retract starts: where it was, empty-handed."""
+        st = self._states[role].copy()
+        st[self.observer.fields.index("held")] = self.task.NOTHING
+        return st
+
+    def _as_started(self, roles) -> list[np.ndarray]:
+        """The robots' local states as the async model holds them: a robot running a skill has its own
+        fields (location, arm, held) as they were when it started, and a ball its running skill took
+        off the table is still counted on the table (its close takes effect when it ends)."""
+        f = self.observer.fields
+        i_held, left, own = f.index("held"), self.observer.left_slice, [f.index(n) for n in ("location", "arm", "held")]
+        states = [self._states[r].copy() for r in roles]
+        for r in roles:
+            if not self.running(r)[0]:
+                continue
+            st, start = self._states[r], self._at_start[r]
+            if start[i_held] == self.task.NOTHING and st[i_held] != self.task.NOTHING:
+                for v in states:
+                    v[left.start + st[i_held] - 1] += 1
+            k = roles.index(r)
+            states[k][own] = start[own]
+        return states
 
     def camera_reading(self):
         """The camera observer's reading after the latest step (one frame per step, read when first asked)."""
@@ -472,6 +541,8 @@ class BallSortSim:
             "task_state": self._states[role].copy(),
             "last_action": self.last_action[role],
         }
+        if self.grid is not None:
+            info["remaining_time"] = self.running(role)[1] * self.grid.tick
         if len(self.roles) == 2:
             o = self.roles[1 - k]
             info["other_last_action"] = self.observer.misread_action(

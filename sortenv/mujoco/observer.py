@@ -25,13 +25,12 @@ import math
 import numpy as np
 
 from sortenv.mujoco.physics import TABLE, ContactSummary, Physics
-from sortenv.mujoco.skills import arm_fk, to_base
+from sortenv.mujoco.skills import EXTENDED_TOL, arm_fk, to_base
 from sortenv.tabular import local_codec
 from sortenv.task import EXTENDED, RETRACTED, Task
 
 __all__ = ["EXTENDED_TOL", "SensorNoise", "Observer"]
 
-EXTENDED_TOL = 0.04
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,11 +69,11 @@ class Observer:
         self.fields, self.radices = codec.names, codec.radices.copy()
         self._top = self.radices - 1
         lefts = [k for k, f in enumerate(self.fields) if f.startswith("left_")]
-        self._left = slice(lefts[0], lefts[-1] + 1)
+        self.left_slice = slice(lefts[0], lefts[-1] + 1)
 
     def left_total(self, state: np.ndarray) -> int:
         """Balls left on the table in all, from a local state (its ``left_<color>`` fields)."""
-        return state[self._left].sum()
+        return state[self.left_slice].sum()
 
     def location(self, role: str) -> int:
         x, y = self.phys.base_pose(role)[:2].tolist()

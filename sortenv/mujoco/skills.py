@@ -40,6 +40,9 @@ L1, L2, L3 = 0.25, 0.25, 0.10
 V_MAX, W_MAX = 0.5, 2.0  # TurtleBot 2-like limits (m/s, rad/s)
 ARM_SPEED = 0.4  # fingertip speed of Cartesian moves, m/s
 PRE_GRASP = 0.08  # fingertips this far above the ball centre before closing
+#: the observer reads an arm as extended when its fingertips are farther than this from the carrying pose
+EXTENDED_TOL = 0.04
+MOVE_TOL = 0.012  # an arm move ends within this of its target
 
 
 def _clip(x: float, lim: float) -> float:
@@ -249,7 +252,7 @@ class SkillRunner:
             yield
         self._set_base(0.0, 0.0)
 
-    def _move(self, waypoints_world, speed: float = ARM_SPEED, tol: float = 0.012, extra: float = 1.0):
+    def _move(self, waypoints_world, speed: float = ARM_SPEED, tol: float = MOVE_TOL, extra: float = 1.0):
         """Straight-line fingertip moves through ``waypoints_world`` (smoothstep timing), IK each step."""
         phys = self.phys
         pose = phys.base_pose(self.role).copy()
@@ -321,7 +324,11 @@ class SkillRunner:
             if i >= 0:
                 self.claims[self.role] = i
                 p = phys.ball_pos()[i]
-                yield from self._move([p + (0.0, 0.0, PRE_GRASP)])
+                over = p + (0.0, 0.0, PRE_GRASP)
+                tip = to_world(phys.base_pose(self.role), self.retract_tip)
+                if np.linalg.norm(over - tip) < EXTENDED_TOL:  # a ball right under the carrying pose:
+                    over = p + (0.0, 0.0, PRE_GRASP / 2)  # reach lower (still above it), so the arm is seen extended
+                yield from self._move([over])
                 return
             target = self._over_pose(0.2, phys.layout.table_top + 0.1)
         else:

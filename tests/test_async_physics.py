@@ -1,0 +1,109 @@
+"""Asynchronous timing in physics (issue 14): the MuJoCo team env's ``timing="async"`` reads the
+discrete async model's observation from the skills' progress, so the same agents and planner act
+in both worlds; ``--timing async`` runs the main job on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from sortenv import mujoco_team_v0
+from sortenv.async_team import AsyncTeamModel, TimeGrid
+from sortenv.mujoco.calibration import load_calibration
+
+AGENTS = ("expert", "learner")
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    tc, _ = load_calibration(n_balls=3)
+    return tc.replace(drive_steps=1, max_steps=80)
+
+
+@pytest.fixture(scope="module")
+def model(cfg):
+    return AsyncTeamModel(cfg)
+
+
+def test_parallel_api_and_seed_tests(cfg):
+    parallel_api_test(mujoco_team_v0.parallel_env(config=cfg, timing="async"), num_cycles=80)
+    parallel_seed_test(lambda: mujoco_team_v0.parallel_env(config=cfg, timing="async"), num_cycles=40)
+
+
+def test_async_timing_needs_one_step_drives_and_the_skills_mode(cfg):
+    with pytest.raises(ValueError, match="drive_steps=1"):
+        mujoco_team_v0.parallel_env(config=cfg.replace(drive_steps=5), timing="async")
+    with pytest.raises(ValueError, match="skills mode"):
+        mujoco_team_v0.parallel_env(config=cfg, timing="async", action_mode="low_level")
+    with pytest.raises(ValueError, match="timing='later' is invalid"):
+        mujoco_team_v0.parallel_env(config=cfg, timing="later")
+
+
+def test_time_grid_reads_the_remaining_ticks_from_the_elapsed_time():
+    g = TimeGrid([4.41, 0.52, 0.5], 0.25, noop=2)
+    assert g.short.tolist() == [17, 2, 2] and g.ticks.tolist() == [18, 3, 2]
+    assert g.seconds == pytest.approx([4.41, 0.52, 0.5])
+    assert g.remaining(0, 0.0) == 17 and g.remaining(0, 1.0) == 14 and g.remaining(0, 4.3) == 1
+    assert g.remaining(0, 9.0) == 1  # longer than its mean: one tick from its end
+    assert g.remaining(1, 0.1) == 2 and g.remaining(1, 0.5) == 1
+    with pytest.raises(ValueError, match="tick=0 is invalid"):
+        TimeGrid([1.0], 0, noop=0)
+
+
+def _random_episode(cfg, seed: int, steps: int = 70):
+    env = mujoco_team_v0.parallel_env(config=cfg, timing="async")
+    rng = np.random.default_rng(seed)
+    obs, infos = env.reset(seed=seed)
+    out = [(obs, infos)]
+    for _ in range(steps):
+        acts = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
+        obs, _, _, _, infos = env.step(acts)
+        out.append((obs, infos))
+        if not env.agents:
+            break
+    return env, out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_reading_is_a_state_of_the_async_model_and_a_running_skill_keeps_its_start(cfg, model, seed):
+    env, steps = _random_episode(cfg, seed)
+    n = len(model.task.team_fields)
+    own = [env.sim.task_fields.index(f) for f in ("location", "arm", "held")]
+    busy_seen = 0
+    started: dict = {}
+    for k, (obs, infos) in enumerate(steps):
+        views = [obs[a]["task"] for a in AGENTS]
+        assert all(env.observation_space(a)["task"].contains(v) for a, v in zip(AGENTS, views))
+        xs = {model.state_of_observation(v, r) for r, v in enumerate(views)}  # no projection needed
+        assert len(xs) == 1, f"step {k}: the robots read different async states {xs}"
+        for a, v in zip(AGENTS, views):
+            run, rem = v[n], v[n + 1]
+            if not infos[a]["busy"]:
+                assert run == 0 and rem == 0 and infos[a]["remaining_time"] == 0
+                started[a] = (v[own].copy(), None)
+                continue
+            busy_seen += 1
+            assert run == 1 + env.task.actions.index(infos[a]["skill"])
+            assert infos[a]["remaining_time"] == pytest.approx(rem * model.tick)
+            fields, last_rem = started[a]
+            assert np.array_equal(v[own], fields), f"step {k}: {a}'s own fields moved while its skill runs"
+            assert last_rem is None or rem <= last_rem
+            started[a] = (fields, rem)
+    assert busy_seen > 5, "the episode never had a robot busy while the other decided"
+
+
+def test_main_job_with_async_timing_in_physics(tmp_path):
+    from solvers import experiments
+
+    res = experiments.run(experiments.Settings(sim="mujoco", quick=True, trials=2, timing="async", video=False,
+                                               progress=False, out=str(tmp_path)), log=lambda *a: None)
+    summ, pj = res["summary"], res["plan"]
+    assert res["task_config"]["drive_steps"] == 1
+    pred = pj["async"]["predicted"]
+    assert 0 < pred["team"] < pred["solo"] and 0 < pred["oracle"] < pred["solo"]
+    assert set(summ["predicted_saving"]) == {"team", "oracle"}
+    assert any("predicted saving within 3 %" in g for g in summ["goals"])
+    team = summ["agents"]["team"]
+    assert team["all_sorted_correctly"] == 2 and team["time_mean"] < summ["agents"]["solo"]["time_mean"]
+    assert "Asynchronous timing" in (tmp_path / "summary.md").read_text()
