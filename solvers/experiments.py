@@ -116,6 +116,11 @@ class Settings:
     """MuJoCo: the flat team reward per step in interaction states (replaces --interaction-penalty
     there); -2, not the discrete -1: in physics -1 left the best response lingering at the table
     (about 41 % saved), -2 and -3 about 50 % (README, "The whole method in physics")."""
+    async_interaction_penalty: float = -1.0
+    """MuJoCo with --timing async: the flat team reward per decision epoch in interaction states (replaces
+    --physics-interaction-penalty there): an epoch ends whenever either robot's action does, so it comes about
+    twice as often as a joint step; -2 left the best response waiting at the table (45.2 % saved in physics),
+    -1 saves 50.3 % (README, "Asynchronous timing in physics")."""
     physics_episodes: int = 1000
     """MuJoCo: interaction-learning episodes at the table, the paper's 1,000 (replaces --learning-episodes there)."""
     calibration: str = ""
@@ -186,8 +191,8 @@ def preset_fields(name: str) -> dict:
             "collision_cost": -1.0 if cc is None else cc}
 
 
-_PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "calibration", "workers",
-                 "video")
+_PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "async_interaction_penalty",
+                 "calibration", "workers", "video")
 _NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner", "beside")
 
 
@@ -203,9 +208,11 @@ def make_world(cfg: Settings, out: Path, log=print):
     if cfg.sim == "discrete":
         return DiscreteWorld(task_config(cfg))
     return MujocoWorld(TaskConfig(n_balls=cfg.n_balls, colors=tuple(cfg.colors)), calibration=cfg.calibration or None,
-                       interaction_penalty=cfg.physics_interaction_penalty, sensor_noise=cfg.sensor_noise,
+                       interaction_penalty=cfg.async_interaction_penalty if cfg.timing == "async"
+                       else cfg.physics_interaction_penalty, sensor_noise=cfg.sensor_noise,
                        workers=cfg.workers, calibrate_into=out / "physics_calibration.json", seed=cfg.seed,
-                       quick=cfg.quick, drive_steps=1 if cfg.timing == "async" else None, log=log)
+                       quick=cfg.quick, drive_steps=1 if cfg.timing == "async" else None,
+                       stagger=cfg.timing == "async", log=log)
 
 
 def settings_key(cfg: Settings, world=None) -> str:
@@ -217,6 +224,7 @@ def settings_key(cfg: Settings, world=None) -> str:
     if cfg.timing == "sync":  # the synchronous default's keys are those of before timing existed
         d.pop("timing")
         d.pop("tick")
+        d.pop("async_interaction_penalty")
     if cfg.sim == "discrete":
         for k in _PHYSICS_ONLY:
             d.pop(k, None)

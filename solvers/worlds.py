@@ -233,15 +233,18 @@ class PhysicsSite:
     drive to the table (:class:`sortenv.mujoco.abstraction.TableEnvs`: 1..n_balls balls), each takes
     up to ``max_preroll`` random learning actions alone (so episodes start in varied interaction
     states), then joint steps start both robots' actions at once
-    (:func:`sortenv.mujoco.abstraction.joint_step`); the joint state is the observer's reading."""
+    (:func:`sortenv.mujoco.abstraction.joint_step`); the joint state is the observer's reading.
+    ``stagger``: one robot, drawn at random, starts its action later, by a delay drawn uniformly
+    within the first 80 % of the other's mean duration, so the outcomes counted are those of
+    skills overlapping at any phase, as on the robots' own clocks (asynchronous timing)."""
 
     reachable = None  # physics cannot be put in a chosen state: random play only
 
-    def __init__(self, config: TaskConfig, *, max_preroll: int = 2):
+    def __init__(self, config: TaskConfig, *, max_preroll: int = 2, stagger: bool = False):
         from sortenv.mujoco.abstraction import TableEnvs
 
         self.team = TeamModel(config)
-        self.tables, self.max_preroll = TableEnvs(config), max_preroll
+        self.tables, self.max_preroll, self.stagger, self.rng = TableEnvs(config), max_preroll, stagger, None
         self.acts = np.array([self.team.task.actions.index(a) for a in bdm.LEARNING_ACTIONS])
         self.env = self.obs = self.infos = None
 
@@ -252,6 +255,7 @@ class PhysicsSite:
         from sortenv.mujoco.abstraction import blink, drive_to_table, joint_step
 
         env = self.env = self.tables.env(rng)
+        self.rng = rng
         obs, infos, _, _ = drive_to_table(env, int(rng.integers(2**31)))
         for role, other in (("expert", "learner"), ("learner", "expert")):
             for _ in range(int(rng.integers(self.max_preroll + 1))):
@@ -272,7 +276,13 @@ class PhysicsSite:
     def step(self, aE: int, aL: int) -> str:
         from sortenv.mujoco.abstraction import joint_step
 
-        self.obs, self.infos, worst, _ = joint_step(self.env, self.obs, self.infos, {"expert": aE, "learner": aL})
+        delay = None
+        if self.stagger:
+            late = ("expert", "learner")[int(self.rng.integers(2))]
+            first = aL if late == "expert" else aE
+            delay = {late: float(self.rng.uniform(0.0, 0.8 * self.team.task.durations[first]))}
+        self.obs, self.infos, worst, _ = joint_step(self.env, self.obs, self.infos, {"expert": aE, "learner": aL},
+                                                    delay=delay)
         return worst
 
     @property
@@ -282,8 +292,8 @@ class PhysicsSite:
 
 def _learning_chunk(args) -> dict:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    cfg_d, n, seed = args
-    site = PhysicsSite(TaskConfig.from_dict(cfg_d))
+    cfg_d, n, seed, stagger = args
+    site = PhysicsSite(TaskConfig.from_dict(cfg_d), stagger=stagger)
     t0 = time.perf_counter()
     out = bdm.learn_interactions(site, bdm.InteractionCounts.empty(site.team.n_contexts), episodes=n,
                                  rng=np.random.default_rng(seed))
@@ -313,6 +323,8 @@ class MujocoWorld(_Trials):
         workers: processes for learning and runs (0: ``os.cpu_count()``).
         drive_steps: plan with drives in this many steps instead of the calibration's (1 for
             asynchronous timing, where a drive is one action that lasts its duration).
+        stagger: learn the interactions from skills overlapping at random phases
+            (:class:`PhysicsSite`'s ``stagger``; for asynchronous timing).
     """
 
     name = "mujoco"
@@ -320,12 +332,12 @@ class MujocoWorld(_Trials):
 
     def __init__(self, config: TaskConfig | None = None, *, calibration=None, interaction_penalty: float = -2.0,
                  sensor_noise: float = 0.0, workers: int = 0, calibrate_into=None, seed: int = 0, quick: bool = False,
-                 drive_steps: int | None = None, log=print):
+                 drive_steps: int | None = None, stagger: bool = False, log=print):
         self.base = config if config is not None else TaskConfig()
         self.calibration_path = calibration
         self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
         self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
-        self.drive_steps = drive_steps
+        self.drive_steps, self.stagger = drive_steps, stagger
         self._tc: TaskConfig | None = None
         self.calibration: dict | None = None
 
@@ -388,7 +400,7 @@ class MujocoWorld(_Trials):
         chunks = [len(c) for c in np.array_split(np.arange(episodes), workers) if len(c)]
         chunk_seeds = np.random.SeedSequence([seeds.master, 7]).generate_state(len(chunks))
         t0 = time.perf_counter()
-        args = [(self.task_config().to_dict(), int(n), int(s)) for n, s in zip(chunks, chunk_seeds)]
+        args = [(self.task_config().to_dict(), int(n), int(s), self.stagger) for n, s in zip(chunks, chunk_seeds)]
         if len(args) <= 1:  # none at all for 0 episodes
             results = [_learning_chunk(a) for a in args]
         else:

@@ -36,19 +36,35 @@ def blink(task: Task, mask) -> int:
     return int(bad[0]) if bad.size else int(task.NOOP)
 
 
-def joint_step(env, obs, infos, actions: dict[str, int], *, settle: float = 1.5):
+def joint_step(env, obs, infos, actions: dict[str, int], *, settle: float = 1.5, delay: dict[str, float] | None = None):
     """Start ``actions`` (a dict with an action for each free robot) and step until no robot is busy
     and the robots are out of contact (at most ``settle`` extra simulated seconds); a robot that is
-    done early blinks (:func:`blink`).  Returns ``(obs, infos, worst collision label, steps)``."""
+    done early blinks (:func:`blink`).  ``delay`` ``{robot: seconds}``: that robot blinks until so
+    many simulated seconds have passed and starts its action then (the two skills overlap with a
+    phase offset, as robots on their own clocks do).  Returns ``(obs, infos, worst collision label,
+    steps)``."""
     task = env.task
     worst = "none"
     first = True
     n = 0
     t_end = None
+    pending = dict(delay or {})
+    t0 = infos["expert"]["elapsed_time"]
     while env.agents:
         if first:
-            act = dict(actions)
+            act = {a: (blink(task, obs[a]["action_mask"]) if a in pending else x) for a, x in actions.items()}
             first = False
+        elif pending:
+            now = infos["expert"]["elapsed_time"] - t0
+            act = {}
+            for a in env.agents:
+                if infos[a]["busy"]:
+                    act[a] = task.NOOP
+                elif a in pending and now >= pending[a]:
+                    act[a] = actions[a]
+                    del pending[a]
+                else:
+                    act[a] = blink(task, obs[a]["action_mask"])
         else:
             busy = {a: infos[a]["busy"] for a in env.agents}
             if not any(busy.values()):
