@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import parse_settings, save_png_atomic, settings_key, table, versions, write_json_atomic
+from benchmarks._common import parse_settings, save_png_atomic, settings_key, versions, write_json_atomic
 from sortenv._io import append_record, atomic_write, resume_records
 
 #: the additions: (name, the plan's keyword arguments or the task's fields it sets when on, when off)

@@ -37,8 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks._common import goal, goal_lines, parse_settings, settings_key, spread_env, table, versions, \
-    write_json_atomic
+from benchmarks._common import goal, goal_lines, parse_settings, settings_key, spread_env, table, versions, write_json_atomic
 from sortenv._io import append_record, resume_records
 
 

@@ -113,11 +113,9 @@ def run_physics_team(env, team, expert, learner, *, seed: int) -> dict[str, Any]
     :func:`~sortenv.mujoco.abstraction.project_async_vector`).  A learner
     with ``observe`` is told of every interacting transition where both robots start reaching actions
     at once, with the worst collision label the physics reports until both skills end."""
-    from sortenv.mujoco.abstraction import project_team_vector
-    from sortenv.team import worse
-
     from sortenv.async_team import AsyncTeamModel
-    from sortenv.mujoco.abstraction import project_async_vector
+    from sortenv.mujoco.abstraction import project_async_vector, project_team_vector
+    from sortenv.team import worse
 
     t = team.task
     log = _CollisionLog(t)

@@ -96,7 +96,8 @@ def test_every_reading_is_a_state_of_the_async_model_and_a_running_skill_keeps_i
 def test_main_job_with_async_timing_in_physics(tmp_path):
     from solvers import experiments
 
-    res = experiments.run(experiments.Settings(sim="mujoco", quick=True, trials=2, timing="async", video=False,
+    res = experiments.run(experiments.Settings(sim="mujoco", quick=True, trials=2, timing="async", video=False, workers=1,
+                                               physics_episodes=10,
                                                progress=False, out=str(tmp_path)), log=lambda *a: None)
     summ, pj = res["summary"], res["plan"]
     assert res["task_config"]["drive_steps"] == 1
@@ -107,3 +108,20 @@ def test_main_job_with_async_timing_in_physics(tmp_path):
     team = summ["agents"]["team"]
     assert team["all_sorted_correctly"] == 2 and team["time_mean"] < summ["agents"]["solo"]["time_mean"]
     assert "Asynchronous timing" in (tmp_path / "summary.md").read_text()
+
+
+def test_main_job_with_async_timing_in_the_discrete_world(tmp_path):
+    from solvers import experiments
+    from sortenv.task import TaskConfig
+
+    res = experiments.run(experiments.Settings(quick=True, trials=3, timing="async", beside="off", progress=False,
+                                               out=str(tmp_path)), log=lambda *a: None)
+    pred, per = res["plan"]["async"]["predicted"], res["summary"]["agents"]
+    assert TaskConfig.from_dict(res["task_config"]).drive_steps == 1
+    assert per["team"]["all_sorted_correctly"] == 3 and per["team"]["time_mean"] < per["solo"]["time_mean"]
+    # the model's expected time of the expert alone is what its runs take on average (4 balls, 3 runs: loose)
+    assert abs(pred["solo"] - per["solo"]["time_mean"]) / pred["solo"] < 0.25
+    with pytest.raises(ValueError, match="--replan-every is not available with --timing async"):
+        experiments.Settings(timing="async", replan_every=1)
+    with pytest.raises(ValueError, match="--timing='later' is invalid"):
+        experiments.Settings(timing="later")

@@ -42,6 +42,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from sortenv.async_team import DEFAULT_TICK, TimeGrid
 from sortenv.mujoco import skills as sk
 from sortenv.mujoco.events import LOCK_TIME, Events
 from sortenv.mujoco.observation import Observation, observation_names, observation_table
@@ -49,7 +50,6 @@ from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import BALL_PLACES, BIN, FLOOR, GRIPPER, LOST, TABLE, Physics
 from sortenv.mujoco.scene import SceneConfig
 from sortenv.mujoco.world import build_model
-from sortenv.async_team import DEFAULT_TICK, TimeGrid
 from sortenv.task import EXTENDED, Task, TaskConfig
 from sortenv.team import SEVERITY
 
