@@ -103,7 +103,7 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
     orc_jm = type(jm)(model.team, model.task.weights, collision_cost=p.collision_cost)
     fine = AsyncTeamModel(tick=cfg.tick / 2, team=model.team)
     out = {}
-    for name, m in (("", model), ("_half_tick", fine)):
+    for m in (model, fine):
         br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
         orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
         if m is model:

@@ -1,8 +1,8 @@
 """Learning while deployed on the long table: certainty equivalence against exploring planners.
 
 No separate learning phase: the learner watches the expert once (IRL), then is deployed task
-after task from a uniform Dirichlet prior (``--priors``: pseudo-counts per outcome), counting the outcome of every interacting transition
-it lives through (:class:`solvers.bayes_adaptive.DeployedLearner`).  Before each task it plans
+after task from a uniform Dirichlet prior (``--priors``: pseudo-counts per outcome), counting the outcome
+of every interacting transition it lives through (:class:`solvers.bayes_adaptive.DeployedLearner`).  Before each task it plans
 with the posterior mean (``ce``, certainty equivalence), a posterior draw (``psrl``, posterior
 sampling) or the posterior mean plus a Bayesian exploration bonus (``beb``).  Reported per planner,
 over ``--sequences`` independent sequences of ``--tasks`` tasks: cumulative team time (mean and

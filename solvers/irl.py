@@ -49,8 +49,8 @@ the dual's result says why it found no optimum (:func:`dual_unbounded_directions
 :class:`DualUnboundedWarning` and ``history["unbounded"]``): on one demonstration of a correct
 expert it has none, since the wrong sorts are at the least any policy achieves and one stochastic
 run can beat every policy's expectation along a sort (4 balls, discount 0.9: GreenInGreen
-demonstrated 0.90 against at most 0.67 expected).  The penalty is kept small on purpose: a near-deterministic expert only bounds the
-sort weights from below (relative to the well-determined action penalty), and a strong
+demonstrated 0.90 against at most 0.67 expected).  The penalty is kept small on purpose: a near-deterministic
+expert only bounds the sort weights from below (relative to the well-determined action penalty), and a strong
 penalty pulls a rarely-seen color's weight under the cost of the actions that sort it
 (``l2 = 1e-2`` made the learner stop sorting the last balls of one color in 2 of 10 seeds
 at 12 balls and three colors, ``1e-3`` in none).

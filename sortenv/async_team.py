@@ -3,8 +3,9 @@
 In the synchronous model (:mod:`sortenv.team`) both robots decide at once and a joint step lasts
 as long as the slower action.  Here each robot's action runs for its duration
 (:class:`sortenv.task.ActionDurations`) on a time grid of ``tick`` seconds (an action of ``d``
-seconds lasts ``floor(d / tick)`` ticks or one more, drawn when it starts, at the exact mean ``d``), the model advances to the next moment an action ends, and only
-the robots whose action ended choose a new one (a *decision epoch*; the semi-Markov decision
+seconds lasts ``floor(d / tick)`` ticks or one more, drawn when it starts, at the exact mean ``d``),
+the model advances to the next moment an action ends, and only the robots whose action ended
+choose a new one (a *decision epoch*; the semi-Markov decision
 process of macro-actions, Amato et al.'s MacDec-POMDP setting).
 
 An **async state** is a base joint state of the synchronous model (``base``; the configuration's

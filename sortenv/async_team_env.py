@@ -1,7 +1,8 @@
 """The two-robot discrete env with asynchronous timing (``discrete_team_v0.parallel_env(timing="async")``).
 
 Each robot's action runs for its own duration on the time grid of
-:class:`sortenv.async_team.AsyncTeamModel` (drawn when it starts, as the model draws it); a ``step`` advances to the next moment an action ends
+:class:`sortenv.async_team.AsyncTeamModel` (drawn when it starts, as the model draws it); a ``step``
+advances to the next moment an action ends
 (a decision epoch) and samples it from the model's rules: the actions that end take effect, two
 actions that overlap at the table interact (their kinds: what each robot is doing meanwhile), a
 robot still running keeps its remaining time.  The PettingZoo parallel API stays as it is: every
