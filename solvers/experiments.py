@@ -130,6 +130,10 @@ class Settings:
     """MuJoCo: worker processes for the physics runs (0: os.cpu_count())."""
     video: bool = True
     """MuJoCo: render one team run to team_run.gif (or .mp4 with imageio-ffmpeg)."""
+    observer: str = "physics"
+    """MuJoCo: how the learner reads the expert and the table in the demonstration and the team runs: 'physics'
+    (the observer) or 'camera' (its head camera, sortenv.mujoco.camera.CameraObserver: color segmentation and
+    depth, with the errors it makes; the interaction-learning episodes at the table still read the physics)."""
     timing: str = "sync"
     """'sync' (the paper's joint steps: both robots decide at once, a step lasts as long as the slower action) or
     'async' (each robot's action lasts its own duration and only a robot whose action ended decides: the
@@ -159,6 +163,13 @@ class Settings:
             raise ValueError(f"--beside={self.beside!r} is invalid: allowed 'auto', 'on' or 'off'")
         if self.irl_objective not in ("likelihood", "dual"):
             raise ValueError(f"--irl-objective={self.irl_objective!r} is invalid: allowed 'likelihood' or 'dual'")
+        if self.observer not in ("physics", "camera"):
+            raise ValueError(f"--observer={self.observer!r} is invalid: allowed 'physics' or 'camera'")
+        if self.observer == "camera" and (self.sim != "mujoco" or self.sensor_noise or self.demo_noise
+                                          or self.timing != "sync"):
+            raise ValueError("--observer camera is a setting of the MuJoCo world (--sim mujoco) with synchronous "
+                             "timing, and the camera makes its own errors: use it without --sensor-noise, "
+                             "--demo-noise and --timing async")
         if self.timing not in ("sync", "async"):
             raise ValueError(f"--timing={self.timing!r} is invalid: allowed 'sync' or 'async'")
         if not self.tick > 0:
@@ -192,7 +203,7 @@ def preset_fields(name: str) -> dict:
 
 
 _PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "async_interaction_penalty",
-                 "calibration", "workers", "video")
+                 "calibration", "workers", "video", "observer")
 _NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner", "beside")
 
 
@@ -212,7 +223,7 @@ def make_world(cfg: Settings, out: Path, log=print):
                        else cfg.physics_interaction_penalty, sensor_noise=cfg.sensor_noise,
                        workers=cfg.workers, calibrate_into=out / "physics_calibration.json", seed=cfg.seed,
                        quick=cfg.quick, drive_steps=1 if cfg.timing == "async" else None,
-                       stagger=cfg.timing == "async", log=log)
+                       stagger=cfg.timing == "async", observer=cfg.observer, log=log)
 
 
 def settings_key(cfg: Settings, world=None) -> str:
@@ -221,6 +232,8 @@ def settings_key(cfg: Settings, world=None) -> str:
     d = dataclasses.asdict(cfg)
     for k in _NOT_RESULTS:
         d.pop(k)
+    if cfg.observer == "physics":  # the default's keys are those of before the camera observer
+        d.pop("observer")
     if cfg.timing == "sync":  # the synchronous default's keys are those of before timing existed
         d.pop("timing")
         d.pop("tick")

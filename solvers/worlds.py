@@ -325,6 +325,10 @@ class MujocoWorld(_Trials):
             asynchronous timing, where a drive is one action that lasts its duration).
         stagger: learn the interactions from skills overlapping at random phases
             (:class:`PhysicsSite`'s ``stagger``; for asynchronous timing).
+        observer: how the learner reads the expert and the table, in the demonstration and in the
+            team runs: ``"physics"`` (the observer) or ``"camera"`` (its head camera,
+            :class:`sortenv.mujoco.camera.CameraObserver`; the interaction-learning episodes at the
+            table still read the physics).
     """
 
     name = "mujoco"
@@ -332,12 +336,14 @@ class MujocoWorld(_Trials):
 
     def __init__(self, config: TaskConfig | None = None, *, calibration=None, interaction_penalty: float = -2.0,
                  sensor_noise: float = 0.0, workers: int = 0, calibrate_into=None, seed: int = 0, quick: bool = False,
-                 drive_steps: int | None = None, stagger: bool = False, log=print):
+                 drive_steps: int | None = None, stagger: bool = False, observer: str = "physics", log=print):
         self.base = config if config is not None else TaskConfig()
         self.calibration_path = calibration
         self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
         self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
-        self.drive_steps, self.stagger = drive_steps, stagger
+        if observer not in ("physics", "camera"):
+            raise ValueError(f"observer={observer!r} is invalid: allowed 'physics' or 'camera'")
+        self.drive_steps, self.stagger, self.observer = drive_steps, stagger, observer
         self._tc: TaskConfig | None = None
         self.calibration: dict | None = None
 
@@ -380,9 +386,30 @@ class MujocoWorld(_Trials):
         from solvers.demos import record_physics_demonstration
         from sortenv.mujoco_solo import BallSortMujocoEnv
 
+        if self.observer == "camera":
+            return self._camera_demonstration(solo, seed, noise)
+
         # the solo MuJoCo env truncates only on instability: a skill that keeps failing would record forever
         env = TimeLimit(BallSortMujocoEnv(solo.config), max_episode_steps=solo.config.max_steps)
         return record_physics_demonstration(env, expert, seed=seed, n_episodes=1, noise=noise, rng=rng)
+
+    def _camera_demonstration(self, solo, seed: int, noise):
+        """The expert sorts alone while the learner watches from home through its head camera
+        (:func:`solvers.demos.record_camera_demonstration`)."""
+        from solvers.demos import record_camera_demonstration
+        from sortenv import mujoco_team_v0
+        from sortenv.mujoco.camera import CameraObserver
+
+        if noise is not None:
+            raise ValueError("demo_noise is the physics observer's synthetic noise; the camera observer makes its own "
+                             "errors (use demo_noise=0 with observer='camera')")
+        env = mujoco_team_v0.parallel_env(config=solo.config)
+        cam = CameraObserver(env.sim)  # headless: MUJOCO_GL=egl (or osmesa) before MuJoCo is imported
+        try:
+            return record_camera_demonstration(env, ExpertAgent(solo), cam, seed=seed)
+        finally:
+            cam.close()
+            env.close()
 
     def reference_prob(self, team):
         """Physics-measured outcome frequencies of the calibration (contexts never tried: NaN)."""
@@ -427,7 +454,7 @@ class MujocoWorld(_Trials):
     def _spec(self, plan, learner=None, replan_every: int = 0, names=None, async_plan=None) -> dict:
         """What a worker needs to rebuild the agents: the plan, plain settings, never envs."""
         return {"plan": plan, "sensor_noise": self.sensor_noise, "learner": learner, "replan_every": replan_every,
-                "names": names, "async_plan": async_plan}
+                "names": names, "async_plan": async_plan, "observer": self.observer}
 
     def _run(self, plan, todo, finish, *, learner, replan_every, names, async_plan=None) -> None:
         spec = self._spec(plan, learner, replan_every, names, async_plan)
@@ -522,6 +549,7 @@ class _Worker:
         s = spec["sensor_noise"]
         noise = SensorNoise(state_error=s, action_error=s) if s > 0 else None
         kw = {"render_mode": "rgb_array", "width": 320, "height": 240} if render else {}
+        kw["observer"] = spec.get("observer", "physics")
         if aplan is not None:  # each robot's skill on its own clock, read on the plan's grid
             kw |= {"timing": "async", "tick": aplan.tick}
             self.team = aplan.async_model(self.team)

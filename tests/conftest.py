@@ -1,8 +1,17 @@
 """Shared fixtures: a seeded random generator (imitation's ``tests/conftest.py`` pattern) and a
-checker that fails on any MuJoCo warning (Menagerie's ``test/model_test.py`` pattern)."""
+checker that fails on any MuJoCo warning (Menagerie's ``test/model_test.py`` pattern).
 
-import numpy as np
-import pytest
+Headless rendering: MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when ``mujoco`` is first
+imported, so it is set here, before any test module is collected (a module that imports MuJoCo at
+collection would otherwise fix the default, windowed backend for the whole session, and every later
+offscreen context fails)."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 
 @pytest.fixture

@@ -143,3 +143,30 @@ def test_the_team_env_with_the_camera_observer_changes_only_what_the_learner_rea
         e.close()
     with pytest.raises(ValueError, match="observer"):
         mujoco_team_v0.parallel_env(observer="telepathy")
+
+
+def test_the_mujoco_world_watches_and_runs_through_the_camera_with_observer_camera():
+    from solvers.agents import ExpertAgent
+    from solvers.experiments import Settings
+    from solvers.worlds import MujocoWorld, _Worker
+    from sortenv.tabular import SoloModel
+    from sortenv.task import TaskConfig
+
+    world = MujocoWorld(TaskConfig(n_balls=3), observer="camera", workers=1)
+    solo = SoloModel(world.task_config())
+    demo = world.demonstration(solo, ExpertAgent(solo), seed=0, noise=None, rng=np.random.default_rng(0))
+    assert len(demo) > 5 and demo.true_states.shape == demo.states.shape  # what it saw, beside the physics truth
+    with pytest.raises(ValueError, match="camera observer makes its own errors"):
+        world.demonstration(solo, ExpertAgent(solo), seed=0, noise=object(), rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="observer='sonar' is invalid"):
+        MujocoWorld(observer="sonar")
+    with pytest.raises(ValueError, match="--observer camera is a setting of the MuJoCo world"):
+        Settings(observer="camera")
+    from solvers.method import plan
+
+    p = plan(world, seed=0, episodes=0, log=lambda *a: None)
+    env = _Worker(world._spec(p, names=("team",))).team_env  # the env of the team runs
+    assert env.sim.observer_kind == "camera"
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space("learner")["task"].contains(obs["learner"]["task"])
+    env.close()
