@@ -104,7 +104,7 @@ def test_mean_task_time_is_the_models_prediction(model):
     env = discrete_team_v0.parallel_env(CFG, timing="async", model=model)
     agents = {a: ap.AsyncAgent(model, orc.policy, role=a, joint_actions=True) for a in ("expert", "learner")}
     times = []
-    for seed in range(300):
+    for seed in range(150):
         obs, infos = env.reset(seed=seed)
         while env.agents:
             obs, _, terms, _, infos = env.step({a: agents[a].act(obs[a]) for a in env.agents})

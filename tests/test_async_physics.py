@@ -114,8 +114,9 @@ def test_main_job_with_async_timing_in_the_discrete_world(tmp_path):
     from solvers import experiments
     from sortenv.task import TaskConfig
 
-    res = experiments.run(experiments.Settings(quick=True, trials=3, timing="async", beside="off", progress=False,
-                                               out=str(tmp_path)), log=lambda *a: None)
+    res = experiments.run(experiments.Settings(n_balls=4, trials=3, learning_episodes=50, max_active_episodes=50,
+                                               timing="async", beside="off", progress=False, out=str(tmp_path)),
+                          log=lambda *a: None)
     pred, per = res["plan"]["async"]["predicted"], res["summary"]["agents"]
     assert TaskConfig.from_dict(res["task_config"]).drive_steps == 1
     assert per["team"]["all_sorted_correctly"] == 3 and per["team"]["time_mean"] < per["solo"]["time_mean"]

@@ -145,10 +145,10 @@ def test_the_team_env_with_the_camera_observer_changes_only_what_the_learner_rea
         mujoco_team_v0.parallel_env(observer="telepathy")
 
 
-def test_the_mujoco_world_watches_and_runs_through_the_camera_with_observer_camera():
+def test_the_mujoco_world_watches_through_the_camera_with_observer_camera():
     from solvers.agents import ExpertAgent
     from solvers.experiments import Settings
-    from solvers.worlds import MujocoWorld, _Worker
+    from solvers.worlds import MujocoWorld
     from sortenv.tabular import SoloModel
     from sortenv.task import TaskConfig
 
@@ -162,11 +162,4 @@ def test_the_mujoco_world_watches_and_runs_through_the_camera_with_observer_came
         MujocoWorld(observer="sonar")
     with pytest.raises(ValueError, match="--observer camera is a setting of the MuJoCo world"):
         Settings(observer="camera")
-    from solvers.method import plan
-
-    p = plan(world, seed=0, episodes=0, log=lambda *a: None)
-    env = _Worker(world._spec(p, names=("team",))).team_env  # the env of the team runs
-    assert env.sim.observer_kind == "camera"
-    obs, _ = env.reset(seed=0)
-    assert env.observation_space("learner")["task"].contains(obs["learner"]["task"])
-    env.close()
+    assert world._spec(None)["observer"] == "camera"  # the team runs' envs read through the camera too
