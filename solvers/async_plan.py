@@ -179,19 +179,30 @@ def async_best_response(model: AsyncTeamModel, jm: JointModel, expert_policy: np
     """The learner's best response on the async model to the expert's joint policy ``(S_base,)``
     under the posterior mean of ``counts``; ``policy[x]`` is the learner's action per async state
     (``noop``, "continue", where it is busy)."""
-    t0 = time.perf_counter()
-    smdp = build_smdp(model, jm, counts.mean(), expert_policy=expert_policy, time_unit=time_unit)
-    return _solve(model, smdp, time.perf_counter() - t0, epsilon, model.task.NOOP)
+    return _planned(model, jm, counts.mean(), expert_policy, epsilon=epsilon, time_unit=time_unit)[0]
 
 
 def async_oracle(model: AsyncTeamModel, *, epsilon: float = 1e-4, collision_cost: float | None = None,
                  time_unit: float | None = None) -> BestResponse:
     """Both robots' centrally optimal policy on the async model under the true interaction model and
     weights (evaluation only): ``policy[x]`` is the joint action ``aE * A + aL``."""
-    jm = JointModel(model.team, model.task.weights, collision_cost=collision_cost)
+    return _planned(model, _true_model(model, collision_cost), model.team.outcome_prob, None, epsilon=epsilon,
+                    time_unit=time_unit)[0]
+
+
+def _true_model(model: AsyncTeamModel, collision_cost: float | None) -> JointModel:
+    """The oracle's rewards: the true weights."""
+    return JointModel(model.team, model.task.weights, collision_cost=collision_cost)
+
+
+def _planned(model: AsyncTeamModel, jm: JointModel, outcome_prob, expert_policy, *, epsilon: float = 1e-4,
+             time_unit: float | None = None) -> tuple[BestResponse, SemiMarkov]:
+    """The best response to ``expert_policy`` (``None``: the oracle's joint policy) and the
+    semi-Markov problem it was solved on (for :func:`task_time`)."""
+    idle = model.task.NOOP if expert_policy is not None else model.task.NOOP * (model.n_actions + 1)
     t0 = time.perf_counter()
-    smdp = build_smdp(model, jm, model.team.outcome_prob, time_unit=time_unit)
-    return _solve(model, smdp, time.perf_counter() - t0, epsilon, model.task.NOOP * (model.n_actions + 1))
+    smdp = build_smdp(model, jm, outcome_prob, expert_policy=expert_policy, time_unit=time_unit)
+    return _solve(model, smdp, time.perf_counter() - t0, epsilon, idle), smdp
 
 
 def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, tol: float = 1e-9,
@@ -348,16 +359,12 @@ def plan_async(plan, *, tick: float | None = None, team=None, log=print) -> Asyn
     team = team if team is not None else TeamModel(plan.config)
     model = AsyncTeamModel(tick=DEFAULT_TICK if tick is None else tick, team=team)
     jm = JointModel(team, plan.weights, collision_cost=plan.collision_cost)
-    true = JointModel(team, team.task.weights, collision_cost=plan.collision_cost)
-    pred, solved = {}, {}
-    for name, m, prob, pe, idle in (("team", jm, plan.interaction_counts().mean(), plan.expert_learned, model.task.NOOP),
-                                    ("oracle", true, team.outcome_prob, None, model.task.NOOP * (model.n_actions + 1))):
-        t1 = time.perf_counter()
-        smdp = build_smdp(model, m, prob, expert_policy=pe)
-        solved[name] = _solve(model, smdp, time.perf_counter() - t1, 1e-4, idle)
-        pred[name] = task_time(model, smdp, solved[name].policy)
-        del smdp
-    br, orc = solved["team"], solved["oracle"]
+    pred = {}
+    br, smdp = _planned(model, jm, plan.interaction_counts().mean(), plan.expert_learned)
+    pred["team"] = task_time(model, smdp, br.policy)
+    orc, smdp = _planned(model, _true_model(model, plan.collision_cost), team.outcome_prob, None)
+    pred["oracle"] = task_time(model, smdp, orc.policy)
+    del smdp
     ex = ExpertAgent(plan.config)
     pred["solo"] = solo_task_time(ex.model, ex.policy, model.seconds)
     pred |= {"team_saving": 1 - pred["team"] / pred["solo"], "oracle_saving": 1 - pred["oracle"] / pred["solo"]}
@@ -369,17 +376,14 @@ def plan_async(plan, *, tick: float | None = None, team=None, log=print) -> Asyn
     return AsyncPlan(tick=model.tick, br_policy=br.policy, oracle_policy=orc.policy, predicted=pred, info=info, model=model)
 
 
-def async_agents(aplan: AsyncPlan, team, expert, naive, custom=None) -> dict:
+def async_agents(aplan: AsyncPlan, team, expert, naive) -> dict:
     """The reference pairs on the async model (as :func:`solvers.worlds.build_agents` names them):
     ``team`` the true ``expert`` (acting when free, :class:`WhenFree`) with the async best response,
     ``naive`` the expert with ``naive`` acting when free, ``oracle`` the async oracle's joint policy
-    driving both; ``custom`` (an agent acting on the async observation) beside the expert."""
+    driving both."""
     model = aplan.async_model(team)
     ex = WhenFree(expert, model)
-    out = {"team": (ex, AsyncAgent(model, aplan.br_policy, role="learner")),
-           "naive": (ex, WhenFree(naive, model)),
-           "oracle": tuple(AsyncAgent(model, aplan.oracle_policy, role=r, joint_actions=True)
-                           for r in ("expert", "learner"))}
-    if custom is not None:
-        out["custom"] = (ex, custom)
-    return out
+    return {"team": (ex, AsyncAgent(model, aplan.br_policy, role="learner")),
+            "naive": (ex, WhenFree(naive, model)),
+            "oracle": tuple(AsyncAgent(model, aplan.oracle_policy, role=r, joint_actions=True)
+                            for r in ("expert", "learner"))}

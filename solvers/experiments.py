@@ -280,7 +280,7 @@ def _make_plan(cfg: Settings, world, key: str, log) -> Plan:
                     exploration=cfg.exploration, demo_noise=cfg.demo_noise, collision_cost=cc, linf_target=cfg.linf_target,
                     max_active_episodes=cfg.max_active_episodes, irl_objective=cfg.irl_objective,
                     normalise=cfg.normalise, noise_aware=cfg.noise_aware, log=log)
-    if world.name == "mujoco" and cfg.timing == "sync":  # async: the async plan predicts (_async_plan)
+    if world.name == "mujoco" and cfg.timing == "sync":  # async: plan_async predicts, in run()
         t0 = time.perf_counter()
         d = world.discrete_prediction(p, cfg.trials, cfg.seed)
         p = p.with_info(discrete_prediction=d, timings=p.info["timings"] | {"discrete_prediction": time.perf_counter() - t0})

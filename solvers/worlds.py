@@ -105,14 +105,15 @@ def build_agents(plan, team: TeamModel, solo: SoloModel, *, learner=None, replan
     names = tuple(names) if names is not None else REFERENCE_AGENTS + ((CUSTOM,) if learner else ())
     expert = ExpertAgent(solo)  # the true expert, in every run
     if async_plan is not None:
-        return _async_pairs(plan, async_plan, team, solo, expert, learner, replan_every, names)
-    make = {
-        "solo": lambda: (expert, None),
-        "team": lambda: (expert, deployed_learner(plan, team, replan_every)),
-        "naive": lambda: (expert, ExpertAgent(solo, weights=plan.weights)),
-        "oracle": lambda: bdm.oracle_agents(team, plan.oracle_policy),
-        CUSTOM: lambda: (expert, check_agent(_factory(learner)(team, plan), f"learner factory {learner!r}")),
-    }
+        make = _async_makers(plan, async_plan, team, solo, expert, learner, replan_every)
+    else:
+        make = {
+            "solo": lambda: (expert, None),
+            "team": lambda: (expert, deployed_learner(plan, team, replan_every)),
+            "naive": lambda: (expert, ExpertAgent(solo, weights=plan.weights)),
+            "oracle": lambda: bdm.oracle_agents(team, plan.oracle_policy),
+            CUSTOM: lambda: (expert, check_agent(_factory(learner)(team, plan), f"learner factory {learner!r}")),
+        }
     unknown = set(names) - set(make)
     if unknown or (CUSTOM in names and not learner):
         raise ValueError(f"agents {sorted(unknown) or [CUSTOM]} cannot be built: known {sorted(make)} "
@@ -120,24 +121,26 @@ def build_agents(plan, team: TeamModel, solo: SoloModel, *, learner=None, replan
     return {n: make[n]() for n in names}
 
 
-def _async_pairs(plan, aplan, team, solo, expert, learner, replan_every: int, names) -> dict:
+def _async_makers(plan, aplan, team, solo, expert, learner, replan_every: int) -> dict[str, Callable]:
+    """:func:`build_agents`' pairs on the async model (:func:`solvers.async_plan.async_agents`); the
+    expert alone runs in the solo env, as with synchronous timing."""
     from solvers.async_plan import async_agents
 
     if replan_every:
         raise ValueError(f"replan_every={replan_every} is invalid with asynchronous timing: the deployed learner does "
                          "not re-plan on the async model (use 0)")
-    if CUSTOM in names and not learner:
-        raise ValueError(f"{CUSTOM!r} needs learner='module:factory'")
-    custom = None
-    if CUSTOM in names:
-        model = aplan.async_model(team)
-        custom = check_agent(_factory(learner)(model, plan), f"learner factory {learner!r}")
-    pairs = async_agents(aplan, team, expert, ExpertAgent(solo, weights=plan.weights), custom)
-    pairs["solo"] = (expert, None)  # the expert alone runs in the solo env, as with synchronous timing
-    unknown = set(names) - set(pairs)
-    if unknown:
-        raise ValueError(f"agents {sorted(unknown)} cannot be built: known {sorted(pairs)}")
-    return {n: pairs[n] for n in names}
+    pairs: dict = {}
+
+    def pair(name: str):
+        if not pairs:
+            pairs.update(async_agents(aplan, team, expert, ExpertAgent(solo, weights=plan.weights)))
+        return pairs[name]
+
+    def custom():
+        return pair("team")[0], check_agent(_factory(learner)(aplan.async_model(team), plan), f"learner factory {learner!r}")
+
+    return {"solo": lambda: (expert, None), "team": lambda: pair("team"), "naive": lambda: pair("naive"),
+            "oracle": lambda: pair("oracle"), CUSTOM: custom}
 
 
 class _Trials:
@@ -387,13 +390,13 @@ class MujocoWorld(_Trials):
         from sortenv.mujoco_solo import BallSortMujocoEnv
 
         if self.observer == "camera":
-            return self._camera_demonstration(solo, seed, noise)
+            return self._camera_demonstration(solo, expert, seed, noise)
 
         # the solo MuJoCo env truncates only on instability: a skill that keeps failing would record forever
         env = TimeLimit(BallSortMujocoEnv(solo.config), max_episode_steps=solo.config.max_steps)
         return record_physics_demonstration(env, expert, seed=seed, n_episodes=1, noise=noise, rng=rng)
 
-    def _camera_demonstration(self, solo, seed: int, noise):
+    def _camera_demonstration(self, solo, expert, seed: int, noise):
         """The expert sorts alone while the learner watches from home through its head camera
         (:func:`solvers.demos.record_camera_demonstration`)."""
         from solvers.demos import record_camera_demonstration
@@ -406,7 +409,7 @@ class MujocoWorld(_Trials):
         env = mujoco_team_v0.parallel_env(config=solo.config)
         cam = CameraObserver(env.sim)  # headless: MUJOCO_GL=egl (or osmesa) before MuJoCo is imported
         try:
-            return record_camera_demonstration(env, ExpertAgent(solo), cam, seed=seed)
+            return record_camera_demonstration(env, expert, cam, seed=seed)
         finally:
             cam.close()
             env.close()

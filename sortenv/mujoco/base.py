@@ -445,7 +445,8 @@ class BallSortSim:
         own, other = self._states[role], self._states[o]
         lock = min(self.config.lock_steps, 1 if self.events.locked else 0)
         if self.grid is not None:
-            (own, other), running = self._as_started((role, o)), [self.running(r) for r in (role, o)]
+            running = [self.running(r) for r in (role, o)]
+            own, other = self._as_started((role, o), running)
             v = self.obs.task_vector(own, other, lock, rng)
             return np.r_[v, running[0], running[1]].astype(np.int64)
         if self.watch is not None and role == self.watch.watcher:  # what its camera saw (transit, lock: not seen)
@@ -470,15 +471,16 @@ class BallSortSim:
         st[self.observer.fields.index("held")] = self.task.NOTHING
         return st
 
-    def _as_started(self, roles) -> list[np.ndarray]:
+    def _as_started(self, roles, running) -> list[np.ndarray]:
         """The robots' local states as the async model holds them: a robot running a skill has its own
         fields (location, arm, held) as they were when it started, and a ball its running skill took
-        off the table is still counted on the table (its close takes effect when it ends)."""
+        off the table is still counted on the table (its close takes effect when it ends); ``running``:
+        each robot's :meth:`running`."""
         f = self.observer.fields
         i_held, left, own = f.index("held"), self.observer.left_slice, [f.index(n) for n in ("location", "arm", "held")]
         states = [self._states[r].copy() for r in roles]
-        for r in roles:
-            if not self.running(r)[0]:
+        for r, (run, _) in zip(roles, running):
+            if not run:
                 continue
             st, start = self._states[r], self._at_start[r]
             if start[i_held] == self.task.NOTHING and st[i_held] != self.task.NOTHING:
