@@ -70,7 +70,12 @@ class Settings:
     seed: int = 0
     """Master seed: the reference plan and the evaluation seeds derive from it."""
     workers: int = 2
-    """Training runs in parallel (processes, one PyTorch thread each)."""
+    """Training runs in parallel (processes, one PyTorch thread each; with --ray, Ray workers)."""
+    ray: bool = False
+    """Train the runs on Ray workers (solvers.parallel.Executor): a Ray started here, or the cluster of
+    --ray-address (whose nodes must all see --out: each run writes its model and record there)."""
+    ray_address: str = ""
+    """--ray: the cluster to connect to ('auto', 'ray://HEAD:10001'; default RAY_ADDRESS, else a Ray started here)."""
     out: str = "results/rl_baselines"
     """Output folder (results.json, summary.md, learning_curves.png, models/, runs/)."""
     fresh: bool = False
@@ -100,6 +105,8 @@ class Settings:
                              "the curve seeds are the first of the final seeds")
         if self.tolerance < 0:
             raise ValueError(f"--tolerance={self.tolerance} is invalid: expected >= 0")
+        if self.ray_address and not self.ray:
+            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to train on Ray")
 
 
 def quick(cfg: Settings) -> Settings:
@@ -295,6 +302,8 @@ def train_all(cfg: Settings, out: Path, log=print) -> dict[tuple, dict]:
                   f"{rec['final']['correct_mean']:.2f} correct, return {rec['final']['return_mean']:.1f} "
                   f"({rec['train_seconds']:.0f} s)")
 
+    if cfg.ray:
+        return _train_on_ray(cfg, out, todo, done, finish, bar, log)
     if cfg.workers == 1 or len(todo) == 1:  # in this process: no start-up cost of worker processes
         for j in todo:
             finish(_job((cfg, *j, out, None), bar.update))
@@ -313,6 +322,21 @@ def train_all(cfg: Settings, out: Path, log=print) -> dict[tuple, dict]:
                 finish(f.result())
         while not queue.empty():
             bar.update(queue.get())
+    bar.close()
+    return done
+
+
+def _train_on_ray(cfg: Settings, out: Path, todo: list, done: dict, finish, bar, log) -> dict[tuple, dict]:
+    """The runs on Ray workers (the same runs, seeds and records as in local processes); the bar
+    moves by a run's budget as each run ends."""
+    from solvers.parallel import Executor
+
+    ex = Executor(workers=cfg.workers, ray=True, ray_address=cfg.ray_address or None)
+    log(f"--ray: {len(todo)} training runs on {ex.describe()}")
+    with ex.session(), ex.pool(ex.n_workers(len(todo))) as pool:
+        for rec in pool.imap_unordered(_job, [(cfg, *j, out.resolve(), None) for j in todo]):
+            bar.update(cfg.budget)
+            finish(rec)
     bar.close()
     return done
 
@@ -473,7 +497,7 @@ def main(argv=None) -> dict:
     summ = summarise(cfg, refs, runs)
     png = plot(out, cfg, refs, runs)
     wall = time.perf_counter() - t_all
-    res = {"settings": dataclasses.asdict(cfg), "versions": versions("torch", "stable_baselines3", "sb3_contrib"),
+    res = {"settings": dataclasses.asdict(cfg), "versions": versions("torch", "stable_baselines3", "sb3_contrib", "ray"),
            "references": refs, "summary": summ, "targets": TARGET,
            "runs": {run_name(*k): v for k, v in runs.items()}, "plots": [png], "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)

@@ -73,6 +73,12 @@ class Settings:
     """Bootstrap resamples of rliable's interval estimates."""
     seed: int = 0
     """Master seed: the reference plan and the evaluation seeds derive from it."""
+    workers: int = 1
+    """Runs (env, seed) trained at once, in worker processes (1: one after another in this process)."""
+    ray: bool = False
+    """Train the runs on Ray workers (solvers.parallel.Executor): a Ray started here, or --ray-address's cluster."""
+    ray_address: str = ""
+    """--ray: the cluster to connect to ('auto', 'ray://HEAD:10001'; default RAY_ADDRESS, else a Ray started here)."""
     out: str = "results/tabular_q"
     """Output folder (results.json, runs.jsonl, references.jsonl, learning_curves.png)."""
     fresh: bool = False
@@ -88,6 +94,10 @@ class Settings:
             raise ValueError("--seeds is empty: give at least one training seed")
         if min(self.budget, self.num_envs, self.curve_points, self.eval_episodes, self.first_point) < 1:
             raise ValueError("--budget, --num-envs, --curve-points, --eval-episodes and --first-point must be >= 1")
+        if self.workers < 1:
+            raise ValueError(f"--workers={self.workers} is invalid: expected at least 1")
+        if self.ray_address and not self.ray:
+            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to train on Ray")
 
 
 def quick(cfg: Settings) -> Settings:
@@ -227,6 +237,33 @@ def plot(out: Path, cfg: Settings, summ: dict) -> str:
     return str(save_png_atomic(fig, out / "learning_curves.png"))
 
 
+def _train_runs(cfg: Settings, todo: list[tuple[str, int]], shared: dict, log):
+    """The runs ``todo`` as they end: one after another here, or on ``--workers`` processes / Ray
+    workers (each builds the task once, :func:`_init_worker`; the same records either way)."""
+    if cfg.workers == 1 and not cfg.ray:
+        for env_id, seed in todo:
+            yield train(cfg, env_id, seed, shared, log=log)
+        return
+    if not todo:
+        return
+    from solvers.parallel import Executor
+
+    ex = Executor(workers=cfg.workers, ray=cfg.ray, ray_address=cfg.ray_address or None)
+    log(f"training {len(todo)} runs on {ex.describe()}")
+    refs = shared["references"]
+    with ex.session(), ex.pool(ex.n_workers(len(todo))) as pool:
+        yield from pool.imap_unordered(_train_job, [(cfg, refs, e, s) for e, s in todo])
+
+
+def _train_job(job) -> dict:
+    """One run in a worker, the task built once per worker (:func:`solvers.parallel.worker_cached`)."""
+    from solvers.parallel import worker_cached
+
+    cfg, refs, env_id, seed = job
+    shared = worker_cached(("tabular_q", cfg), lambda: _shared(cfg) | {"references": refs})
+    return train(cfg, env_id, seed, shared, log=lambda *a: None)
+
+
 def _shared(cfg: Settings) -> dict:
     from solvers.agents import ExpertAgent
     from sortenv.tabular import SoloModel
@@ -246,7 +283,8 @@ def main(argv=None, log=print) -> dict:
     out, t0 = Path(cfg.out), time.perf_counter()
     shared = _shared(cfg)
     # initial_q at its default leaves the key of the records made before the setting existed
-    key = settings_key(cfg, ignore=("out", "fresh", "seeds", "envs") + (("initial_q",) if cfg.initial_q == 0.0 else ()))
+    key = settings_key(cfg, ignore=("out", "fresh", "seeds", "envs", "workers", "ray", "ray_address")
+                       + (("initial_q",) if cfg.initial_q == 0.0 else ()))
     # the references depend on the task, the plan and the evaluation seeds only
     ref_key = settings_key(cfg, ignore=tuple(f.name for f in dataclasses.fields(cfg) if f.name not in
                                              ("n_balls", "learning_episodes", "eval_episodes", "seed")))
@@ -259,15 +297,15 @@ def main(argv=None, log=print) -> dict:
     shared["references"] = refs
     runs = resume_records(out / "runs.jsonl", key, fresh=cfg.fresh)
     have = {(r["env"], r["seed"]) for r in runs}
-    for env_id in cfg.envs:
-        for seed in cfg.seeds:
-            if (env_id, seed) not in have:
-                rec = {"key": key, **train(cfg, env_id, seed, shared, log=log)}
-                append_record(out / "runs.jsonl", rec)
-                runs.append(rec)
-    runs = [r for r in runs if r["env"] in cfg.envs and r["seed"] in cfg.seeds]
+    todo = [(e, s) for e in cfg.envs for s in cfg.seeds if (e, s) not in have]
+    for rec in _train_runs(cfg, todo, shared, log):
+        rec = {"key": key, **rec}
+        append_record(out / "runs.jsonl", rec)  # as each ends: an interrupted benchmark keeps it
+        runs.append(rec)
+    runs = sorted((r for r in runs if r["env"] in cfg.envs and r["seed"] in cfg.seeds),  # in seed order, however
+                  key=lambda r: (cfg.envs.index(r["env"]), cfg.seeds.index(r["seed"])))       # the runs ended
     summ = summarise(cfg, refs, runs)
-    res = {"settings": dataclasses.asdict(cfg), "versions": versions("rliable", "arch"), "references": refs,
+    res = {"settings": dataclasses.asdict(cfg), "versions": versions("rliable", "arch", "ray"), "references": refs,
            "summary": summ, "seconds": time.perf_counter() - t0}
     report(res, log)
     res["plot"] = plot(out, cfg, summ)

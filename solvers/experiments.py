@@ -34,6 +34,7 @@ import numpy as np
 
 from solvers import method, report
 from solvers.method import Plan
+from solvers.parallel import Executor
 from solvers.settings import versions
 from solvers.worlds import CUSTOM, DiscreteWorld, MujocoWorld
 from sortenv._io import ArtifactError, atomic_write, read_records, write_json_atomic
@@ -127,7 +128,13 @@ class Settings:
     """MuJoCo: physics calibration JSON (default: the package's, sortenv/data/physics_calibration.json; made under
     --out if missing)."""
     workers: int = 0
-    """MuJoCo: worker processes for the physics runs (0: os.cpu_count())."""
+    """MuJoCo: worker processes for the physics runs (0: os.cpu_count()); with --ray, the Ray workers of the runs."""
+    ray: bool = False
+    """Run the trials (and MuJoCo's interaction-learning chunks) on Ray workers (solvers.parallel.Executor): a Ray
+    started here for the run, or the cluster of --ray-address; the figures are those of the local run."""
+    ray_address: str = ""
+    """--ray: the Ray cluster to connect to ('auto' on one of its nodes, 'ray://HEAD:10001' from outside; default:
+    the RAY_ADDRESS environment variable, else a Ray started here)."""
     video: bool = True
     """MuJoCo: render one team run to team_run.gif (or .mp4 with imageio-ffmpeg)."""
     observer: str = "physics"
@@ -177,6 +184,8 @@ class Settings:
         if self.timing == "async" and self.replan_every:
             raise ValueError("--replan-every is not available with --timing async (the deployed learner does not "
                              "re-plan on the async model): use --replan-every 0")
+        if self.ray_address and not self.ray:
+            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to run on Ray")
         if self.learner and ":" not in self.learner:
             raise ValueError(f"--learner={self.learner!r} is invalid: expected 'module:factory'")
 
@@ -204,7 +213,7 @@ def preset_fields(name: str) -> dict:
 
 _PHYSICS_ONLY = ("sim", "sensor_noise", "physics_episodes", "physics_interaction_penalty", "async_interaction_penalty",
                  "calibration", "workers", "video", "observer")
-_NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner", "beside")
+_NOT_RESULTS = ("out", "fresh", "progress", "trials", "workers", "video", "learner", "beside", "ray", "ray_address")
 
 
 def task_config(cfg: Settings) -> TaskConfig:
@@ -214,16 +223,24 @@ def task_config(cfg: Settings) -> TaskConfig:
                       interaction_penalty=cfg.interaction_penalty)
 
 
+def executor(cfg: Settings) -> Executor | None:
+    """Where the runs go: ``--ray`` (and ``--ray-address``), else local processes (the discrete
+    world's runs: this process)."""
+    if cfg.ray:
+        return Executor(workers=cfg.workers, ray=True, ray_address=cfg.ray_address or None)
+    return None if cfg.sim == "discrete" else Executor(workers=cfg.workers)
+
+
 def make_world(cfg: Settings, out: Path, log=print):
     """The world of ``--sim`` (MuJoCo: calibrated now under ``out`` if no calibration is found)."""
     if cfg.sim == "discrete":
-        return DiscreteWorld(task_config(cfg))
+        return DiscreteWorld(task_config(cfg), executor=executor(cfg))
     return MujocoWorld(TaskConfig(n_balls=cfg.n_balls, colors=tuple(cfg.colors)), calibration=cfg.calibration or None,
                        interaction_penalty=cfg.async_interaction_penalty if cfg.timing == "async"
                        else cfg.physics_interaction_penalty, sensor_noise=cfg.sensor_noise,
                        workers=cfg.workers, calibrate_into=out / "physics_calibration.json", seed=cfg.seed,
                        quick=cfg.quick, drive_steps=1 if cfg.timing == "async" else None,
-                       stagger=cfg.timing == "async", observer=cfg.observer, log=log)
+                       stagger=cfg.timing == "async", observer=cfg.observer, executor=executor(cfg), log=log)
 
 
 def settings_key(cfg: Settings, world=None) -> str:
@@ -345,6 +362,15 @@ def run(cfg: Settings, *, command: str = "ballsort solo-vs-team", log=print) -> 
     if cfg.learner and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # as `python -m` does: a learner module in the current folder is found
     t_all = time.perf_counter()
+    ex = executor(cfg)
+    if ex is not None and ex.ray:
+        log(f"--ray: the runs go to {ex.describe()}")
+        with ex.session():  # one Ray for every pool of the job
+            return _run(cfg, command, log, t_all)
+    return _run(cfg, command, log, t_all)
+
+
+def _run(cfg: Settings, command: str, log, t_all: float) -> dict:
     out, world, key, p, done, todo = _start(cfg, log)
     if p is None:
         p = _make_plan(cfg, world, key, log)
@@ -408,7 +434,7 @@ def _finish(cfg, world, p: Plan, pj: dict, runs: dict, out: Path, command: str, 
             "met": wall < 900, "value": f"{wall:.0f} s" + (f" in this invocation, which resumed {resumed} finished runs"
                                                           if resumed else "")}
     res = {"settings": dataclasses.asdict(cfg), "task_config": p.config.to_dict(),
-           "versions": versions("matplotlib", "mujoco"), "paper": PAPER, "summary": summ, "plan": pj,
+           "versions": versions("matplotlib", "mujoco", "ray"), "paper": PAPER, "summary": summ, "plan": pj,
            "learned_weights": np.asarray(p.weights).tolist(), "runs": runs, "plots": files,
            "evaluation_seconds": eval_seconds, "wall_seconds": wall}
     write_json_atomic(out / "results.json", res)

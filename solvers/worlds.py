@@ -32,6 +32,7 @@ import numpy as np
 from solvers import ba_dec_mdp as bdm
 from solvers.agents import ExpertAgent, check_agent, load_factory
 from solvers.evaluate import run_physics_solo, run_physics_team, run_solo, run_team
+from solvers.parallel import Executor
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
@@ -178,14 +179,17 @@ class _Trials:
 # ============================================================================ discrete
 class DiscreteWorld(_Trials):
     """The tabular envs: ``BallSort-v0`` for the demonstration and the expert alone, the two-robot
-    parallel env for interaction learning and the team runs; the learner plans with ``config``."""
+    parallel env for interaction learning and the team runs; the learner plans with ``config``.
+    The runs go in this process, or to ``executor``'s workers (:class:`solvers.parallel.Executor`;
+    the same records either way)."""
 
     name = "discrete"
     strategies = ("random", "active")
 
-    def __init__(self, config: TaskConfig | None = None):
+    def __init__(self, config: TaskConfig | None = None, *, executor: Executor | None = None):
         self.config = config if config is not None else TaskConfig()
         self.calibration = None
+        self.executor = executor
 
     def task_config(self) -> TaskConfig:
         return self.config
@@ -215,19 +219,37 @@ class DiscreteWorld(_Trials):
         return {}
 
     def _run(self, plan, todo, finish, *, learner, replan_every, names, async_plan=None) -> None:
+        spec = {"world": "discrete", "plan": plan, "learner": learner, "replan_every": replan_every, "names": names,
+                "async_plan": async_plan}
+        if self.executor is None:  # in this process: a discrete run takes milliseconds
+            runner = _DiscreteRunner(spec)
+            for agent, i, s in todo:
+                finish(agent, i, runner.run(agent, s))
+            return
+        with self.executor.pool(self.executor.n_workers(len(todo)), _init_worker, (spec,)) as pool:
+            for agent, i, rec in pool.imap_unordered(_trial, todo):
+                finish(agent, i, rec)
+
+
+class _DiscreteRunner:
+    """The discrete envs and agents of evaluation runs (in this process, or one per worker)."""
+
+    def __init__(self, spec: dict):
         from sortenv.discrete_solo import BallSortEnv
         from sortenv.discrete_team_v0 import parallel_env
 
+        plan, aplan = spec["plan"], spec["async_plan"]
         tc = plan.config
         solo, team = SoloModel(tc), TeamModel(tc)
-        agents = build_agents(plan, team, solo, learner=learner, replan_every=replan_every, names=names,
-                              async_plan=async_plan)
-        solo_env = BallSortEnv(tc, model=solo)
-        team_env = parallel_env(tc, model=team) if async_plan is None else \
-            parallel_env(tc, timing="async", model=async_plan.async_model(team))
-        for agent, i, s in todo:
-            e, l = agents[agent]
-            finish(agent, i, run_solo(solo_env, e, seed=s) if l is None else run_team(team_env, e, l, seed=s))
+        self.agents = build_agents(plan, team, solo, learner=spec["learner"], replan_every=spec["replan_every"],
+                                   names=spec["names"], async_plan=aplan)
+        self.solo_env = BallSortEnv(tc, model=solo)
+        self.team_env = parallel_env(tc, model=team) if aplan is None else \
+            parallel_env(tc, timing="async", model=aplan.async_model(team))
+
+    def run(self, agent: str, seed: int) -> dict:
+        e, l = self.agents[agent]
+        return run_solo(self.solo_env, e, seed=seed) if l is None else run_team(self.team_env, e, l, seed=seed)
 
 
 # ============================================================================ MuJoCo
@@ -303,15 +325,6 @@ def _learning_chunk(args) -> dict:
     return out | {"wall_seconds": time.perf_counter() - t0}
 
 
-def _pool(n: int, spec: dict | None = None):
-    import multiprocessing as mp
-
-    ctx = mp.get_context("spawn")
-    if spec is None:
-        return ctx.Pool(n)
-    return ctx.Pool(n, initializer=_init_worker, initargs=(spec,))
-
-
 class MujocoWorld(_Trials):
     """The MuJoCo world: physics demonstration, interaction learning and runs; the learner plans
     over the calibrated abstraction (``calibration``: a file of :func:`sortenv.mujoco.calibration.save_calibration`,
@@ -324,6 +337,8 @@ class MujocoWorld(_Trials):
         interaction_penalty: the flat team reward per step in interaction states (-2 in physics).
         sensor_noise: the observer's probability of misreading each field of the other robot and its action.
         workers: processes for learning and runs (0: ``os.cpu_count()``).
+        executor: where the learning chunks and the runs go (:class:`solvers.parallel.Executor`, e.g.
+            ``Executor(workers=4, ray=True)`` for Ray; default: ``workers`` local processes).
         drive_steps: plan with drives in this many steps instead of the calibration's (1 for
             asynchronous timing, where a drive is one action that lasts its duration).
         stagger: learn the interactions from skills overlapping at random phases
@@ -339,8 +354,10 @@ class MujocoWorld(_Trials):
 
     def __init__(self, config: TaskConfig | None = None, *, calibration=None, interaction_penalty: float = -2.0,
                  sensor_noise: float = 0.0, workers: int = 0, calibrate_into=None, seed: int = 0, quick: bool = False,
-                 drive_steps: int | None = None, stagger: bool = False, observer: str = "physics", log=print):
+                 drive_steps: int | None = None, stagger: bool = False, observer: str = "physics",
+                 executor: Executor | None = None, log=print):
         self.base = config if config is not None else TaskConfig()
+        self.executor = executor if executor is not None else Executor(workers=workers)
         self.calibration_path = calibration
         self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
         self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
@@ -375,7 +392,7 @@ class MujocoWorld(_Trials):
         return self._tc
 
     def n_workers(self) -> int:
-        return self.workers or os.cpu_count() or 1
+        return self.executor.n_workers()
 
     # ----------------------------------------------------------------- phases
     def watcher_config(self, config: TaskConfig) -> TaskConfig:
@@ -434,7 +451,7 @@ class MujocoWorld(_Trials):
         if len(args) <= 1:  # none at all for 0 episodes
             results = [_learning_chunk(a) for a in args]
         else:
-            with _pool(len(args)) as pool:
+            with self.executor.pool(len(args)) as pool:
                 results = pool.map(_learning_chunk, args)
         curve = []
         for r in results:
@@ -461,14 +478,14 @@ class MujocoWorld(_Trials):
 
     def _run(self, plan, todo, finish, *, learner, replan_every, names, async_plan=None) -> None:
         spec = self._spec(plan, learner, replan_every, names, async_plan)
-        n = max(1, min(self.n_workers(), len(todo)))
-        if n == 1:
+        n = self.executor.n_workers(len(todo))
+        if n == 1 and not self.executor.ray:
             _init_worker(spec)
             for t in todo:
-                finish(*_physics_trial(t))
+                finish(*_trial(t))
             return
-        with _pool(n, spec) as pool:
-            for agent, i, rec in pool.imap_unordered(_physics_trial, todo):
+        with self.executor.pool(n, _init_worker, (spec,)) as pool:
+            for agent, i, rec in pool.imap_unordered(_trial, todo):
                 finish(agent, i, rec)
 
     def discrete_prediction(self, plan, trials: int, seed: int) -> dict:
@@ -525,11 +542,14 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(spec: dict) -> None:
+    if spec.get("world") == "discrete":
+        _WORKER["w"] = _DiscreteRunner(spec)
+        return
     os.environ.setdefault("MUJOCO_GL", "egl")
     _WORKER["w"] = _Worker(spec)
 
 
-def _physics_trial(task) -> tuple[str, int, dict]:
+def _trial(task) -> tuple[str, int, dict]:
     agent, i, seed = task
     return agent, i, _WORKER["w"].run(agent, seed)
 
