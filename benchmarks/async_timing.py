@@ -55,6 +55,9 @@ class Settings:
     """Interaction-learning episodes of the plan."""
     seed: int = 0
     """Seed of the plan and of the runs."""
+    replan_ticks: str = "0.125"
+    """Finer grids (seconds, comma-separated, each finer than --tick) on which both plans are made again and
+    their predicted task times computed: whether the prediction has converged in the grid."""
     cost_balls: str = "12,24,48"
     """Ball counts of the cost table (comma-separated)."""
     steps: int = 20_000
@@ -114,9 +117,37 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
                     "team_replanned_half_tick": ap.task_time(
                         m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)}
         del br_smdp, orc_smdp
+    out["replanned"] = _replanned(cfg, model, jm, orc_jm, p)
     ex = ExpertAgent(tc)
     return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, model.seconds),
                   "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations)}
+
+
+def replan_ticks(cfg: Settings) -> list[float]:
+    ticks = [float(t) for t in cfg.replan_ticks.split(",") if t.strip()]
+    if any(not 0 < t < cfg.tick for t in ticks):
+        raise ValueError(f"--replan-ticks={cfg.replan_ticks!r} is invalid: each a grid finer than --tick={cfg.tick}")
+    return sorted(ticks, reverse=True)
+
+
+def _replanned(cfg: Settings, model, jm, orc_jm, p) -> dict[str, dict]:
+    """The best response and the oracle made again on each finer grid, and their predicted task
+    times there: ``{tick: {"team": s, "oracle": s}}``."""
+    from solvers import async_plan as ap
+    from sortenv.async_team import AsyncTeamModel
+
+    counts = p.interaction_counts()
+    out = {}
+    for tick in replan_ticks(cfg):
+        m = AsyncTeamModel(tick=tick, team=model.team)
+        br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
+        team = ap.task_time(m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)
+        del br_smdp
+        orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
+        oracle = ap.task_time(m, orc_smdp, ap.async_oracle(m, collision_cost=p.collision_cost).policy)
+        del orc_smdp, m
+        out[f"{tick:g}"] = {"team": team, "oracle": oracle}
+    return out
 
 
 def _runs(cfg: Settings, tc, model, br, orc, path: Path, key: str) -> dict[str, list[dict]]:
@@ -245,16 +276,25 @@ def _summary(runs: dict[str, list[dict]], n_balls: int) -> dict:
 def run(cfg: Settings) -> dict:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    key = settings_key(cfg, ignore=("out", "fresh", "cost_balls", "steps", "rounds"))
+    replan_ticks(cfg)  # bad input fails before the plan is made
+    key = settings_key(cfg, ignore=("out", "fresh", "cost_balls", "steps", "rounds", "replan_ticks"))
     t0 = time.perf_counter()
     tc, p, model, jm, br, orc = _plan(cfg)
     plan_seconds = time.perf_counter() - t0
     pred = _predictions(cfg, tc, p, model, jm, br, orc)
     summary = _summary(_runs(cfg, tc, model, br, orc, out / "runs.jsonl", key), cfg.n_balls)
-    costs = _costs(cfg, out / "costs.jsonl", settings_key(cfg, ignore=("out", "fresh", "cost_balls", "trials",
+    costs = _costs(cfg, out / "costs.jsonl", settings_key(cfg, ignore=("out", "fresh", "cost_balls", "trials", "replan_ticks",
                                                                          "steps", "rounds", "n_balls", "episodes")))
     speed = _throughput(cfg, tc, model)
     return _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds)
+
+
+def _successive_changes(tick: float, pred: dict) -> dict[str, dict]:
+    """Relative change of the re-planned predicted times from each grid to the next finer one
+    (``{"0.25->0.125": {"team": x, "oracle": y}, ...}``)."""
+    grids = [(f"{tick:g}", {"team": pred["team"], "oracle": pred["oracle"]}), *pred["replanned"].items()]
+    return {f"{a}->{b}": {w: abs(pa[w] - pb[w]) / pb[w] for w in ("team", "oracle")}
+            for (a, pa), (b, pb) in zip(grids, grids[1:])}
 
 
 def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) -> dict:
@@ -262,7 +302,8 @@ def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) 
     rounding = {"team": abs(pred["team"] - pred["team_half_tick"]) / pred["team_half_tick"],
                 "oracle": abs(pred["oracle"] - pred["oracle_half_tick"]) / pred["oracle_half_tick"],
                 "team_replanned": abs(pred["team"] - pred["team_replanned_half_tick"]) / pred["team_replanned_half_tick"],
-                "solo": abs(pred["solo_grid"] - pred["solo_exact"]) / pred["solo_exact"]}
+                "solo": abs(pred["solo_grid"] - pred["solo_exact"]) / pred["solo_exact"],
+                "replanned": _successive_changes(cfg.tick, pred)}
     c12 = next((c for c in costs if c["n_balls"] == 12), None)
     goals = [goal("team over the async oracle's task time - 1", team_t / orc_t - 1, 0.03, higher_is_better=False),
              goal("major collisions (team)", summary["team"]["major"], 0, higher_is_better=False),
@@ -273,6 +314,9 @@ def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) 
              goal("grid rounding of the oracle's predicted time (its plan on a grid half as fine)", rounding["oracle"],
                   0.01, higher_is_better=False),
              goal("grid rounding of the expert alone's time", rounding["solo"], 0.01, higher_is_better=False),
+             *[goal(f"grid rounding of the {who}'s predicted time, re-planned on each finer grid (largest change "
+                    "between successive grids)", max(c[who] for c in rounding["replanned"].values()), 0.01,
+                    higher_is_better=False) for who in ("team", "oracle") if rounding["replanned"]],
              goal(f"async env steps per s over {speed['reference']}'s", speed["ratio"], 10.0, higher_is_better=True)]
     if c12 is not None:
         goals += [goal("12-ball best response: model, build and solve seconds", c12["total_seconds"], 10.0,
@@ -301,6 +345,8 @@ def main(argv=None) -> dict:
     print(f"predicted: team {pr['team']:.2f} s (its plan on half the tick {pr['team_half_tick']:.2f} s, re-planned there "
           f"{pr['team_replanned_half_tick']:.2f} s), oracle {pr['oracle']:.2f} s (on half the tick "
           f"{pr['oracle_half_tick']:.2f} s); expert alone {pr['solo_grid']:.2f} s on the grid, {pr['solo_exact']:.2f} s exact")
+    for tick, r in pr["replanned"].items():
+        print(f"re-planned on a {tick} s grid: team {r['team']:.2f} s, oracle {r['oracle']:.2f} s")
     print(f"saving: team {100 * sv['team']:.1f} % (predicted {100 * sv['team_predicted']:.1f} %), oracle "
           f"{100 * sv['oracle']:.1f} % (predicted {100 * sv['oracle_predicted']:.1f} %)")
     print(table([[c["n_balls"], f"{c['sync_states']:,}", f"{c['async_states']:,}", f"{c['states']:,}",

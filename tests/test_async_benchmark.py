@@ -18,7 +18,18 @@ def test_async_timing_smoke(tmp_path):
     assert set(res["runs"]) == {"solo", "team", "oracle"} and res["versions"]
     assert all(r["runs"] == 2 for r in res["runs"].values())
     assert res["costs"][0]["n_balls"] == 2 and res["costs"][0]["states"] > 0
+    # both plans made again on the finer grid (the default --replan-ticks 0.125), their change reported
+    assert set(res["predicted"]["replanned"]) == {"0.125"} and set(res["rounding"]["replanned"]) == {"0.5->0.125"}
+    assert all(v > 0 for v in res["predicted"]["replanned"]["0.125"].values())
     lines = (out / "runs.jsonl").read_text().splitlines()
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)  # resumes: no run is repeated
     assert again.returncode == 0, again.stderr[-3000:]
     assert (out / "runs.jsonl").read_text().splitlines() == lines
+
+
+def test_replan_ticks_must_be_finer_than_the_grid():
+    from benchmarks.async_timing import Settings, replan_ticks
+
+    assert replan_ticks(Settings(tick=0.25, replan_ticks="0.0625,0.125")) == [0.125, 0.0625]
+    with pytest.raises(ValueError, match="finer than --tick=0.25"):
+        replan_ticks(Settings(tick=0.25, replan_ticks="0.25"))
