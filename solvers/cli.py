@@ -4,10 +4,12 @@
     ballsort calibrate [--install] ...                                   # calibrate the abstraction from physics
     ballsort demo-video ...                                              # GIFs of the MuJoCo world
     ballsort ad-hoc [--teammates paper,red_only] ...                     # the learner with a population of teammates
+    ballsort datasets [--out datasets] ...                               # demonstrations and team runs as Minari datasets
 
 Each subcommand's options are the fields of its settings dataclass
 (:class:`solvers.experiments.Settings`, :class:`solvers.physics_jobs.CalibrateSettings`,
-:class:`solvers.physics_jobs.DemoVideoSettings`, :class:`solvers.ad_hoc.Settings`); ``ballsort SUBCOMMAND --help`` explains each.
+:class:`solvers.physics_jobs.DemoVideoSettings`, :class:`solvers.ad_hoc.Settings`, :class:`solvers.datasets.Settings`);
+``ballsort SUBCOMMAND --help`` explains each.
 """
 
 from __future__ import annotations
@@ -44,7 +46,17 @@ def _ad_hoc(s):
     run(s, command="ballsort ad-hoc")
 
 
+def _datasets(s):
+    from solvers.datasets import write_all
+
+    write_all(s)
+
+
 def _settings(name: str):
+    if name == "datasets":  # its settings import nothing of Minari: --help works without the extra
+        from solvers.datasets import Settings
+
+        return Settings
     if name == "ad-hoc":
         from solvers.ad_hoc import Settings
 
@@ -66,6 +78,8 @@ SUBCOMMANDS = {
     "demo-video": ("render GIFs of a scripted solo and team sort in the MuJoCo world", _demo_video),
     "ad-hoc": ("ad hoc teamwork: watch each teammate of a population once, team up; against alone and the oracle",
                _ad_hoc),
+    "datasets": ("write the expert's demonstration and the team's trajectories as Minari datasets (ballsort[datasets])",
+                 _datasets),
 }
 
 

@@ -25,6 +25,7 @@ Minari finds datasets under ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datas
 writers here take the root folder explicitly (``root=``) and the readers a dataset folder.
 
     python -m solvers.datasets --out datasets   # write the four datasets (settings: --help)
+    ballsort datasets --out datasets            # the same, installed
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ from gymnasium import spaces
 from solvers.demos import Demonstrations
 from sortenv.team import OUTCOMES
 
-__all__ = ["Settings", "load_demonstrations", "load_episodes", "main", "record_team", "write_demonstrations",
-           "write_team"]
+__all__ = ["Settings", "load_demonstrations", "load_episodes", "main", "record_team", "write_all",
+           "write_demonstrations", "write_team"]
 
 NAMESPACE = "ballsort"
 
@@ -212,10 +213,19 @@ class Settings:
 
 
 def main(argv=None, log=print) -> dict[str, Any]:
+    """``python -m solvers.datasets``: :func:`write_all` with the command line's settings."""
+    from solvers.settings import parse_settings
+
+    return write_all(parse_settings(Settings, argv, prog="python -m solvers.datasets"), log=log)
+
+
+def write_all(cfg: Settings, log=print) -> dict[str, Any]:
+    """The four datasets of :class:`Settings` ``cfg`` under ``cfg.out``: the demonstration the main
+    job's plan learns from (or ``demo_episodes`` of the expert) and ``team_episodes`` of the true
+    expert with that plan's best response.  Returns ``{dataset: path}``."""
     from solvers.agents import ExpertAgent
     from solvers.demos import record_demonstration
     from solvers.method import PhaseSeeds, plan, watch
-    from solvers.settings import parse_settings
     from solvers.worlds import DiscreteWorld, build_agents
     from sortenv.discrete_solo import BallSortEnv
     from sortenv.discrete_team_v0 import parallel_env
@@ -223,7 +233,6 @@ def main(argv=None, log=print) -> dict[str, Any]:
     from sortenv.task import TaskConfig
     from sortenv.team import TeamModel
 
-    cfg = parse_settings(Settings, argv)
     tc = TaskConfig(n_balls=cfg.n_balls)
     solo, team = SoloModel(tc), TeamModel(tc)
     p = plan(DiscreteWorld(tc), seed=cfg.seed, episodes=cfg.learning_episodes, log=log)

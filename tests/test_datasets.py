@@ -83,3 +83,12 @@ def test_the_command_writes_four_datasets_that_load(tmp_path):
     for view in ("expert", "learner", "joint"):
         ds, meta = load_episodes(tmp_path / "ballsort" / "team" / f"{view}-v0")
         assert ds.total_episodes == 2 and meta["view"] == view
+
+
+def test_the_installed_command_writes_them_too(tmp_path):
+    from solvers import cli
+
+    assert cli.main(["datasets", "--out", str(tmp_path), "--n-balls", "2", "--learning-episodes", "5",
+                     "--team-episodes", "1"]) == 0
+    assert load_demonstrations(tmp_path / "ballsort" / "BallSort-v0" / "expert-v0").n_episodes == 1
+    assert load_episodes(tmp_path / "ballsort" / "team" / "joint-v0")[0].total_episodes == 1
