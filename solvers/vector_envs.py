@@ -45,27 +45,31 @@ class LearnerRoleVectorEnv(TeamVectorEnv):
         m = self._team_tables(config, model)
         self.expert = expert = true_expert(expert, m.config)
         #: expert_action[s]: the expert's action in joint state s (its act() of its own view)
-        self.expert_action = expert.act_many(self._views[0])
+        self.expert_action = expert.act_many(self._views[0]).astype(np.int64)
         self.single_action_space = spaces.Discrete(m.n_actions)
         self.single_observation_space = spaces.MultiDiscrete(m.codec.radices)
+        self._learner_mask = m.action_masks[1].astype(np.int8)
         self._setup_team(num_envs, autoreset_mode, block)
-        self._last_actions = np.zeros((self.num_envs, 2), dtype=np.int64)
+        self._last_actions = np.zeros((2, self.num_envs), dtype=np.int64)  # [expert's, learner's] of the last step
 
-    def _advance(self, idx: np.ndarray, a: np.ndarray):
-        aE = self.expert_action[self._s[idx]]
-        self._last_actions[idx, 0], self._last_actions[idx, 1] = aE, a
-        return self._joint_step(idx, aE, a)
+    def _advance(self, a: np.ndarray, go):
+        aE = self.expert_action.take(self._s)
+        if go is None:
+            self._last_actions[0], self._last_actions[1] = aE, a
+        else:
+            self._last_actions[0, go], self._last_actions[1, go] = aE[go], a[go]
+        return self._joint_step(aE, a, go)
 
     def _observe(self) -> np.ndarray:
-        return self._views[1][self._s]
+        return self._views[1].take(self._s, axis=0)
 
     def _action_mask(self) -> np.ndarray:
-        return self._masks[1, self._s]
+        return self._learner_mask.take(self._s, axis=0)
 
     def _info(self, extra, stepped=None) -> dict[str, Any]:
         info = super()._info(extra, stepped)
         if stepped is not None:
-            joint = {"learner": self._last_actions[:, 1].copy(), "expert": self._last_actions[:, 0].copy()}
-            info["joint_action"] = self._with_masks(joint, stepped)
+            last = self._last_actions.copy()
+            info["joint_action"] = self._with_masks({"learner": last[1], "expert": last[0]}, stepped)
             info["_joint_action"] = stepped.copy()
         return info

@@ -18,7 +18,7 @@ from sortenv.discrete_solo import BallSortEnv
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
-from sortenv.vector import BallSortVectorEnv, CsrSampler, TeamVectorEnv
+from sortenv.vector import BallSortVectorEnv, CsrSampler, TeamVectorEnv, UniformStreams
 
 # short episodes, so that terminations and truncations (and so autoresets) happen in a short test
 SHORT = TaskConfig(n_balls=3, max_steps=25)
@@ -190,3 +190,100 @@ def test_expert_act_many_is_act():
     np.testing.assert_array_equal(expert.act_many(solo), [expert.act(o) for o in solo])
     with pytest.raises(ValueError, match="expected"):
         expert.act_many(solo[:, :3])
+
+
+@pytest.mark.parametrize("block, ahead, copies, lockstep", [(1, 3, 1, False), (2, 3, 4, False), (5, 1, 8, False),
+                                                         (256, 3, 2, False), (5, 1, 8, True), (4, 2, 2, True)])
+def test_uniform_streams_are_each_generators_numbers(block, ahead, copies, lockstep, rng):
+    """However far the streams are peeked and however unevenly they are consumed (0 up to ``ahead``
+    numbers a step, or one each by ``next()``, the lockstep path; some streams reseeded on the way),
+    each stream gives its own generator's numbers in order, the same in every column: the buffer is
+    only a cache of each generator."""
+    from gymnasium.utils import seeding
+
+    n = 5
+    streams = UniformStreams(n, block, ahead=ahead, copies=copies, lockstep=lockstep)
+    ref, pending = [None] * n, [[] for _ in range(n)]  # each stream's generator, its numbers drawn not yet used
+
+    def seed(i, value):
+        streams.seed(i, value)
+        ref[i], _ = seeding.np_random(value)
+        pending[i] = []
+
+    for i in range(n):
+        seed(i, 100 + i)
+    for t in range(300):
+        if t % 97 == 50:
+            seed(int(rng.integers(n)), 1000 + t)
+        if t % 40 < 25:  # runs of next(): one number of every stream (or of a mask of them)
+            mask = None if t % 40 < 20 else rng.random(n) < 0.5
+            got = streams.next(None if mask is None else mask.astype(np.int64))
+            for i in range(n):
+                pending[i] += [ref[i].random() for _ in range(1 - len(pending[i]))]
+                assert (got[i] == pending[i][0]).all(), f"step {t}: stream {i}, next()"
+                pending[i] = pending[i][1 if mask is None or mask[i] else 0:]
+            continue
+        streams.ensure(ahead)
+        peeked = [streams.peek(streams.pos + j) for j in range(ahead)]
+        used = rng.integers(0, ahead + 1, n)
+        for i in range(n):
+            pending[i] += [ref[i].random() for _ in range(ahead - len(pending[i]))]
+            for j in range(ahead):
+                assert (peeked[j][i] == pending[i][j]).all(), f"step {t}: stream {i}, number {j} ahead"
+            pending[i] = pending[i][used[i]:]
+        streams.consume(used, ahead)
+    assert streams.draw(np.array([1, 3])).shape == (2,)
+
+
+def test_csr_sampler_takes_uniforms_in_columns(rng):
+    """The samplers read a uniform repeated across columns (as UniformStreams gives it) as they read
+    one per row, and ``entry`` indexes the flat columns."""
+    P = TeamModel(SHORT).L_step
+    sampler = CsrSampler(P)
+    rows = rng.integers(0, P.shape[0], 2000)
+    u = rng.random(2000)
+    wide = np.repeat(u[:, None], sampler.cum.shape[1] + 3, axis=1)
+    np.testing.assert_array_equal(sampler.sample(rows, wide), sampler.sample(rows, u))
+    k, cols = sampler.draw(rows, u)
+    np.testing.assert_array_equal(cols, sampler.columns.ravel()[k])
+    np.testing.assert_array_equal(k // sampler.width, rows)
+
+
+def test_int32_columns_of_big_tables(rng, monkeypatch):
+    """A big table keeps its columns as int32 (half the memory); the envs step it bit for bit as the
+    single envs (here forced on a small table)."""
+    monkeypatch.setattr(CsrSampler, "INT32_ABOVE", 0)
+    team, expert = TeamModel(SHORT), ExpertAgent(SHORT)
+    assert CsrSampler(team.E_step).columns.dtype == np.int32
+    n = 4
+    batched = LearnerRoleVectorEnv(n, SHORT, model=team, expert=expert, block=3)
+    reference = SyncVectorEnv([lambda: LearnerRoleEnv(SHORT, model=team, expert=expert)] * n)
+    assert batched.state_index.dtype == np.int64
+    run_side_by_side(batched, reference, rng, 100, lambda r: r.integers(0, team.n_actions, n))
+    assert batched.state_index.dtype == np.int64
+    model = SoloModel(SHORT)
+    solo = BallSortVectorEnv(n, SHORT, model=model, block=4)
+    ref = SyncVectorEnv([lambda: BallSortEnv(SHORT, model=model)] * n)
+    run_side_by_side(solo, ref, rng, 100, lambda r: r.integers(0, model.n_actions, n))
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.uint8, np.int64])
+def test_actions_of_any_integer_type(dtype, rng):
+    """Actions of any integer type step the env alike (int64 is checked with one reduction, others
+    are converted); a negative one is out of range whatever its type."""
+    model = SoloModel(SHORT)
+    envs = [BallSortVectorEnv(3, SHORT, model=model) for _ in range(2)]
+    for e in envs:
+        e.reset(seed=5)
+    for _ in range(40):
+        a = rng.integers(0, model.n_actions, 3)
+        got, want = envs[0].step(a.astype(dtype)), envs[1].step(a)
+        for g, w in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(g, w)
+    for bad in (np.array([0, -1, 2]), np.array([0, -1, 2], dtype=np.int32), np.array([0, 2**40, 1])):
+        with pytest.raises(ValueError, match="out of range"):
+            envs[0].step(bad)
+    team = TeamVectorEnv(2, SHORT, model=TeamModel(SHORT))
+    team.reset(seed=0)
+    with pytest.raises(ValueError, match="out of range"):
+        team.step(np.array([[0, 1], [-3, 0]]))
