@@ -7,7 +7,11 @@ ours, ``sync`` for the references) and stepped with random actions in this one p
 core, interleaved over several rounds; the median round is kept.  Rates are per second of this
 process's CPU time (``time.process_time``), so time the process spends waiting for a core on a
 shared, loaded machine counts for neither side of a ratio.  The batched envs are measured at the
-reference's 64 envs and at a large batch.
+reference's 64 envs and at a large batch.  Batched ``BallSort-v0`` is measured with its default
+backend (``"auto"``: numba's compiled step when numba is installed, ``pip install 'ballsort[fast]'``)
+and with the numpy backend as its own row; the goals are the default backend's, and the results'
+versions record numba's.  Every env takes one step before the rounds (a warm-up), so numba's
+compilation, or the loading of its cached kernel, is not timed.
 
     python -m benchmarks.vector_throughput            # full run
     python -m benchmarks.vector_throughput --quick    # smoke run
@@ -88,7 +92,11 @@ def _envs(cfg: Settings):
         f"BallSort-v0 SyncVectorEnv ({n})": (gym.make_vec("BallSort-v0", n, vectorization_mode="sync"), cfg.sync_steps),
     }
     for k in (n, big):
-        envs[f"BallSort-v0 batched ({k})"] = (gym.make_vec("BallSort-v0", k, vectorization_mode=vec), cfg.batched_steps)
+        solo = gym.make_vec("BallSort-v0", k, vectorization_mode=vec)
+        envs[f"BallSort-v0 batched ({k})"] = (solo, cfg.batched_steps)
+        if solo.unwrapped.backend != "numpy":  # the default is compiled: the numpy backend on its own row
+            envs[f"BallSort-v0 batched numpy ({k})"] = (gym.make_vec("BallSort-v0", k, vectorization_mode=vec,
+                                                                     backend="numpy"), cfg.batched_steps)
         envs[f"BallSortTeam-v0 batched ({k})"] = (gym.make_vec("BallSortTeam-v0", k, vectorization_mode=vec,
                                                                model=team, expert=expert), cfg.batched_steps)
         envs[f"two-robot team batched ({k})"] = (TeamVectorEnv(k, model=team), cfg.batched_steps)
@@ -102,6 +110,9 @@ def run(cfg: Settings) -> dict:
     spread = spread_module.parallel_env()
     spread_row = f"MPE2 {spread_name} (parallel)"
     rates: dict[str, list[float]] = {k: [] for k in [*envs, spread_row]}
+    for env, _ in envs.values():  # warm-up: numba compiles (or loads its cached kernel) at the first step
+        env.reset(seed=cfg.seed)
+        env.step(env.action_space.sample())
     for _ in range(cfg.rounds):
         for name, (env, steps) in envs.items():
             rates[name].append(_rate_vector(env, steps, rng))
@@ -117,8 +128,13 @@ def run(cfg: Settings) -> dict:
     ratios = {"batched BallSort-v0 (n) / SyncVectorEnv BallSort-v0 (n)": med[f"BallSort-v0 batched ({n})"]
               / med[f"BallSort-v0 SyncVectorEnv ({n})"],
               "batched BallSortTeam-v0 (large) / SyncVectorEnv Taxi-v4 (n)": med[f"BallSortTeam-v0 batched ({big})"] / taxi}
-    return {"settings": dataclasses.asdict(cfg), "versions": versions("mpe2"), "steps_per_second": med,
-            "rounds": rates, "ratios": ratios, "goals": goals}
+    for k in (n, big):
+        if f"BallSort-v0 batched numpy ({k})" in med:
+            ratios[f"batched BallSort-v0 numpy ({k}) / SyncVectorEnv Taxi-v4 (n)"] = (
+                med[f"BallSort-v0 batched numpy ({k})"] / taxi)
+    backend = envs[f"BallSort-v0 batched ({n})"][0].unwrapped.backend
+    return {"settings": dataclasses.asdict(cfg), "versions": versions("mpe2", "numba"), "ballsort_backend": backend,
+            "steps_per_second": med, "rounds": rates, "ratios": ratios, "goals": goals}
 
 
 def main(argv=None) -> dict:
@@ -127,6 +143,8 @@ def main(argv=None) -> dict:
         cfg = dataclasses.replace(cfg, num_envs=8, large_num_envs=32, batched_steps=50, sync_steps=20,
                                   spread_steps=20, rounds=1)
     res = run(cfg)
+    print(f"BallSort-v0 batched: the {res['ballsort_backend']} backend (default), numba "
+          f"{res['versions'].get('numba', 'not installed')}")
     print(table([[k, f"{v:,.0f}"] for k, v in res["steps_per_second"].items()], ["env", "env-steps per CPU second (median)"]))
     print()
     print(table([[k, f"{v:.3g}"] for k, v in res["ratios"].items()], ["ratio", "value"]))

@@ -11,7 +11,10 @@ The uniforms are drawn ahead in blocks (``Generator.random(n)`` gives the same n
 calls of ``random()``), which is what makes the batch fast.  A step has no per-sub-env branch: every
 sub-env is stepped by the same few numpy calls (gathers from per-row and per-entry tables built once,
 the uniforms a sub-env may need read ahead and consumed by count), so a batch of 64 costs about 35
-numpy calls, most of them building the info's arrays.
+numpy calls, most of them building the info's arrays.  ``BallSortVectorEnv(backend="numba")`` (the
+default when numba is installed: ``pip install 'ballsort[fast]'``) does the sampling, counters and reward of
+a step in one compiled loop over the sub-envs instead (the same tables, uniforms and float operations in
+the same order, so bit for bit the numpy backend); numba is imported only when such an env is built.
 
 Autoreset follows Gymnasium 1.x's vector API (``metadata["autoreset_mode"]``,
 https://farama.org/Vector-Autoreset-Mode): ``NEXT_STEP`` (default; the step after an episode
@@ -32,6 +35,7 @@ and :meth:`TabularVectorEnv.action_masks` returns it as booleans.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -208,6 +212,11 @@ class UniformStreams:
         self._safe = 0  # every stream holds at least this many numbers (a lower bound)
         self._lock = None  # in lockstep: the offset of every stream's next number in its rows (_pos is stale)
 
+    def __setstate__(self, state: dict) -> None:
+        """After a copy (pickle, ``copy.deepcopy``): ``_rows`` is a view of ``_buf`` again, not a copy of it."""
+        self.__dict__.update(state)
+        self._rows = self._buf.reshape(len(self.generators), self._width, self._buf.shape[1])
+
     @property
     def pos(self) -> np.ndarray:
         if self._lock is not None:
@@ -313,8 +322,63 @@ def _masked(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
     return out
 
 
+#: the backends of BallSortVectorEnv ("auto": numba if it can be imported, else numpy)
+BACKENDS = ("numpy", "numba", "auto")
+
+
+def _solo_step_loop(a, s, S, cum, width, columns, entries, counts, u):
+    """BallSort-v0's sampling, counters and reward for every sub-env ``i`` in one loop (compiled by
+    numba, :func:`_compiled_solo_step`): the entry ``k`` that ``u[i, 0]`` draws from row ``a[i] * S + s[i]``
+    (the count of the row's ``cum`` at or below it, as :meth:`CsrSampler.entry`), then ``counts[i] +=
+    entries[k, :-1]`` in place; returns the new states (``columns[k]``) and the rewards (``entries[k, -1]``)."""
+    n, n_counts, n_cum = len(a), counts.shape[1], cum.shape[1]
+    states = np.empty(n, np.int64)
+    rewards = np.empty(n, np.float64)
+    for i in range(n):
+        row = a[i] * S + s[i]
+        j = 0
+        for c in range(n_cum):
+            if cum[row, c] <= u[i, 0]:
+                j += 1
+        k = row * width + j
+        states[i] = columns[k]
+        for c in range(n_counts):
+            counts[i, c] += entries[k, c]
+        rewards[i] = entries[k, n_counts]
+    return states, rewards
+
+
+@functools.cache  # one compiled kernel per process (numba's own cache=True keeps it on disk between processes)
+def _compiled_solo_step():
+    """:func:`_solo_step_loop` compiled by numba (imported here, not with this module); floats as numpy
+    computes them (no fastmath)."""
+    import numba
+
+    return numba.njit(cache=True, nogil=True, fastmath=False)(_solo_step_loop)
+
+
+def _solo_backend(backend) -> tuple[str, Any]:
+    """``(name, kernel)`` of a :class:`BallSortVectorEnv` backend (``kernel``: ``None`` for numpy)."""
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is invalid: allowed {', '.join(map(repr, BACKENDS))} "
+                         "('auto': numba if it is installed, else numpy)")
+    if backend == "numpy":
+        return "numpy", None
+    try:
+        return "numba", _compiled_solo_step()
+    except ImportError as err:
+        if backend == "auto":
+            return "numpy", None
+        raise ImportError(f"backend='numba' needs numba, which cannot be imported ({err}): install it with "
+                          "pip install 'ballsort[fast]' (or pass backend='numpy' or 'auto')") from err
+
+
 class TabularVectorEnv(VectorEnv):
     """Seeding, resets and autoreset of a batch of tabular sub-envs (the subclasses step them).
+
+    A copy (pickle, ``copy.deepcopy``) steps as the original: the counters' standing views are made
+    again over the copy's counters, and a compiled kernel is compiled (or read from numba's cache)
+    where the copy is made, never pickled.
 
     A subclass sets the spaces and calls :meth:`_setup`, and defines ``_advance(actions, go)``
     (step every sub-env from ``self._s``, set ``self._s`` to the new states, update the counters,
@@ -409,6 +473,18 @@ class TabularVectorEnv(VectorEnv):
         """``(num_envs, A)`` boolean mask of each sub-env's legal actions now."""
         return self._action_mask().astype(bool)
 
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_count", None)  # views of _counts: made again by __setstate__
+        state.pop("_kernel", None)  # a compiled kernel: compiled again where the copy is made
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._count = _counter_views(self._counts, self._cols, self.task.n_colors)
+        if "backend" in state:
+            self._kernel = _solo_backend(self.backend)[1]
+
     def close_extras(self, **kwargs):
         pass
 
@@ -496,10 +572,16 @@ class BallSortVectorEnv(TabularVectorEnv):
             absorbing :class:`~sortenv.tabular.SoloModel` of ``config``, built if omitted).
         autoreset_mode: a :class:`gymnasium.vector.AutoresetMode` or its value (default next step).
         block: uniforms drawn ahead per sub-env at a time (speed only; the numbers are the same).
+        backend: ``"numpy"``, ``"numba"`` (a step's sampling, counters and reward in one compiled loop;
+            needs ``pip install 'ballsort[fast]'``) or ``"auto"`` (default: numba if it can be imported,
+            else numpy); speed only, the steps are bit for bit the same.  The one used is ``backend``.
     """
 
     def __init__(self, num_envs: int = 1, config: TaskConfig | None = None, *, observation: str = "fields",
-                 model: SoloModel | None = None, autoreset_mode=AutoresetMode.NEXT_STEP, block: int = 256):
+                 model: SoloModel | None = None, autoreset_mode=AutoresetMode.NEXT_STEP, block: int = 256,
+                 backend: str = "auto"):
+        #: the backend stepping the batch: "numpy" or "numba"
+        self.backend, self._kernel = _solo_backend(backend)
         m = self.model = solo_model(config, model, observation)
         self.config, self.task, self.observation_mode = m.config, m.task, observation
         S, A, C = m.n_states, m.n_actions, m.task.n_colors
@@ -546,6 +628,10 @@ class BallSortVectorEnv(TabularVectorEnv):
 
     def _advance(self, a: np.ndarray, go):
         sm, u = self._sampler, self._streams.next(go)
+        if self._kernel is not None:  # numba: the same gathers and additions as below, in one loop
+            self._s, rewards = self._kernel(a, self._s, self._n_states, sm.cum, sm.width, sm._flat, self._entries,
+                                            self._counts, u)
+            return rewards, None
         row = a * self._S + self._s  # the row a * S + s of P
         if self._one_word:  # CsrSampler.entry written out (the step's hot path)
             k = row * sm._width + np.bitwise_count((sm.cum.take(row, axis=0) <= u).view(sm._word))[:, 0]

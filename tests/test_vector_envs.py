@@ -4,6 +4,9 @@ Each batched env is run beside Gymnasium's own ``SyncVectorEnv`` over the single
 autoreset mode, with the same seeds and actions: observations, rewards, terminations,
 truncations and every info entry must be equal (bit for bit, floats included)."""
 
+import importlib.util
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -18,10 +21,15 @@ from sortenv.discrete_solo import BallSortEnv
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
-from sortenv.vector import BallSortVectorEnv, CsrSampler, TeamVectorEnv, UniformStreams
+from sortenv.vector import BallSortVectorEnv, CsrSampler, TeamVectorEnv, UniformStreams, _compiled_solo_step, _solo_backend
 
 # short episodes, so that terminations and truncations (and so autoresets) happen in a short test
 SHORT = TaskConfig(n_balls=3, max_steps=25)
+
+NO_NUMBA = importlib.util.find_spec("numba") is None
+#: BallSortVectorEnv's backends; the numba one is skipped where numba is not installed (CI installs it with .[all])
+BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    NO_NUMBA, reason="numba is not installed (pip install 'ballsort[fast]'): only the numpy backend is tested"))]
 
 
 def assert_info_equal(got: dict, want: dict, where: str) -> None:
@@ -57,12 +65,15 @@ def run_side_by_side(batched, reference, rng, steps: int, random_actions) -> int
     return ended
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 @pytest.mark.parametrize("observation", ["fields", "index"])
-def test_ballsort_vector_matches_single_envs(mode, observation, rng):
+def test_ballsort_vector_matches_single_envs(mode, observation, backend, rng):
     model = SoloModel(SHORT)
     n = 6
-    batched = BallSortVectorEnv(n, SHORT, observation=observation, model=model, autoreset_mode=mode, block=5)
+    batched = BallSortVectorEnv(n, SHORT, observation=observation, model=model, autoreset_mode=mode, block=5,
+                                backend=backend)
+    assert batched.backend == backend
     reference = SyncVectorEnv([lambda: BallSortEnv(SHORT, observation=observation, model=model)] * n,
                               autoreset_mode=mode)
     ended = run_side_by_side(batched, reference, rng, 300, lambda r: r.integers(0, model.n_actions, n))
@@ -144,8 +155,9 @@ def test_make_vec_gives_the_batched_envs():
     assert team.action_masks().shape == (3, team.single_action_space.n)
 
 
-def test_disabled_autoreset_needs_reset_mask():
-    env = BallSortVectorEnv(3, SHORT, autoreset_mode="Disabled")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_disabled_autoreset_needs_reset_mask(backend):
+    env = BallSortVectorEnv(3, SHORT, autoreset_mode="Disabled", backend=backend)
     env.reset(seed=1)
     for _ in range(SHORT.max_steps):
         _, _, term, trunc, _ = env.step(np.full(3, env.task.NOOP))
@@ -249,9 +261,10 @@ def test_csr_sampler_takes_uniforms_in_columns(rng):
     np.testing.assert_array_equal(k // sampler.width, rows)
 
 
-def test_int32_columns_of_big_tables(rng, monkeypatch):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_int32_columns_of_big_tables(backend, rng, monkeypatch):
     """A big table keeps its columns as int32 (half the memory); the envs step it bit for bit as the
-    single envs (here forced on a small table)."""
+    single envs (here forced on a small table; BallSort-v0 with each backend)."""
     monkeypatch.setattr(CsrSampler, "INT32_ABOVE", 0)
     team, expert = TeamModel(SHORT), ExpertAgent(SHORT)
     assert CsrSampler(team.E_step).columns.dtype == np.int32
@@ -262,17 +275,19 @@ def test_int32_columns_of_big_tables(rng, monkeypatch):
     run_side_by_side(batched, reference, rng, 100, lambda r: r.integers(0, team.n_actions, n))
     assert batched.state_index.dtype == np.int64
     model = SoloModel(SHORT)
-    solo = BallSortVectorEnv(n, SHORT, model=model, block=4)
+    solo = BallSortVectorEnv(n, SHORT, model=model, block=4, backend=backend)
+    assert solo._sampler.columns.dtype == np.int32
     ref = SyncVectorEnv([lambda: BallSortEnv(SHORT, model=model)] * n)
     run_side_by_side(solo, ref, rng, 100, lambda r: r.integers(0, model.n_actions, n))
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("dtype", [np.int32, np.uint8, np.int64])
-def test_actions_of_any_integer_type(dtype, rng):
+def test_actions_of_any_integer_type(dtype, backend, rng):
     """Actions of any integer type step the env alike (int64 is checked with one reduction, others
     are converted); a negative one is out of range whatever its type."""
     model = SoloModel(SHORT)
-    envs = [BallSortVectorEnv(3, SHORT, model=model) for _ in range(2)]
+    envs = [BallSortVectorEnv(3, SHORT, model=model, backend=backend) for _ in range(2)]
     for e in envs:
         e.reset(seed=5)
     for _ in range(40):
@@ -287,3 +302,116 @@ def test_actions_of_any_integer_type(dtype, rng):
     team.reset(seed=0)
     with pytest.raises(ValueError, match="out of range"):
         team.step(np.array([[0, 1], [-3, 0]]))
+
+
+def assert_same(got, want, where: str) -> None:
+    """Equal values of the same types and dtypes, nested dicts and object arrays (``final_obs``) included."""
+    assert type(got) is type(want), f"{where}: {type(got).__name__} != {type(want).__name__}"
+    if isinstance(want, dict):
+        assert list(got) == list(want), f"{where}: keys {list(got)} != {list(want)}"
+        for k in want:
+            assert_same(got[k], want[k], f"{where}.{k}")
+    elif isinstance(want, tuple):
+        assert len(got) == len(want), f"{where}: length"
+        for i, (g, w) in enumerate(zip(got, want)):
+            assert_same(g, w, f"{where}[{i}]")
+    elif isinstance(want, np.ndarray) and want.dtype == object:
+        assert got.shape == want.shape, f"{where}: shape"
+        for i, (g, w) in enumerate(zip(got, want)):
+            assert_same(g, w, f"{where}[{i}]")
+    elif isinstance(want, np.ndarray):
+        assert got.dtype == want.dtype and np.array_equal(got, want), f"{where}: {got!r} != {want!r}"
+    else:
+        assert got == want, f"{where}: {got!r} != {want!r}"
+
+
+def assert_same_streams(a: UniformStreams, b: UniformStreams, where: str) -> None:
+    """The same numbers held at the same positions, and every generator in the same state: all later draws agree."""
+    np.testing.assert_array_equal(a.pos, b.pos, err_msg=f"{where}: stream positions")
+    np.testing.assert_array_equal(a._end, b._end, err_msg=f"{where}: stream ends")
+    for i in range(len(a.generators)):
+        held = slice(int(a.pos[i]), int(a._end[i]))
+        np.testing.assert_array_equal(a._buf[held], b._buf[held], err_msg=f"{where}: stream {i}'s numbers")
+        assert a.generators[i].bit_generator.state == b.generators[i].bit_generator.state, f"{where}: generator {i}"
+
+
+@pytest.mark.skipif(NO_NUMBA, reason="numba is not installed (pip install 'ballsort[fast]'): nothing to compare")
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_numba_backend_is_the_numpy_backend(mode, rng):
+    """Thousands of random steps of both backends side by side, with autoresets, seeded and partial
+    resets and (in the disabled mode) the caller's resets: every output the same, bit for bit, and the
+    same uniforms consumed, so that numpy steps after numba steps continue both alike."""
+    model, n = SoloModel(SHORT), 16
+    nb, ref = (BallSortVectorEnv(n, SHORT, model=model, autoreset_mode=mode, block=7, backend=b)
+               for b in ("numba", "numpy"))
+    assert (nb.backend, ref.backend) == ("numba", "numpy")
+    assert_same(nb.reset(seed=11), ref.reset(seed=11), "reset")
+    done = np.zeros(n, dtype=bool)
+    for t in range(3050):
+        if t == 3000:
+            assert_same_streams(nb._streams, ref._streams, "after 3000 steps")
+            nb.backend, nb._kernel = _solo_backend("numpy")  # on with numpy from where numba left off
+        if t % 700 == 699:  # a seeded reset of some sub-envs, one of them started elsewhere
+            mask = (rng.random(n) < 0.5) | done
+            mask[t % n] = True
+            options = {"reset_mask": mask, "state": rng.integers(0, model.n_states, n)}
+            assert_same(nb.reset(seed=t, options=options), ref.reset(seed=t, options=options), f"reset at {t}")
+        elif mode is AutoresetMode.DISABLED and done.any():
+            options = {"reset_mask": done.copy()}
+            assert_same(nb.reset(options=options), ref.reset(options=options), f"reset at {t}")
+        a = rng.integers(0, model.n_actions, n)
+        got, want = nb.step(a), ref.step(a)
+        assert_same(got, want, f"step {t} ({nb.backend})")
+        done = got[2] | got[3]
+
+
+def test_bad_backend(monkeypatch):
+    for bad in ("cuda", "Numba", None, 1):
+        with pytest.raises(ValueError, match=r"backend=.* is invalid: allowed 'numpy', 'numba', 'auto'"):
+            BallSortVectorEnv(2, SHORT, backend=bad)
+    env = gym.make_vec("BallSort-v0", num_envs=2, vectorization_mode="vector_entry_point", backend="numpy")
+    assert env.unwrapped.backend == "numpy"
+    _compiled_solo_step.cache_clear()
+    monkeypatch.setitem(sys.modules, "numba", None)  # numba not importable
+    try:
+        with pytest.raises(ImportError, match=r"pip install 'ballsort\[fast\]'"):
+            BallSortVectorEnv(2, SHORT, backend="numba")
+        assert BallSortVectorEnv(2, SHORT).backend == "numpy"  # auto falls back
+    finally:
+        _compiled_solo_step.cache_clear()
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+@pytest.mark.parametrize("make", [lambda: BallSortVectorEnv(8, TaskConfig(n_balls=4), backend="numpy"),
+                                  lambda: TeamVectorEnv(8, TaskConfig(n_balls=4))], ids=["solo", "team"])
+def test_a_copy_steps_as_the_original(make, how):
+    """The counters' and the uniforms' standing views are views of the copy's own arrays again
+    (a copy that kept them as separate arrays counted sorts into arrays the info never read)."""
+    import copy
+    import pickle
+
+    env = make()
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+
+    def act(e, r):
+        m = e.action_masks()
+        if m.ndim == 3:  # the team: one action per robot
+            return np.stack([np.where(m[:, k], r.random(m[:, k].shape), -1).argmax(1) for k in range(2)], 1)
+        return np.where(m, r.random(m.shape), -1).argmax(1)
+
+    for _ in range(7):
+        env.step(act(env, rng))
+    twin = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
+    rng2 = copy.deepcopy(rng)
+    for _ in range(300):
+        a, b = env.step(act(env, rng)), twin.step(act(twin, rng2))
+        for x, y in zip(a[:4], b[:4]):
+            np.testing.assert_array_equal(x, y)
+        assert a[4].keys() == b[4].keys()
+        for k in a[4]:
+            if isinstance(a[4][k], dict):
+                for kk in a[4][k]:
+                    np.testing.assert_array_equal(a[4][k][kk], b[4][k][kk])
+            else:
+                np.testing.assert_array_equal(a[4][k], b[4][k], err_msg=k)
