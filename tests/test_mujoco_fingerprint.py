@@ -7,6 +7,14 @@ physics split (commit 7f7c922).  A change here means the simulation itself chang
 intended, say why in the commit and record the new figures.  Float results are bit-exact only on
 the same MuJoCo build and CPU family, so the digests are checked where they were recorded
 (``mujoco.__version__`` below) and the readable figures (steps, simulated seconds) everywhere.
+
+Each skills-mode trajectory has two digests, one per kind of machine it was recorded on: the
+machines of the first five sessions, and an AMD EPYC without AVX-512 (session 6), where the
+same code gave the same readable figures and the same physics job results to the digit but other
+last bits.  MuJoCo's own stepping agrees on both (the low-level play, which drives the joints
+directly, has one digest), so the likely cause is the skills' set points, computed with numpy's
+vectorised transcendental functions, whose last-bit rounding depends on the SIMD extensions numpy
+dispatches to (numpy here finds X86_V3, not the AVX-512 X86_V4).
 """
 
 from __future__ import annotations
@@ -32,10 +40,11 @@ def _digest(arrays) -> str:
     return m.hexdigest()[:16]
 
 
-def _check_digest(got: str, want: str) -> None:
+def _check_digest(got: str, *wants: str) -> None:
+    """``got`` is one of the digests recorded for this trajectory (one per kind of machine, module docstring)."""
     if mujoco.__version__ != RECORDED_ON:
         pytest.skip(f"digests recorded on MuJoCo {RECORDED_ON}, this is {mujoco.__version__}")
-    assert got == want
+    assert got in wants, f"digest {got}: the trajectory changed (recorded: {', '.join(wants)})"
 
 
 def test_scripted_team_sort_seed_0():
@@ -47,7 +56,7 @@ def test_scripted_team_sort_seed_0():
         obs, _, _, _, info = env.step(acts)
         traj.append(env.sim.data.qpos.copy())
     assert (len(traj) - 1, round(info["expert"]["elapsed_time"], 6), len(env.sim.skill_log)) == (72, 81.4, 75)
-    _check_digest(_digest(traj), "26f3501adcccc515")
+    _check_digest(_digest(traj), "26f3501adcccc515", "2f5c25652ffcb2d4")
 
 
 def test_scripted_solo_sort_seed_0():
@@ -60,7 +69,7 @@ def test_scripted_solo_sort_seed_0():
         if term or trunc:
             break
     assert (len(traj) - 1, round(info["elapsed_time"], 6)) == (72, 160.4)
-    _check_digest(_digest(traj), "59a46d97fbeaecae")
+    _check_digest(_digest(traj), "59a46d97fbeaecae", "cde0645d80ee11c4")
 
 
 def test_random_skills_play_seed_0():
@@ -74,7 +83,7 @@ def test_random_skills_play_seed_0():
         traj += [env.sim.data.qpos.copy(), obs["expert"]["task"], obs["learner"]["task"]]
     i = info["expert"]
     assert (round(i["elapsed_time"], 6), i["collisions_minor"], i["collisions_major"]) == (384.4, 0, 0)
-    _check_digest(_digest(traj), "df07501bea7d40fe")
+    _check_digest(_digest(traj), "df07501bea7d40fe", "ed74eac5c2c4e555")
 
 
 def test_random_low_level_play_seed_0():
