@@ -176,21 +176,8 @@ def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dic
             "steps_per_second": res.steps / res.seconds, "visited_pairs": int((res.visits > 0).sum())}
 
 
-def interval(values: np.ndarray, reps: int, seed: int) -> dict:
-    """rliable's IQM over runs (rows) with its 95% stratified-bootstrap interval, per column."""
-    from rliable import library, metrics
-
-    def iqm(x):
-        return np.array([metrics.aggregate_iqm(x[:, t]) for t in range(x.shape[1])])
-
-    point, ci = library.get_interval_estimates({"q": values[:, None, :] if values.ndim == 2 else values},
-                                               lambda x: iqm(x[:, 0, :]), reps=reps,
-                                               random_state=np.random.RandomState(seed))
-    return {"iqm": point["q"].tolist(), "low": ci["q"][0].tolist(), "high": ci["q"][1].tolist()}
-
-
 def summarise(cfg: Settings, refs: dict, runs: list[dict]) -> dict:
-    from solvers.tabular_rl import steps_to_reach
+    from solvers.tabular_rl import iqm_interval, steps_to_reach
 
     out = {}
     for env_id in cfg.envs:
@@ -205,11 +192,11 @@ def summarise(cfg: Settings, refs: dict, runs: list[dict]) -> dict:
         s = {"target": TARGET[env_id], "target_time": target["time_mean"], "target_env_steps": target["env_steps"],
              "steps_to_target": reach, "reached": sum(x is not None for x in reach), "runs": len(recs),
              "budget": cfg.budget, "curve_steps": steps,
-             "time_curve": interval(times, cfg.bootstrap_reps, cfg.seed),
+             "time_curve": iqm_interval(times, reps=cfg.bootstrap_reps, seed=cfg.seed),
              "final_time": [r["curve"][-1]["time_mean"] for r in recs], "trained_steps": [r["steps"] for r in recs],
              "steps_per_second": float(np.mean([r["steps_per_second"] for r in recs]))}
         if s["reached"] == len(recs):
-            st = interval(np.array(reach, dtype=float)[:, None], cfg.bootstrap_reps, cfg.seed)
+            st = iqm_interval(np.array(reach, dtype=float), reps=cfg.bootstrap_reps, seed=cfg.seed)
             s["steps_to_target_iqm"] = {k: v[0] for k, v in st.items()}
             if target["env_steps"]:
                 s["ratio_to_target_steps"] = {k: v[0] / target["env_steps"] for k, v in st.items()}

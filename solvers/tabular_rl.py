@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-__all__ = ["QLearning", "QResult", "batched_runs", "greedy_actions", "q_learning", "steps_to_reach"]
+__all__ = ["QLearning", "QResult", "batched_runs", "greedy_actions", "iqm_interval", "q_learning", "steps_to_reach"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,3 +186,29 @@ def steps_to_reach(curve: Sequence[dict], target: dict, *, tolerance: float = 0.
                 and p["correct_mean"] >= target["correct_mean"] - tolerance * n_balls):
             return int(p["steps"])
     return None
+
+
+def iqm_interval(values: np.ndarray, *, reps: int, seed: int) -> dict[str, list[float]]:
+    """rliable's interquartile mean over runs (the rows of ``values``, ``(runs,)`` or ``(runs,
+    points)``) with its 95 % stratified-bootstrap interval, per column: ``{"iqm", "low", "high"}``.
+
+    rliable's bootstrap draws its resamples from numpy's global random state and ignores the
+    ``random_state`` it is given (``StratifiedBootstrap.update_indices`` calls ``np.random.choice``),
+    so the global state is seeded with ``seed`` for the call and put back after it: the same
+    values and seed give the same interval, in any process."""
+    from rliable import library, metrics
+
+    v = np.asarray(values, dtype=float)
+    v = v[:, None] if v.ndim == 1 else v
+
+    def iqm(x):
+        return np.array([metrics.aggregate_iqm(x[:, 0, t]) for t in range(x.shape[2])])
+
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        point, ci = library.get_interval_estimates({"r": v[:, None, :]}, iqm, reps=reps,
+                                                   random_state=np.random.RandomState(seed))
+    finally:
+        np.random.set_state(saved)
+    return {"iqm": point["r"].tolist(), "low": ci["r"][0].tolist(), "high": ci["r"][1].tolist()}

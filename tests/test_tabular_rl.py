@@ -93,3 +93,17 @@ def test_initial_values_are_kept_where_nothing_was_learned(solo):
     res = q_learning(BallSortVectorEnv(4, SMALL, model=solo), steps=200, rng=np.random.default_rng(0),
                      hyper=QLearning(initial_q=7.5))
     assert np.all(res.Q[res.visits == 0] == 7.5) and np.any(res.Q[res.visits > 0] != 7.5)
+
+
+def test_iqm_intervals_repeat_under_a_seed_and_leave_numpy_alone():
+    """rliable's bootstrap reads numpy's global random state, not the one it is given: the interval
+    is made reproducible here (the same values and seed, the same bounds) and the global state kept."""
+    from solvers.tabular_rl import iqm_interval
+
+    v = np.random.default_rng(0).random((5, 12)) * 100
+    before = np.random.get_state()[1].copy()
+    a, b = iqm_interval(v, reps=200, seed=3), iqm_interval(v, reps=200, seed=3)
+    assert a == b and iqm_interval(v, reps=200, seed=4) != a
+    assert np.array_equal(np.random.get_state()[1], before)
+    assert all(lo <= m <= hi for lo, m, hi in zip(a["low"], a["iqm"], a["high"]))
+    assert len(iqm_interval(v[:, 0], reps=50, seed=0)["iqm"]) == 1
