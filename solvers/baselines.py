@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-__all__ = ["ALGOS", "ENV_IDS", "AlgoSpec", "CurveCallback", "TqdmCallback", "evaluate_agent_runs",
+__all__ = ["ALGOS", "ENV_IDS", "AlgoSpec", "CurveCallback", "TqdmCallback", "build_model", "evaluate_agent_runs",
            "env_kwargs", "evaluate_policy_runs", "load", "make_env", "make_vec", "summarise_runs", "train"]
 
 #: the envs the baselines train on
@@ -233,20 +233,28 @@ def summarise_runs(records: Sequence[dict]) -> dict:
 # ----------------------------------------------------------------------------- callbacks
 class CurveCallback(BaseCallback):
     """Evaluates the model being trained every ``every`` env steps (and at step 0 and at the
-    end) on fixed seeds: the learning curve, a list of ``{"steps": ..., **summarise_runs}``."""
+    end) on fixed seeds: the learning curve, a list of ``{"steps": ..., **summarise_runs}``.
+
+    ``evaluate``: a function ``model -> records`` (as :func:`evaluate_policy_runs` returns) that
+    replaces the lockstep episodes in ``envs`` (e.g. one batched env, :func:`solvers.tuning.batched_evaluator`);
+    ``stop``: a function of the curve so far, ending training when it returns true (a converged run)."""
 
     def __init__(self, envs: Sequence, seeds: Sequence[int], *, every: int, masked: bool = False,
-                 on_point: Callable[[dict], None] | None = None):
+                 on_point: Callable[[dict], None] | None = None,
+                 evaluate: Callable[[Any], list[dict]] | None = None, stop: Callable[[list[dict]], bool] | None = None):
         super().__init__(verbose=0)
         if every < 1:
             raise ValueError(f"every={every} is invalid: evaluate every >= 1 env steps")
         self.envs, self.seeds, self.every, self.masked = envs, list(seeds), int(every), masked
-        self.on_point = on_point
+        self.on_point, self.evaluate, self.stop = on_point, evaluate, stop
         self.curve: list[dict] = []
         self._next = 0
 
     def _evaluate(self) -> None:
-        recs = evaluate_policy_runs(self.model, self.envs, self.seeds, masked=self.masked)
+        if self.evaluate is not None:
+            recs = self.evaluate(self.model)
+        else:
+            recs = evaluate_policy_runs(self.model, self.envs, self.seeds, masked=self.masked)
         point = {"steps": int(self.num_timesteps), **summarise_runs(recs)}
         self.curve.append(point)
         if self.on_point is not None:
@@ -261,6 +269,8 @@ class CurveCallback(BaseCallback):
         if self.num_timesteps >= self._next:
             self._evaluate()
             self._next += self.every * max(1, (self.num_timesteps - self._next) // self.every + 1)
+            if self.stop is not None and self.stop(self.curve):
+                return False
         return True
 
     def _on_training_end(self) -> None:
@@ -308,6 +318,15 @@ class TqdmCallback(BaseCallback):
 
 
 # ----------------------------------------------------------------------------- train / load
+def build_model(algo: str, venv, *, seed: int, hyperparameters: dict | None = None):
+    """The baseline ``algo`` on the SB3 ``VecEnv`` ``venv``: :attr:`AlgoSpec.kwargs` updated by
+    ``hyperparameters``, seeded, on the CPU, silent, without TensorBoard."""
+    spec = _spec(algo)
+    kwargs = dict(spec.kwargs) | dict(hyperparameters or {})
+    policy = kwargs.pop("policy")
+    return spec.cls(policy, venv, seed=seed, verbose=0, tensorboard_log=None, device="cpu", **kwargs)
+
+
 def train(algo: str, env_id: str, *, timesteps: int, seed: int, path: str | os.PathLike | None = None,
           config=None, n_envs: int | None = None, eval_seeds: Sequence[int] = (), eval_every: int = 0,
           progress: bool | Callable[[int], None] = False, hyperparameters: dict | None = None,
@@ -341,9 +360,7 @@ def train(algo: str, env_id: str, *, timesteps: int, seed: int, path: str | os.P
     t0 = time.perf_counter()
     shared = env_kwargs(env_id, config)
     venv = make_vec(env_id, n_envs or spec.n_envs, seed=seed, onehot=spec.onehot, masked=spec.masked, shared=shared)
-    kwargs = dict(spec.kwargs) | dict(hyperparameters or {})
-    policy = kwargs.pop("policy")
-    model = spec.cls(policy, venv, seed=seed, verbose=0, tensorboard_log=None, device="cpu", **kwargs)
+    model = build_model(algo, venv, seed=seed, hyperparameters=hyperparameters)
     callbacks = []
     curve_cb = None
     if len(eval_seeds) and eval_every:
