@@ -53,6 +53,9 @@ from typing import Any
 
 import numpy as np
 
+from solvers.agents import IdleAgent
+from solvers.evaluate import summarise_team_runs
+
 FORMAT = "ballsort-rllib-run"
 VERSION = 1
 MODES = ("learner", "both")
@@ -194,16 +197,6 @@ def check_spec(spec: Any) -> dict:
     return spec
 
 
-def summarise(runs: list[dict]) -> dict:
-    t = np.array([r["time"] for r in runs], dtype=float)
-    return {"time_mean": float(t.mean()), "time_std": float(t.std(ddof=1)) if len(t) > 1 else 0.0,
-            "correct_mean": float(np.mean([r["sorted_correctly"] for r in runs])),
-            "wrong_mean": float(np.mean([r["sorted_wrongly"] for r in runs])),
-            "minor_mean": float(np.mean([r["collisions_minor"] for r in runs])),
-            "major_mean": float(np.mean([r["collisions_major"] for r in runs])),
-            "finished": int(sum(bool(r["finished"]) for r in runs)), "episodes": len(runs)}
-
-
 def write_json_atomic(path: str, data: dict) -> None:
     d = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path), suffix=".tmp")
@@ -218,16 +211,6 @@ def write_json_atomic(path: str, data: dict) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-
-
-class Idle:
-    """A learner that only waits (the expert sorts alone)."""
-
-    def __init__(self, noop: int):
-        self.noop = int(noop)
-
-    def act(self, obs):
-        return self.noop
 
 
 # ----------------------------------------------------------------------------- Ray / RLlib part
@@ -370,7 +353,7 @@ def train(spec: dict, result_path: str, log=print) -> dict:
             t0 = time.perf_counter()
             runs = evaluate(algo.get_module, curve_seeds)
             eval_s += time.perf_counter() - t0
-            curve.append({"steps": steps, "iteration": it, "train_seconds": train_s} | summarise(runs))
+            curve.append({"steps": steps, "iteration": it, "train_seconds": train_s} | summarise_team_runs(runs))
             log(f"  {spec['mode']} seed {spec['seed']}: {steps:>8,} env steps, greedy {curve[-1]['time_mean']:.1f} s, "
                 f"{curve[-1]['correct_mean']:.2f} correct, {curve[-1]['finished']}/{len(runs)} finished")
             next_point = (steps // spec["curve_every"] + 1) * spec["curve_every"]
@@ -392,11 +375,12 @@ def train(spec: dict, result_path: str, log=print) -> dict:
     t0 = time.perf_counter()
     final = evaluate(restored.__getitem__, seeds)
     final_eval_s = time.perf_counter() - t0
-    alone = [run_team(penv, expert, Idle(tc_noop(team)), seed=s) for s in seeds]
+    alone = [run_team(penv, expert, IdleAgent(tc_noop(team)), seed=s) for s in seeds]
     res = {"format": FORMAT, "version": VERSION, "key": spec["key"], "mode": spec["mode"], "seed": spec["seed"],
            "trained": trained, "env_steps": steps, "iterations": it, "train_seconds": train_s,
            "curve_eval_seconds": eval_s, "final_eval_seconds": final_eval_s,
-           "wall_seconds": time.perf_counter() - t_start, "curve": curve, "final_runs": final, "final": summarise(final),
+           "wall_seconds": time.perf_counter() - t_start, "curve": curve, "final_runs": final,
+           "final": summarise_team_runs(final),
            "expert_alone_runs": alone, "checkpoint": ckpt, "versions": _versions(),
            "ballsort_from": os.path.dirname(os.path.dirname(os.path.abspath(sys.modules["sortenv"].__file__)))}
     write_json_atomic(result_path, res)

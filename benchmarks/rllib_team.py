@@ -54,6 +54,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import atomic_write, parse_settings, save_png_atomic, table, versions, write_json_atomic
+from solvers.agents import IdleAgent
+from solvers.evaluate import summarise_team_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKER = Path(__file__).resolve().with_name("_rllib_worker.py")
@@ -274,27 +276,6 @@ def run_worker(cfg: Settings, spec: dict, out: Path, log=print) -> dict:
 
 
 # ----------------------------------------------------------------------------- references
-def summarise_runs(runs: list[dict]) -> dict:
-    """Means over evaluation records of :func:`solvers.evaluate.run_team` (the time's standard deviation too)."""
-    t = np.array([r["time"] for r in runs], dtype=float)
-    return {"time_mean": float(t.mean()), "time_std": float(t.std(ddof=1)) if len(t) > 1 else 0.0,
-            "correct_mean": float(np.mean([r["sorted_correctly"] for r in runs])),
-            "wrong_mean": float(np.mean([r["sorted_wrongly"] for r in runs])),
-            "minor_mean": float(np.mean([r["collisions_minor"] for r in runs])),
-            "major_mean": float(np.mean([r["collisions_major"] for r in runs])),
-            "finished": int(sum(bool(r["finished"]) for r in runs)), "episodes": len(runs)}
-
-
-class _Idle:
-    """A learner that only waits (the expert sorts alone)."""
-
-    def __init__(self, noop: int):
-        self.noop = noop
-
-    def act(self, obs):
-        return self.noop
-
-
 def references(cfg: Settings, log=print) -> dict:
     """The expert alone, the best response and the oracle, from the library, on the evaluation seeds."""
     from solvers.evaluate import run_team
@@ -309,7 +290,7 @@ def references(cfg: Settings, log=print) -> dict:
     solo, team = SoloModel(tc), TeamModel(tc)
     ref = build_agents(p, team, solo, names=("solo", "team", "oracle"))
     expert = ref["solo"][0]
-    pairs = {EXPERT_ALONE: (expert, _Idle(solo.task.NOOP), 0),
+    pairs = {EXPERT_ALONE: (expert, IdleAgent(solo.task.NOOP), 0),
              BEST_RESPONSE: (*ref["team"], int(p.info["demo_steps"]) + int(p.info["learning_steps"]["random"])),
              ORACLE: (*ref["oracle"], 0)}
     env = parallel_env(tc, model=team)
@@ -317,8 +298,8 @@ def references(cfg: Settings, log=print) -> dict:
     out = {}
     for name, (e, learner, steps) in pairs.items():
         runs = [run_team(env, e, learner, seed=s) for s in seeds]
-        out[name] = {"env_steps": steps, "runs": runs, "final": summarise_runs(runs),
-                     "curve_subset": summarise_runs(runs[:cfg.eval_episodes])}
+        out[name] = {"env_steps": steps, "runs": runs, "final": summarise_team_runs(runs),
+                     "curve_subset": summarise_team_runs(runs[:cfg.eval_episodes])}
     return out
 
 
@@ -352,7 +333,7 @@ def summarise(cfg: Settings, refs: dict, runs: dict) -> dict:
     per = {}
     for mode in cfg.modes:
         recs = [runs[(mode, s)] for s in cfg.seeds]
-        finals = [summarise_runs(r["final_runs"]) for r in recs]
+        finals = [summarise_team_runs(r["final_runs"]) for r in recs]
         per[mode] = {
             "final_time_mean": float(np.mean([f["time_mean"] for f in finals])),
             "final_time_seed_std": float(np.std([f["time_mean"] for f in finals])),
@@ -473,7 +454,7 @@ def main(argv=None) -> dict:
         if j not in runs:
             print(f"training {j[0]} seed {j[1]} ({cfg.budget:,} env steps)", flush=True)
             runs[j] = run_worker(cfg, specs[j], out)
-            f = summarise_runs(runs[j]["final_runs"])
+            f = summarise_team_runs(runs[j]["final_runs"])
             print(f"  done: {f['time_mean']:.1f} s, {f['correct_mean']:.2f} correct, {f['finished']}/{f['episodes']} "
                   f"finished ({runs[j]['train_seconds']:.0f} s of training)", flush=True)
     alone = refs[EXPERT_ALONE]["runs"]

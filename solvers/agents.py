@@ -54,7 +54,7 @@ from solvers import mdp
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 
-__all__ = ["ExpertAgent", "TeamAgent", "check_agent", "load_factory"]
+__all__ = ["ExpertAgent", "IdleAgent", "TeamAgent", "check_agent", "load_factory"]
 
 
 @runtime_checkable
@@ -63,6 +63,16 @@ class TeamAgent(Protocol):
     ``reset()`` and ``observe(prev_infos, actions, infos)`` are used when present."""
 
     def act(self, observation: Any) -> int: ...
+
+
+class IdleAgent:
+    """A teammate that only waits (``noop``: the task's wait action), so the expert sorts alone."""
+
+    def __init__(self, noop: int):
+        self.noop = int(noop)
+
+    def act(self, observation) -> int:
+        return self.noop
 
 
 def check_agent(agent: Any, where: str) -> Any:

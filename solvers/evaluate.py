@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RUN_FIELDS", "run_physics_solo", "run_physics_team", "run_solo", "run_team"]
+__all__ = ["RUN_FIELDS", "run_physics_solo", "run_physics_team", "run_solo", "run_team", "summarise_team_runs"]
 
 #: each robot's index in the joint observations (the expert's fields first)
 AGENT_INDEX = {"expert": 0, "learner": 1}
@@ -69,6 +69,17 @@ def run_team(env, expert, learner, *, seed: int) -> dict[str, Any]:
         if observe is not None:
             observe(prev, actions, infos)
     return _team_record(infos["expert"], steps, term)
+
+
+def summarise_team_runs(runs) -> dict[str, Any]:
+    """Means over :func:`run_team` records (the time's standard deviation too), the finished count."""
+    t = np.array([r["time"] for r in runs], dtype=float)
+    return {"time_mean": float(t.mean()), "time_std": float(t.std(ddof=1)) if len(t) > 1 else 0.0,
+            "correct_mean": float(np.mean([r["sorted_correctly"] for r in runs])),
+            "wrong_mean": float(np.mean([r["sorted_wrongly"] for r in runs])),
+            "minor_mean": float(np.mean([r["collisions_minor"] for r in runs])),
+            "major_mean": float(np.mean([r["collisions_major"] for r in runs])),
+            "finished": int(sum(bool(r["finished"]) for r in runs)), "episodes": len(runs)}
 
 
 def run_physics_solo(env, expert, *, seed: int) -> dict[str, Any]:

@@ -14,8 +14,8 @@ import pytest
 
 from benchmarks import _rllib_worker as worker
 from benchmarks import rllib_team
-from solvers.agents import ExpertAgent
-from solvers.evaluate import run_team
+from solvers.agents import ExpertAgent, IdleAgent
+from solvers.evaluate import run_team, summarise_team_runs
 from sortenv.discrete_team_v0 import parallel_env
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
@@ -153,9 +153,9 @@ def test_the_benchmarks_spec_is_what_the_worker_accepts(tmp_path):
 def _record(spec, team):
     """A well-formed result of ``spec``: real team-env runs of the expert and an idle learner (its numbers are
     not a measurement of anything here: they exercise the validation)."""
-    env, expert, idle = parallel_env(SMALL, model=team), ExpertAgent(SMALL), worker.Idle(team.task.NOOP)
+    env, expert, idle = parallel_env(SMALL, model=team), ExpertAgent(SMALL), IdleAgent(team.task.NOOP)
     runs = [run_team(env, expert, idle, seed=s) for s in spec["eval_seeds"]]
-    point = worker.summarise(runs[:spec["curve_episodes"]])
+    point = summarise_team_runs(runs[:spec["curve_episodes"]])
     curve = [{"steps": 0, "iteration": 0} | point, {"steps": spec["budget"], "iteration": 1} | point]
     return {"format": worker.FORMAT, "version": worker.VERSION, "key": spec["key"], "mode": spec["mode"],
             "seed": spec["seed"], "trained": ["learner"] if spec["mode"] == "learner" else ["expert", "learner"],
@@ -220,7 +220,7 @@ def test_real_worker_and_benchmark_for_a_tiny_budget(tmp_path, team):
 
     seeds = rllib_team.eval_seeds(parse_settings(rllib_team.Settings, argv))
     expert, env = ExpertAgent(SMALL), parallel_env(SMALL, model=team)
-    alone = [run_team(env, expert, worker.Idle(team.task.NOOP), seed=s) for s in seeds]
+    alone = [run_team(env, expert, IdleAgent(team.task.NOOP), seed=s) for s in seeds]
     for run in res["runs"].values():
         assert run["env_steps"] >= 2000 and run["curve"][0]["steps"] == 0 and run["curve"][-1]["steps"] == run["env_steps"]
         assert run["expert_alone_runs"] == alone  # the venv's env (gymnasium 1.2.2) steps as this one does
