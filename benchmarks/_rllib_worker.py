@@ -47,7 +47,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -55,6 +54,7 @@ import numpy as np
 
 from solvers.agents import IdleAgent
 from solvers.evaluate import summarise_team_runs
+from sortenv._io import write_json_atomic
 
 FORMAT = "ballsort-rllib-run"
 VERSION = 1
@@ -195,22 +195,6 @@ def check_spec(spec: Any) -> dict:
     if set(spec["ppo"]) != set(PPO_KEYS):
         raise ValueError(f"run spec ppo has keys {sorted(spec['ppo'])}: expected exactly {sorted(PPO_KEYS)}")
     return spec
-
-
-def write_json_atomic(path: str, data: dict) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix="." + os.path.basename(path), suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ----------------------------------------------------------------------------- Ray / RLlib part
