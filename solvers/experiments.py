@@ -34,7 +34,7 @@ import numpy as np
 
 from solvers import method, report
 from solvers.method import Plan
-from solvers.parallel import Executor
+from solvers.parallel import Executor, check_ray_flags
 from solvers.settings import versions
 from solvers.worlds import CUSTOM, DiscreteWorld, MujocoWorld
 from sortenv._io import ArtifactError, atomic_write, read_records, write_json_atomic
@@ -184,8 +184,7 @@ class Settings:
         if self.timing == "async" and self.replan_every:
             raise ValueError("--replan-every is not available with --timing async (the deployed learner does not "
                              "re-plan on the async model): use --replan-every 0")
-        if self.ray_address and not self.ray:
-            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to run on Ray")
+        check_ray_flags(self.ray, self.ray_address)
         if self.learner and ":" not in self.learner:
             raise ValueError(f"--learner={self.learner!r} is invalid: expected 'module:factory'")
 
@@ -227,7 +226,7 @@ def executor(cfg: Settings) -> Executor | None:
     """Where the runs go: ``--ray`` (and ``--ray-address``), else local processes (the discrete
     world's runs: this process)."""
     if cfg.ray:
-        return Executor(workers=cfg.workers, ray=True, ray_address=cfg.ray_address or None)
+        return Executor.from_flags(workers=cfg.workers, ray=True, ray_address=cfg.ray_address)
     return None if cfg.sim == "discrete" else Executor(workers=cfg.workers)
 
 

@@ -28,7 +28,7 @@ import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["LOCAL", "Executor", "worker_cached"]
+__all__ = ["Executor", "check_ray_flags", "worker_cached"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +59,11 @@ class Executor:
         if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address.strip()):
             raise ValueError(f"ray_address={self.ray_address!r} is invalid: expected an address such as 'auto' or "
                              "'ray://HEAD:10001'")
+
+    @classmethod
+    def from_flags(cls, *, workers: int, ray: bool, ray_address: str = "") -> Executor:
+        """The executor of a command line's ``--workers``, ``--ray`` and ``--ray-address`` (``""``: none)."""
+        return cls(workers=workers, ray=ray, ray_address=ray_address or None)
 
     @property
     def address(self) -> str | None:
@@ -101,8 +106,11 @@ class Executor:
         return f"Ray at {self.address}" if self.address else f"a local Ray ({self.n_workers()} workers)"
 
 
-#: the default: worker processes on this machine, one per core
-LOCAL = Executor()
+def check_ray_flags(ray: bool, ray_address: str) -> None:
+    """A command line's ``--ray-address`` needs ``--ray`` (a settings dataclass checks it when parsed)."""
+    if ray_address and not ray:
+        raise ValueError(f"--ray-address={ray_address!r} is given without --ray: add --ray to run on Ray")
+
 
 _CACHE: dict = {}
 

@@ -359,7 +359,7 @@ class MujocoWorld(_Trials):
         self.base = config if config is not None else TaskConfig()
         self.executor = executor if executor is not None else Executor(workers=workers)
         self.calibration_path = calibration
-        self.interaction_penalty, self.sensor_noise, self.workers = interaction_penalty, sensor_noise, workers
+        self.interaction_penalty, self.sensor_noise = interaction_penalty, sensor_noise
         self.calibrate_into, self.seed, self.quick, self.log = calibrate_into, seed, quick, log
         if observer not in ("physics", "camera"):
             raise ValueError(f"observer={observer!r} is invalid: allowed 'physics' or 'camera'")
@@ -390,9 +390,6 @@ class MujocoWorld(_Trials):
                 self._tc = self._tc.replace(drive_steps=self.drive_steps)
             self.calibration = rec | {"path": str(path)}
         return self._tc
-
-    def n_workers(self) -> int:
-        return self.executor.n_workers()
 
     # ----------------------------------------------------------------- phases
     def watcher_config(self, config: TaskConfig) -> TaskConfig:
@@ -443,7 +440,7 @@ class MujocoWorld(_Trials):
             raise ValueError("the MuJoCo world learns interactions by random play only (the paper's protocol)")
         ref = self.reference_prob(team)
         ok = ~np.isnan(ref).any(axis=1)
-        workers = max(1, min(self.n_workers(), episodes))
+        workers = self.executor.n_workers(episodes)
         chunks = [len(c) for c in np.array_split(np.arange(episodes), workers) if len(c)]
         chunk_seeds = np.random.SeedSequence([seeds.master, 7]).generate_state(len(chunks))
         t0 = time.perf_counter()
