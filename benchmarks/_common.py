@@ -51,6 +51,24 @@ def settings_key(cfg, *, ignore: tuple[str, ...] = ()) -> str:
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
+def cached_references(path, key: str, make, *, log=print, what: str = "the reference agents' runs are") -> dict:
+    """``make()`` (the reference agents' record, JSON), read back from ``path`` instead when that
+    file was written with the same ``key``; written atomically otherwise.  The record is returned as
+    read back from the file, so a fresh run and a resumed one see the same types."""
+    import json
+
+    path = Path(path)
+    try:
+        saved = json.loads(path.read_text())
+        if saved.get("key") == key:
+            log(f"resuming: {what} read back from {path.name}")
+            return saved["references"]
+    except (OSError, json.JSONDecodeError, AttributeError):
+        pass
+    write_json_atomic(path, {"key": key, "references": make()})
+    return json.loads(path.read_text())["references"]
+
+
 def spread_env():
     """``(name, module)`` of the newest ``simple_spread_v<N>`` that the installed mpe2 has."""
     import importlib

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import atomic_write, parse_settings, table, versions, write_json_atomic
+from benchmarks._common import cached_references as _cached_references
 
 SOLO, TEAM = "BallSort-v0", "BallSortTeam-v0"
 
@@ -105,8 +106,9 @@ class Settings:
                              "the curve seeds are the first of the final seeds")
         if self.tolerance < 0:
             raise ValueError(f"--tolerance={self.tolerance} is invalid: expected >= 0")
-        if self.ray_address and not self.ray:
-            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to train on Ray")
+        from solvers.parallel import check_ray_flags
+
+        check_ray_flags(self.ray, self.ray_address)
 
 
 def quick(cfg: Settings) -> Settings:
@@ -149,33 +151,14 @@ def references_key(cfg: Settings) -> str:
 
 def cached_references(cfg: Settings, out: Path, log=print) -> dict:
     """:func:`references`, read back from ``references.json`` if made with the same settings."""
-    path = out / "references.json"
-    key = references_key(cfg)
-    try:
-        saved = json.loads(path.read_text())
-        if saved.get("key") == key:
-            log("resuming: the reference agents' plan and runs are read back from references.json")
-            return saved["references"]
-    except (OSError, json.JSONDecodeError, AttributeError):
-        pass
-    refs = references(cfg, log=log)
-    write_json_atomic(path, {"key": key, "references": refs})
-    return json.loads(path.read_text())["references"]  # the same types on a fresh run as on a resumed one
-
-
-class _Idle:
-    """A learner that only waits (the expert sorts alone)."""
-
-    def __init__(self, noop: int):
-        self.noop = noop
-
-    def act(self, obs):
-        return self.noop
+    return _cached_references(out / "references.json", references_key(cfg), lambda: references(cfg, log=log), log=log,
+                              what="the reference agents' plan and runs are")
 
 
 def references(cfg: Settings, log=print) -> dict:
     """The reference agents, evaluated in the same single-agent envs and on the same seeds
     as the baselines (and checked against :func:`solvers.evaluate.run_team` / ``run_solo``)."""
+    from solvers.agents import IdleAgent
     from solvers.baselines import evaluate_agent_runs, summarise_runs
     from solvers.envs import LearnerRoleEnv
     from solvers.evaluate import run_solo, run_team
@@ -207,7 +190,7 @@ def references(cfg: Settings, log=print) -> dict:
             "best response (IRL + BA-Dec-MDP)": (br, demo + learn, "demonstration + interaction learning"),
             "naive teammate (IRL solo policy)": (naive, demo, "demonstration"),
             "oracle (true model)": (orc_L, 0, "plans jointly on the true model"),
-            "idle learner (expert alone)": (_Idle(solo.task.NOOP), 0, "does nothing"),
+            "idle learner (expert alone)": (IdleAgent(solo.task.NOOP), 0, "does nothing"),
         },
     }
     out: dict = {SOLO: {}, TEAM: {}}
@@ -331,7 +314,7 @@ def _train_on_ray(cfg: Settings, out: Path, todo: list, done: dict, finish, bar,
     moves by a run's budget as each run ends."""
     from solvers.parallel import Executor
 
-    ex = Executor(workers=cfg.workers, ray=True, ray_address=cfg.ray_address or None)
+    ex = Executor.from_flags(workers=cfg.workers, ray=True, ray_address=cfg.ray_address)
     log(f"--ray: {len(todo)} training runs on {ex.describe()}")
     with ex.session(), ex.pool(ex.n_workers(len(todo))) as pool:
         for rec in pool.imap_unordered(_job, [(cfg, *j, out.resolve(), None) for j in todo]):

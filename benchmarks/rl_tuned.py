@@ -342,7 +342,7 @@ def plot(out: Path, cfg: Settings, refs: dict, summ: dict) -> str:
 
 # ----------------------------------------------------------------------------- main
 def references(cfg: Settings, task, out: Path, log=print) -> dict:
-    from solvers.tuning import reference_targets
+    from solvers.baselines import reference_targets
     from sortenv._io import append_record, resume_records
 
     key = settings_key(_Frozen({k: getattr(cfg, k) for k in ("n_balls", "learning_episodes", "eval_episodes", "seed")}

@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import atomic_write, parse_settings, save_png_atomic, table, versions, write_json_atomic
+from benchmarks._common import cached_references as _cached_references
 from solvers.agents import IdleAgent
 from solvers.evaluate import summarise_team_runs
 
@@ -304,20 +305,11 @@ def references(cfg: Settings, log=print) -> dict:
 
 
 def cached_references(cfg: Settings, out: Path, log=print) -> dict:
-    path = out / "references.json"
+    """:func:`references`, read back from ``references.json`` if made with the same settings."""
     d = {"balls": cfg.n_balls, "seed": cfg.seed, "learning_episodes": cfg.learning_episodes,
          "final_episodes": cfg.final_episodes, "eval_episodes": cfg.eval_episodes, "format": 1}
     key = hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-    try:
-        saved = json.loads(path.read_text())
-        if saved.get("key") == key:
-            log("resuming: the reference agents' runs are read back from references.json")
-            return saved["references"]
-    except (OSError, json.JSONDecodeError, AttributeError):
-        pass
-    refs = references(cfg, log=log)
-    write_json_atomic(path, {"key": key, "references": refs})
-    return json.loads(path.read_text())["references"]
+    return _cached_references(out / "references.json", key, lambda: references(cfg, log=log), log=log)
 
 
 # ----------------------------------------------------------------------------- report

@@ -96,8 +96,9 @@ class Settings:
             raise ValueError("--budget, --num-envs, --curve-points, --eval-episodes and --first-point must be >= 1")
         if self.workers < 1:
             raise ValueError(f"--workers={self.workers} is invalid: expected at least 1")
-        if self.ray_address and not self.ray:
-            raise ValueError(f"--ray-address={self.ray_address!r} is given without --ray: add --ray to train on Ray")
+        from solvers.parallel import check_ray_flags
+
+        check_ray_flags(self.ray, self.ray_address)
 
 
 def quick(cfg: Settings) -> Settings:
@@ -124,26 +125,19 @@ def make_env(cfg: Settings, env_id: str, n: int, shared: dict):
 
 
 def references(cfg: Settings, shared: dict, log=print) -> dict:
-    """The targets on the evaluation seeds: the expert alone on ``BallSort-v0``; on the learner's
-    role the best response (planned as the main job plans) and, for scale, an idle learner."""
-    from solvers.baselines import evaluate_agent_runs, summarise_runs
-    from solvers.envs import LearnerRoleEnv
-    from solvers.method import plan
+    """The targets on the evaluation seeds (:func:`solvers.baselines.reference_targets`): the expert
+    alone on ``BallSort-v0``; on the learner's role the best response (planned as the main job plans)
+    and, for scale, an idle learner."""
+    from solvers.baselines import reference_targets, summarise_runs
     from solvers.tabular_rl import batched_runs
-    from solvers.worlds import DiscreteWorld, build_agents
 
-    tc, seeds = shared["config"], eval_seeds(cfg)
-    expert, noop = shared["expert"], shared["solo"].task.NOOP
-    out = {SOLO: {TARGET[SOLO]: {"env_steps": 0, **summarise_runs(batched_runs(
-        make_env(cfg, SOLO, len(seeds), shared), lambda o, s, m: expert.act_many(o), seeds))}}}
+    seeds, noop = eval_seeds(cfg), shared["solo"].task.NOOP
+    targets = reference_targets(shared["config"], seeds, (SOLO,) + ((TEAM,) if TEAM in cfg.envs else ()),
+                                plan_seed=cfg.seed, learning_episodes=cfg.learning_episodes, log=log)
+    out = {env_id: {t.pop("name"): t} for env_id, t in targets.items()}
     if TEAM in cfg.envs:
-        p = plan(DiscreteWorld(tc), seed=cfg.seed, episodes=cfg.learning_episodes, log=log)
-        br = build_agents(p, shared["team"], shared["solo"], names=("team",))["team"][1]
-        steps = int(p.info["demo_steps"]) + int(p.info["learning_steps"]["random"])
-        runs = evaluate_agent_runs(LearnerRoleEnv(tc, model=shared["team"], expert=expert), br, seeds)
         idle = batched_runs(make_env(cfg, TEAM, len(seeds), shared), lambda o, s, m: np.full(len(o), noop), seeds)
-        out[TEAM] = {TARGET[TEAM]: {"env_steps": steps, **summarise_runs(runs)},
-                     "idle learner (expert alone)": {"env_steps": 0, **summarise_runs(idle)}}
+        out[TEAM]["idle learner (expert alone)"] = {"env_steps": 0, **summarise_runs(idle)}
     return out
 
 
@@ -235,7 +229,7 @@ def _train_runs(cfg: Settings, todo: list[tuple[str, int]], shared: dict, log):
         return
     from solvers.parallel import Executor
 
-    ex = Executor(workers=cfg.workers, ray=cfg.ray, ray_address=cfg.ray_address or None)
+    ex = Executor.from_flags(workers=cfg.workers, ray=cfg.ray, ray_address=cfg.ray_address)
     log(f"training {len(todo)} runs on {ex.describe()}")
     refs = shared["references"]
     with ex.session(), ex.pool(ex.n_workers(len(todo))) as pool:

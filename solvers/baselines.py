@@ -35,7 +35,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 __all__ = ["ALGOS", "ENV_IDS", "AlgoSpec", "CurveCallback", "TqdmCallback", "build_model", "evaluate_agent_runs",
-           "env_kwargs", "evaluate_policy_runs", "load", "make_env", "make_vec", "summarise_runs", "train"]
+           "env_kwargs", "evaluate_policy_runs", "load", "make_env", "make_vec", "reference_targets", "summarise_runs",
+           "train"]
 
 #: the envs the baselines train on
 ENV_IDS = ("BallSort-v0", "BallSortTeam-v0")
@@ -228,6 +229,39 @@ def summarise_runs(records: Sequence[dict]) -> dict:
             "return_mean": float(np.mean([r["return"] for r in records])),
             "finished": int(sum(r["finished"] for r in records)), "episodes": len(records),
             "collisions_major": int(sum(r["collisions_major"] for r in records))}
+
+
+def reference_targets(task, seeds: Sequence[int], env_ids: Sequence[str], *, plan_seed: int = 0,
+                      learning_episodes: int = 1000, log: Callable[[str], None] = print) -> dict:
+    """The targets on ``seeds``: on ``BallSort-v0`` the true expert alone (it plans on the true model:
+    0 env steps); on ``BallSortTeam-v0`` the best response of the main job's plan
+    (:func:`solvers.method.plan`: one demonstration, IRL, ``learning_episodes`` of interaction
+    learning; its env steps are those it consumed).  ``{env_id: {"name", "env_steps", **summarise_runs}}``."""
+    from solvers.agents import ExpertAgent
+    from solvers.envs import LearnerRoleEnv
+    from solvers.method import plan
+    from solvers.tabular_rl import batched_runs
+    from solvers.worlds import DiscreteWorld, build_agents
+    from sortenv.tabular import SoloModel
+    from sortenv.team import TeamModel
+    from sortenv.vector import BallSortVectorEnv
+
+    for env_id in env_ids:
+        _check_env_id(env_id)
+    solo = SoloModel(task)
+    expert = ExpertAgent(solo)
+    out = {}
+    if "BallSort-v0" in env_ids:
+        runs = batched_runs(BallSortVectorEnv(len(seeds), task, model=solo), lambda o, s, m: expert.act_many(o), seeds)
+        out["BallSort-v0"] = {"name": "expert (true reward)", "env_steps": 0, **summarise_runs(runs)}
+    if "BallSortTeam-v0" in env_ids:
+        team = TeamModel(task)
+        p = plan(DiscreteWorld(task), seed=plan_seed, episodes=learning_episodes, log=log)
+        br = build_agents(p, team, solo, names=("team",))["team"][1]
+        steps = int(p.info["demo_steps"]) + int(p.info["learning_steps"]["random"])
+        runs = evaluate_agent_runs(LearnerRoleEnv(task, model=team, expert=expert), br, seeds)
+        out["BallSortTeam-v0"] = {"name": "best response (IRL + BA-Dec-MDP)", "env_steps": steps, **summarise_runs(runs)}
+    return out
 
 
 # ----------------------------------------------------------------------------- callbacks

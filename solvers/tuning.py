@@ -21,7 +21,7 @@ measured along each trial's curve, the study kept in an Optuna journal file so a
 resumes with the trials still to do; the objective (:func:`objective`) is the mean task time plus
 ``miss_seconds`` per ball not sorted correctly, on fixed seeds, lower is better.  :func:`train_curve`
 trains one configuration for one seed with its learning curve (stopping early once it has converged
-on a target, :func:`converged`); :func:`reference_targets` measures the targets.
+on a target, :func:`converged`); :func:`solvers.baselines.reference_targets` measures the targets.
 
 Optuna is an optional dependency (the ``bench`` extra), imported when a search starts.
 """
@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SPACES", "batched_evaluator", "batched_vec_env", "converged", "objective", "reference_targets",
+__all__ = ["SPACES", "batched_evaluator", "batched_vec_env", "converged", "objective",
            "sample_config", "sb3_hyperparameters", "study_summary", "train_curve", "tune"]
 
 #: the search space of each baseline: ``name: ("log", low, high)`` (log-uniform float) or
@@ -305,35 +305,3 @@ def study_summary(study, algo: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- targets
-def reference_targets(task, seeds: Sequence[int], env_ids: Sequence[str], *, plan_seed: int = 0,
-                      learning_episodes: int = 1000, log: Callable[[str], None] = print) -> dict:
-    """The targets on ``seeds``: on ``BallSort-v0`` the true expert alone (it plans on the true model:
-    0 env steps); on ``BallSortTeam-v0`` the best response of the main job's plan
-    (:func:`solvers.method.plan`: one demonstration, IRL, ``learning_episodes`` of interaction
-    learning; its env steps are those it consumed).  ``{env_id: {"name", "env_steps", **summarise_runs}}``."""
-    from solvers.agents import ExpertAgent
-    from solvers.baselines import evaluate_agent_runs, summarise_runs
-    from solvers.envs import LearnerRoleEnv
-    from solvers.method import plan
-    from solvers.tabular_rl import batched_runs
-    from solvers.worlds import DiscreteWorld, build_agents
-    from sortenv.tabular import SoloModel
-    from sortenv.team import TeamModel
-    from sortenv.vector import BallSortVectorEnv
-
-    for env_id in env_ids:
-        _check("PPO", env_id)
-    solo = SoloModel(task)
-    expert = ExpertAgent(solo)
-    out = {}
-    if "BallSort-v0" in env_ids:
-        runs = batched_runs(BallSortVectorEnv(len(seeds), task, model=solo), lambda o, s, m: expert.act_many(o), seeds)
-        out["BallSort-v0"] = {"name": "expert (true reward)", "env_steps": 0, **summarise_runs(runs)}
-    if "BallSortTeam-v0" in env_ids:
-        team = TeamModel(task)
-        p = plan(DiscreteWorld(task), seed=plan_seed, episodes=learning_episodes, log=log)
-        br = build_agents(p, team, solo, names=("team",))["team"][1]
-        steps = int(p.info["demo_steps"]) + int(p.info["learning_steps"]["random"])
-        runs = evaluate_agent_runs(LearnerRoleEnv(task, model=team, expert=expert), br, seeds)
-        out["BallSortTeam-v0"] = {"name": "best response (IRL + BA-Dec-MDP)", "env_steps": steps, **summarise_runs(runs)}
-    return out
