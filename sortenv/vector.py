@@ -163,7 +163,6 @@ def _sort_increments(n_colors: int) -> tuple[np.ndarray, dict[str, int]]:
     return inc, col
 
 
-
 def _counter_views(counts: np.ndarray, columns: dict[str, int], n_colors: int) -> dict[str, np.ndarray]:
     """Standing views of the counters in ``counts`` (``(num_envs, n)``, one column per counter):
     ``columns``' names, and ``sorted_into`` as ``(num_envs, C, C)``; the info copies each once."""
