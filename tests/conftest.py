@@ -19,6 +19,18 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(0)
 
 
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """Small networks on 2 cores: one PyTorch thread is several times faster than two fighting
+    (a module of stable-baselines3 tests uses it: ``pytestmark = pytest.mark.usefixtures(...)``)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture
 def no_warnings():
     """``no_warnings(data)`` asserts that MuJoCo raised no warning on ``data`` (names each one raised)."""

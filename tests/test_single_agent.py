@@ -25,15 +25,7 @@ def team_id_from_the_solver_layer():
     assert gym.spec("BallSortTeam-v0").entry_point == ENTRY_POINT  # registered by string: nothing imported
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    """Small networks on 2 cores: one PyTorch thread is several times faster than two fighting."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

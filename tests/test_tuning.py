@@ -19,14 +19,7 @@ SEARCH = dict(n_trials=3, timesteps=128, search_seeds=[3, 4], task=TINY, num_env
               log=lambda *a: None)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _trials(summary):
