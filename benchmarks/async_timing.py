@@ -117,7 +117,7 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
                     "team_replanned_half_tick": ap.task_time(
                         m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)}
         del br_smdp, orc_smdp
-    out["replanned"] = _replanned(cfg, model, jm, orc_jm, p)
+    out["replanned"] = _replanned(cfg, model, jm, orc_jm, p, half=(fine, out["team_replanned_half_tick"]))
     ex = ExpertAgent(tc)
     return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, model.seconds),
                   "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations)}
@@ -130,19 +130,23 @@ def replan_ticks(cfg: Settings) -> list[float]:
     return sorted(ticks, reverse=True)
 
 
-def _replanned(cfg: Settings, model, jm, orc_jm, p) -> dict[str, dict]:
+def _replanned(cfg: Settings, model, jm, orc_jm, p, half) -> dict[str, dict]:
     """The best response and the oracle made again on each finer grid, and their predicted task
-    times there: ``{tick: {"team": s, "oracle": s}}``."""
+    times there: ``{tick: {"team": s, "oracle": s}}``.  ``half``: the model of the grid half as fine
+    and the best response's time re-planned on it, which :func:`_predictions` made already."""
     from solvers import async_plan as ap
     from sortenv.async_team import AsyncTeamModel
 
     counts = p.interaction_counts()
     out = {}
     for tick in replan_ticks(cfg):
-        m = AsyncTeamModel(tick=tick, team=model.team)
-        br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
-        team = ap.task_time(m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)
-        del br_smdp
+        if tick == half[0].tick:
+            m, team = half
+        else:
+            m = AsyncTeamModel(tick=tick, team=model.team)
+            br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
+            team = ap.task_time(m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)
+            del br_smdp
         orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
         oracle = ap.task_time(m, orc_smdp, ap.async_oracle(m, collision_cost=p.collision_cost).policy)
         del orc_smdp, m
