@@ -188,7 +188,8 @@ class _Frozen:
 def seed_runs(cfg: Settings, env_id: str, algo: str, config: dict, out: Path, task, target: dict, done: list,
               log=print) -> list[dict]:
     """The seeds of the best ``config`` (those in ``done`` kept), each a line of ``runs.jsonl``."""
-    from solvers.tuning import converged, train_curve
+    from solvers.tabular_rl import converged
+    from solvers.tuning import train_curve
     from sortenv._io import append_record
 
     key = run_key(cfg, env_id, algo, config)

@@ -144,7 +144,7 @@ def references(cfg: Settings, shared: dict, log=print) -> dict:
 def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dict:
     """One run: Q-learning for the budget, the greedy policy evaluated along the grid."""
     from solvers.baselines import summarise_runs
-    from solvers.tabular_rl import QLearning, batched_runs, greedy_actions, q_learning, steps_to_reach
+    from solvers.tabular_rl import QLearning, batched_runs, converged, greedy_actions, q_learning
 
     seeds = eval_seeds(cfg)
     ev = make_env(cfg, env_id, len(seeds), shared)
@@ -156,16 +156,14 @@ def train(cfg: Settings, env_id: str, seed: int, shared: dict, log=print) -> dic
         log(f"  {env_id} seed {seed}: {p['steps']:>10,} steps  time {p['time_mean']:7.1f} s  "
             f"correct {p['correct_mean']:5.2f}  finished {p['finished']}/{p['episodes']}")
 
-    def converged(curve):
-        tail = curve[-cfg.patience:] if cfg.patience else []
-        return len(tail) == cfg.patience > 0 and all(
-            steps_to_reach([p], target, tolerance=cfg.tolerance, n_balls=cfg.n_balls) is not None for p in tail)
+    def stop(curve):
+        return converged(curve, target, patience=cfg.patience, tolerance=cfg.tolerance, n_balls=cfg.n_balls)
 
     target = shared["references"][env_id][TARGET[env_id]]
     hyper = QLearning(alpha_power=cfg.alpha_power, epsilon_steps=cfg.epsilon_steps, initial_q=cfg.initial_q)
     res = q_learning(make_env(cfg, env_id, cfg.num_envs, shared), steps=cfg.budget,
                      rng=np.random.default_rng([cfg.seed, seed]), hyper=hyper, evaluate=evaluate,
-                     eval_at=eval_at(cfg), on_point=show, stop=converged)
+                     eval_at=eval_at(cfg), on_point=show, stop=stop)
     return {"env": env_id, "seed": seed, "curve": res.curve, "steps": res.steps, "seconds": res.seconds,
             "steps_per_second": res.steps / res.seconds, "visited_pairs": int((res.visits > 0).sum())}
 

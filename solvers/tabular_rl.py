@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-__all__ = ["QLearning", "QResult", "batched_runs", "greedy_actions", "iqm_interval", "q_learning", "steps_to_reach"]
+__all__ = ["QLearning", "QResult", "batched_runs", "converged", "greedy_actions", "iqm_interval", "q_learning", "steps_to_reach"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,6 +186,14 @@ def steps_to_reach(curve: Sequence[dict], target: dict, *, tolerance: float = 0.
                 and p["correct_mean"] >= target["correct_mean"] - tolerance * n_balls):
             return int(p["steps"])
     return None
+
+
+def converged(curve: Sequence[dict], target: dict, *, patience: int, tolerance: float, n_balls: int) -> bool:
+    """The last ``patience`` curve points all reach ``target`` (:func:`steps_to_reach`): a run that has
+    converged there and may stop (``patience`` 0: never)."""
+    tail = list(curve[-patience:]) if patience > 0 else []
+    return len(tail) == patience > 0 and all(
+        steps_to_reach([p], target, tolerance=tolerance, n_balls=n_balls) is not None for p in tail)
 
 
 def iqm_interval(values: np.ndarray, *, reps: int, seed: int) -> dict[str, list[float]]:

@@ -21,7 +21,7 @@ measured along each trial's curve, the study kept in an Optuna journal file so a
 resumes with the trials still to do; the objective (:func:`objective`) is the mean task time plus
 ``miss_seconds`` per ball not sorted correctly, on fixed seeds, lower is better.  :func:`train_curve`
 trains one configuration for one seed with its learning curve (stopping early once it has converged
-on a target, :func:`converged`); :func:`solvers.baselines.reference_targets` measures the targets.
+on a target, :func:`solvers.tabular_rl.converged`); :func:`solvers.baselines.reference_targets` measures the targets.
 
 Optuna is an optional dependency (the ``bench`` extra), imported when a search starts.
 """
@@ -33,7 +33,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SPACES", "batched_evaluator", "batched_vec_env", "converged", "objective",
+__all__ = ["SPACES", "batched_evaluator", "batched_vec_env", "objective",
            "sample_config", "sb3_hyperparameters", "study_summary", "train_curve", "tune"]
 
 #: the search space of each baseline: ``name: ("log", low, high)`` (log-uniform float) or
@@ -128,15 +128,6 @@ def objective(point: dict, *, n_balls: int, miss_seconds: float) -> float:
     """What the search minimises: the mean task time (an unfinished episode counts its time at
     truncation) plus ``miss_seconds`` per ball not sorted correctly, on average."""
     return float(point["time_mean"] + miss_seconds * (n_balls - point["correct_mean"]))
-
-
-def converged(curve: Sequence[dict], target: dict, *, patience: int, tolerance: float, n_balls: int) -> bool:
-    """The last ``patience`` curve points all reach ``target`` (:func:`solvers.tabular_rl.steps_to_reach`)."""
-    from solvers.tabular_rl import steps_to_reach
-
-    tail = list(curve[-patience:]) if patience > 0 else []
-    return len(tail) == patience > 0 and all(
-        steps_to_reach([p], target, tolerance=tolerance, n_balls=n_balls) is not None for p in tail)
 
 
 # ----------------------------------------------------------------------------- configurations

@@ -107,3 +107,14 @@ def test_iqm_intervals_repeat_under_a_seed_and_leave_numpy_alone():
     assert np.array_equal(np.random.get_state()[1], before)
     assert all(lo <= m <= hi for lo, m, hi in zip(a["low"], a["iqm"], a["high"]))
     assert len(iqm_interval(v[:, 0], reps=50, seed=0)["iqm"]) == 1
+
+
+def test_a_run_has_converged_once_its_last_points_all_reach_the_target():
+    from solvers.tabular_rl import converged
+
+    target = {"time_mean": 100.0, "correct_mean": 12.0}
+    hit = {"steps": 1, "time_mean": 99.0, "correct_mean": 12.0, "finished": 10, "episodes": 10}
+    miss = dict(hit, time_mean=120.0)
+    kw = dict(target=target, patience=2, tolerance=0.0, n_balls=12)
+    assert converged([miss, hit, hit], **kw) and not converged([hit, miss, hit], **kw)
+    assert not converged([hit], **kw) and not converged([hit, hit], **(kw | {"patience": 0}))
