@@ -119,8 +119,8 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
         del br_smdp, orc_smdp
     out["replanned"] = _replanned(cfg, model, jm, orc_jm, p, half=(fine, out["team_replanned_half_tick"]))
     ex = ExpertAgent(tc)
-    return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, model.seconds),
-                  "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations)}
+    return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, ap.solo_seconds(model)),
+                  "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations_from)}
 
 
 def replan_ticks(cfg: Settings) -> list[float]:

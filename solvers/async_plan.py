@@ -32,11 +32,11 @@ import scipy.sparse as sp
 
 from solvers import mdp
 from solvers.ba_dec_mdp import BestResponse, InteractionCounts, JointModel
-from sortenv.async_team import AsyncTeamModel
+from sortenv.async_team import AsyncTeamModel, TimeGrid
 from sortenv.team import NONE
 
-__all__ = ["AsyncAgent", "AsyncPlan", "SemiMarkov", "WhenFree", "async_agents", "async_best_response", "async_oracle",
-           "build_smdp", "plan_async", "refine_policy", "solo_task_time", "task_time"]
+__all__ = ["DURATION_MODELS", "AsyncAgent", "AsyncPlan", "SemiMarkov", "WhenFree", "async_agents", "async_best_response",
+           "async_oracle", "build_smdp", "plan_async", "refine_policy", "solo_seconds", "solo_task_time", "task_time"]
 
 _CHUNK = 400_000  # (state, choice) pairs built at a time
 
@@ -279,15 +279,28 @@ class WhenFree:
         return int(self.agent.act(obs[:self._n]))
 
 
+def solo_seconds(model: AsyncTeamModel) -> np.ndarray:
+    """``(A, L)`` mean seconds on ``model``'s grid of each action of a robot alone, by where it starts
+    (``Task.durations_from``; the model's own, :attr:`~sortenv.async_team.AsyncTeamModel.seconds`,
+    are those of two robots at one table, :attr:`sortenv.task.TaskConfig.team_durations`)."""
+    return TimeGrid(model.task.durations_from, model.tick, model.rounding, noop=model.task.NOOP).seconds
+
+
 def solo_task_time(solo, policy: np.ndarray, seconds: np.ndarray, *, tol: float = 1e-10,
                    max_iter: int = 100_000) -> float:
     """Expected time of one robot alone (:class:`sortenv.tabular.SoloModel`, absorbing) sorting the
-    table by ``policy`` ``(S,)``, each action lasting ``seconds[a]``: the exact durations, or a
-    grid's (:attr:`sortenv.async_team.AsyncTeamModel.seconds`), to measure the grid's rounding."""
+    table by ``policy`` ``(S,)``, each action lasting ``seconds[a]``, or ``seconds[a, location]``
+    where it starts: the exact durations (``Task.durations_from``), or a grid's
+    (:attr:`sortenv.async_team.AsyncTeamModel.seconds`), to measure the grid's rounding."""
     S = solo.n_states
     pi = np.asarray(policy, dtype=np.int64)
     P = solo.P[pi * S + np.arange(S)]
-    c = np.where(solo.terminal, 0.0, np.asarray(seconds, dtype=float)[pi])
+    sec = np.asarray(seconds, dtype=float)
+    if sec.ndim == 2:
+        sec = sec[pi, solo.codec.table[:, solo.task.solo_fields["location"]]]
+    else:
+        sec = sec[pi]
+    c = np.where(solo.terminal, 0.0, sec)
     T = c.copy()
     for _ in range(max_iter):
         T2 = c + P @ T
@@ -308,7 +321,8 @@ def refine_policy(coarse: AsyncTeamModel, fine: AsyncTeamModel, policy: np.ndarr
         raise ValueError("refine_policy needs two grids of the same task")
     busy = fine.busy >= 0
     run = np.maximum(fine.run, 0)
-    rem = np.where(busy, np.clip(np.rint(fine.rem * fine.tick / coarse.tick), 1, coarse.ticks[run] - 1), 0)
+    origin = np.where(fine.busy == 1, fine.location(1), fine.location(0))
+    rem = np.where(busy, np.clip(np.rint(fine.rem * fine.tick / coarse.tick), 1, coarse.most[run, origin] - 1), 0)
     x = coarse.index(fine.base, fine.busy, fine.run, rem.astype(np.int64), check=False)
     x = np.where(x < 0, coarse.free[fine.base], x)  # an action the coarse grid ends within one tick: as ended
     pol = np.asarray(policy)[x]
@@ -346,33 +360,65 @@ class AsyncPlan:
         return {k: v for k, v in self.__dict__.items() if k != "model"} | {"model": None}
 
 
-def plan_async(plan, *, tick: float | None = None, team=None, log=print) -> AsyncPlan:
+#: the duration models :func:`plan_async` compares with ``ablate_durations``: what each keeps of
+#: the configuration's (``TaskConfig.durations`` and ``team_durations``)
+DURATION_MODELS = {
+    "one per action": "each action's mean duration alone, wherever it starts (the calibration before by-origin durations)",
+    "by origin": "alone, by the location each action starts at (ActionDurations.by_origin)",
+    "by origin, in a team": "the configuration's: two robots at one table have their own (TaskConfig.team_durations)",
+}
+
+
+def _predict(plan, model: AsyncTeamModel, jm: JointModel):
+    """``(best response, oracle, predicted times and savings)`` on ``model``."""
+    from solvers.agents import ExpertAgent
+
+    pred = {}
+    br, smdp = _planned(model, jm, plan.interaction_counts().mean(), plan.expert_learned)
+    pred["team"] = task_time(model, smdp, br.policy)
+    orc, smdp = _planned(model, _true_model(model, plan.collision_cost), model.team.outcome_prob, None)
+    pred["oracle"] = task_time(model, smdp, orc.policy)
+    del smdp
+    ex = ExpertAgent(model.config)
+    pred["solo"] = solo_task_time(ex.model, ex.policy, solo_seconds(model))
+    pred |= {"team_saving": 1 - pred["team"] / pred["solo"], "oracle_saving": 1 - pred["oracle"] / pred["solo"]}
+    return br, orc, pred
+
+
+def plan_async(plan, *, tick: float | None = None, team=None, ablate_durations: bool = False, log=print) -> AsyncPlan:
     """The best response to the plan's learned expert (its weights, collision cost and learned
     counts) and the oracle (true weights and interaction model), both on the async model of the
     plan's configuration (``drive_steps`` must be 1), with their predicted task times
-    (:func:`task_time`) and the expert alone's (:func:`solo_task_time`, the true expert's policy)."""
-    from solvers.agents import ExpertAgent
+    (:func:`task_time`) and the expert alone's (:func:`solo_task_time`, the true expert's policy).
+
+    ``ablate_durations``: also plan and predict with the simpler duration models of
+    :data:`DURATION_MODELS` (``info["predicted_by_durations"]``; the plan made is the configuration's)."""
     from sortenv.async_team import DEFAULT_TICK
     from sortenv.team import TeamModel
 
     t0 = time.perf_counter()
+    tick = DEFAULT_TICK if tick is None else tick
     team = team if team is not None else TeamModel(plan.config)
-    model = AsyncTeamModel(tick=DEFAULT_TICK if tick is None else tick, team=team)
+    model = AsyncTeamModel(tick=tick, team=team)
     jm = JointModel(team, plan.weights, collision_cost=plan.collision_cost)
-    pred = {}
-    br, smdp = _planned(model, jm, plan.interaction_counts().mean(), plan.expert_learned)
-    pred["team"] = task_time(model, smdp, br.policy)
-    orc, smdp = _planned(model, _true_model(model, plan.collision_cost), team.outcome_prob, None)
-    pred["oracle"] = task_time(model, smdp, orc.policy)
-    del smdp
-    ex = ExpertAgent(plan.config)
-    pred["solo"] = solo_task_time(ex.model, ex.policy, model.seconds)
-    pred |= {"team_saving": 1 - pred["team"] / pred["solo"], "oracle_saving": 1 - pred["oracle"] / pred["solo"]}
+    br, orc, pred = _predict(plan, model, jm)
     info = {"tick": model.tick, "async_states": model.n_states, "best_response": br.summary(), "oracle": orc.summary(),
             "seconds": time.perf_counter() - t0, "predicted": pred}
     log(f"async plan (tick {model.tick:g} s, {model.n_states:,} async states): predicted expert alone {pred['solo']:.1f} s, "
         f"team {pred['team']:.1f} s ({100 * pred['team_saving']:.1f} % less), oracle {pred['oracle']:.1f} s "
         f"({100 * pred['oracle_saving']:.1f} % less), in {info['seconds']:.1f} s")
+    if ablate_durations:
+        c = plan.config
+        alone = dataclasses.replace(c.durations, by_origin=())
+        info["predicted_by_durations"] = by = {}
+        for name, cfg in (("one per action", c.replace(durations=alone, team_durations=None)),
+                          ("by origin", c.replace(team_durations=None))):
+            m = AsyncTeamModel(tick=tick, team=TeamModel(cfg))
+            by[name] = _predict(plan, m, JointModel(m.team, plan.weights, collision_cost=plan.collision_cost))[2]
+            log(f"  durations {name}: predicted expert alone {by[name]['solo']:.1f} s, team {by[name]['team']:.1f} s, "
+                f"oracle {by[name]['oracle']:.1f} s")
+            del m
+        by["by origin, in a team"] = pred
     return AsyncPlan(tick=model.tick, br_policy=br.policy, oracle_policy=orc.policy, predicted=pred, info=info, model=model)
 
 

@@ -378,7 +378,7 @@ def _run(cfg: Settings, command: str, log, t_all: float) -> dict:
     if cfg.timing == "async":
         from solvers.async_plan import plan_async
 
-        ap = plan_async(p, tick=cfg.tick, log=log)
+        ap = plan_async(p, tick=cfg.tick, ablate_durations=world.name == "mujoco", log=log)
     trial_log = _TrialLog(out / "trials.jsonl", key, cfg.learner, todo, cfg.progress)
     t_eval = time.perf_counter()
     try:

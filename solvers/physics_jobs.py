@@ -103,6 +103,9 @@ def calibration_report(rec: dict, command: str = "ballsort calibrate") -> str:
         f"`collision_prob` from these frequencies; `major_fraction` = {cfg['major_fraction']}; "
         f"{inter['discarded']} trials discarded (their set-up already collided).", "",
         f"Durations (s): {cfg['durations']}.", "",
+        *([f"Durations of two robots sharing the table (s; {rec['team_skills']['episodes']} scripted team sorts, "
+           f"{rec['team_skills']['elapsed']['mean']:.1f} s each; the asynchronous team model's): {cfg['team_durations']}.", ""]
+          if rec.get("team_skills") and cfg.get("team_durations") else []),
         f"Wall time {rec['wall_seconds']:.1f} s.",
     ]
     return "\n".join(lines) + "\n"

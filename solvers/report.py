@@ -245,6 +245,12 @@ def _async_lines(p: dict, summ: dict) -> list[str]:
     for k, v in (summ.get("predicted_saving") or {}).items():
         out.append(f"- {k}: predicted saving {100 * v['predicted']:.1f} %, measured {100 * v['measured']:.1f} % "
                    f"({100 * v['apart']:.1f} % apart, relative).")
+    meas = {k: v["measured"] for k, v in (summ.get("predicted_saving") or {}).items()}
+    for name, v in (a.get("predicted_by_durations") or {}).items():
+        apart = ", ".join(f"{k} {100 * v[f'{k}_saving']:.1f} % ({100 * abs(v[f'{k}_saving'] - m) / abs(m):.1f} % apart)"
+                          for k, m in meas.items() if m)
+        out.append(f"- Durations {name}: predicted expert alone {v['solo']:.1f} s, team {v['team']:.1f} s, oracle "
+                   f"{v['oracle']:.1f} s; savings {apart}.")
     return out
 
 

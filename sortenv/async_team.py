@@ -11,7 +11,9 @@ process of macro-actions, Amato et al.'s MacDec-POMDP setting).
 An **async state** is a base joint state of the synchronous model (``base``; the configuration's
 ``drive_steps`` must be 1, the drive is one action that lasts its duration) and what is still
 running at the decision epoch: at most one robot is busy (``busy``: -1 none, 0 the expert, 1 the
-learner) with its running action ``run`` and ``rem`` ticks still to go (``1 .. ticks[run] - 1``).
+learner) with its running action ``run`` and ``rem`` ticks still to go (``1 ..`` the most ticks of
+``run`` from where the robot started it, ``- 1``: a duration may depend on the action's origin,
+:attr:`sortenv.task.ActionDurations.by_origin`).
 A running action's effect happens when it ends (the individual dynamics of
 :attr:`sortenv.team.TeamModel.E_step` / ``L_step`` on the state at that moment, slips included; a
 precondition that no longer holds, such as closing on a table the other robot just emptied,
@@ -64,11 +66,15 @@ class TimeGrid:
     ticks on it, :meth:`remaining`).
 
     Args:
-        durations: seconds per action (``Task.durations``).
+        durations: seconds per action, ``(A,)`` (``Task.durations``), or per action and the
+            location it starts at, ``(A, L)`` (``Task.durations_from``).
         tick: seconds per grid step (> 0).
         rounding: ``"draw"``: an action of ``d`` seconds lasts ``floor(d / tick)`` ticks or one more,
             drawn when it starts, so that its mean is ``d`` exactly; ``"nearest"``: ``round(d / tick)``.
         noop: the wait's action index (a wait while the arms are locked lasts :attr:`lock_ticks`).
+
+    ``short``, ``p_long`` and ``seconds`` have the shape of ``durations`` (index ``[a]`` or
+    ``[a, location]``); ``ticks[a]`` is the most grid steps action ``a`` lasts from any location.
     """
 
     def __init__(self, durations, tick: float, rounding: str = "draw", *, noop: int):
@@ -77,22 +83,32 @@ class TimeGrid:
         if rounding not in ("draw", "nearest"):
             raise ValueError(f"rounding={rounding!r} is invalid: allowed 'draw' (a duration is one of its two grid "
                              "neighbours, at its exact mean) or 'nearest'")
+        d = np.asarray(durations, dtype=float)
+        if d.ndim not in (1, 2) or not d.size or not np.isfinite(d).all() or (d <= 0).any():
+            raise ValueError(f"durations of shape {d.shape} are invalid: expected positive seconds per action (A,) or "
+                             "per action and origin (A, L)")
         self.tick, self.rounding = float(tick), rounding
-        exact = np.asarray(durations, dtype=float) / self.tick
+        exact = d / self.tick
         self.short = np.maximum(1, np.floor(exact) if rounding == "draw" else np.rint(exact)).astype(np.int64)
-        self.p_long = np.where(exact > self.short, exact - self.short, 0.0) if rounding == "draw" else np.zeros(exact.size)
-        #: ticks[a]: the most grid steps action a lasts; seconds[a] its mean duration on the grid
-        self.ticks = self.short + (self.p_long > 0)
+        self.p_long = np.where(exact > self.short, exact - self.short, 0.0) if rounding == "draw" else np.zeros(d.shape)
+        #: most: the most grid steps each action lasts (shaped as ``durations``); ticks[a] the most from
+        #: any location; seconds the mean on the grid
+        self.most = self.short + (self.p_long > 0)
+        self.ticks = self.most.reshape(d.shape[0], -1).max(axis=1)
         self.seconds = (self.short + self.p_long) * self.tick
         #: grid steps of one wait while the arms are locked
-        self.lock_ticks = max(1, int(np.rint(float(np.asarray(durations)[noop]) / self.tick)))
+        self.lock_ticks = max(1, int(np.rint(float(d.reshape(d.shape[0], -1)[noop].mean()) / self.tick)))
 
-    def remaining(self, action: int, elapsed: float) -> int:
-        """Ticks still to go on ``action`` after ``elapsed`` seconds of it, read from its mean on the
-        grid: ``round((seconds[a] - elapsed) / tick)`` kept within ``1 .. ticks[a] - 1`` (an action that
+    def remaining(self, action: int, elapsed: float, origin: int | None = None) -> int:
+        """Ticks still to go on ``action`` (started at location ``origin``, needed when the durations
+        are per origin) after ``elapsed`` seconds of it, read from its mean on the grid:
+        ``round((seconds - elapsed) / tick)`` kept within ``1 ..`` its most ticks ``- 1`` (an action that
         has run longer than its mean is one tick from its end)."""
-        left = (self.seconds[action] - elapsed) / self.tick
-        return int(min(self.ticks[action] - 1, max(1, round(left))))
+        if self.seconds.ndim == 2 and origin is None:
+            raise ValueError("origin is needed: this grid's durations depend on where an action starts")
+        at = action if self.seconds.ndim == 1 else (action, origin)
+        left = (self.seconds[at] - elapsed) / self.tick
+        return int(min(self.most[at] - 1, max(1, round(left))))
 
 
 class Epochs:
@@ -150,13 +166,16 @@ class AsyncTeamModel:
         if team.config.drive_steps != 1:
             raise ValueError(f"TaskConfig.drive_steps={team.config.drive_steps} is invalid for async timing: a drive "
                              "is one action that lasts its duration (use drive_steps=1)")
-        g = TimeGrid(team.task.durations, tick, rounding, noop=team.task.NOOP)
+        g = TimeGrid(team.task.team_durations_from, tick, rounding, noop=team.task.NOOP)
         self.team, self.task, self.config = team, team.task, team.config
-        #: the time grid (:class:`TimeGrid`): each action lasts ``short[a]`` ticks, or one more with
-        #: probability ``p_long[a]``; ``ticks[a]`` the most, ``seconds[a]`` its mean on the grid
+        #: the time grid (:class:`TimeGrid`): action a started at location l lasts ``short[a, l]`` ticks,
+        #: or one more with probability ``p_long[a, l]``; ``ticks[a]`` the most, ``seconds[a, l]`` its
+        #: mean on the grid
         self.grid = g
         self.tick, self.rounding, self.short, self.p_long, self.ticks, self.seconds, self.lock_ticks = (
             g.tick, g.rounding, g.short, g.p_long, g.ticks, g.seconds, g.lock_ticks)
+        #: most[a, l]: the most ticks action a started at location l lasts
+        self.most = g.most
         self.n_actions = team.n_actions
         self._enumerate()
         F = self.task.team_fields
@@ -175,14 +194,19 @@ class AsyncTeamModel:
         F = t.team_fields
         active = ~team.locked & ~team.terminal
         parts = [(np.arange(S), np.full(S, -1), np.full(S, -1), np.zeros(S, np.int64))]
+        #: _loc[r][b]: robot r's location in base state b (where an action it starts there starts)
+        self._loc = tuple(team.fields[:, F[f"location_{R}"]] for R in "EL")
         for r, R in enumerate("EL"):
             loc, arm, held = (team.fields[:, F[f"{n}_{R}"]] for n in ("location", "arm", "held"))
+            most = self.most
             for a in range(A):
-                b = np.flatnonzero(t.valid(a, loc, arm, held, np.ones_like(loc), 0) & active)
-                k = np.arange(1, self.ticks[a])
-                if b.size and k.size:
-                    parts.append((np.repeat(b, k.size), np.full(b.size * k.size, r), np.full(b.size * k.size, a),
-                                  np.tile(k, b.size)))
+                ok = t.valid(a, loc, arm, held, np.ones_like(loc), 0) & active
+                for where in range(t.n_locations):
+                    b = np.flatnonzero(ok & (loc == where))
+                    k = np.arange(1, most[a, where])
+                    if b.size and k.size:
+                        parts.append((np.repeat(b, k.size), np.full(b.size * k.size, r),
+                                      np.full(b.size * k.size, a), np.tile(k, b.size)))
         base, busy, run, rem = (np.concatenate([p[i] for p in parts]).astype(np.int64) for i in range(4))
         self._kmax = int(self.ticks.max())
         key = self._key(base, busy, run, rem)
@@ -249,6 +273,10 @@ class AsyncTeamModel:
         busy, run, rem = (0, runE - 1, remE) if runE else ((1, runL - 1, remL) if runL else (-1, -1, 0))
         return self.index(base, busy, run, rem)
 
+    def location(self, r: int) -> np.ndarray:
+        """``(n_states,)`` robot ``r``'s location (where a running action of it started)."""
+        return self._loc[r][self.base]
+
     def remaining(self, r: int) -> np.ndarray:
         """``(n_states,)`` ticks robot ``r`` still has to go on its running action (0: free)."""
         return np.where(self.busy == r, self.rem, 0)
@@ -268,7 +296,7 @@ class AsyncTeamModel:
         special = self.locked[x] | self.terminal[x]
         ctx = np.where(special, -1, team.contexts(b, aE, aL))
         # every pair of durations the two actions can have (a busy robot's: its remaining ticks)
-        rows, tE, tL, w = self._durations(x, busy, aE, aL)
+        rows, tE, tL, w = self._durations(x, b, busy, aE, aL)
         dt = np.minimum(tE, tL)
         dt = np.where(self.locked[x][rows], self.lock_ticks, np.where(self.terminal[x][rows], 1, dt))
         i, col, val = self._effects(x[rows], b[rows], aE[rows], aL[rows], tE, tL, special[rows])
@@ -280,15 +308,18 @@ class AsyncTeamModel:
         val = np.concatenate([val, p[hit, MINOR], p[hit, MAJOR]]) * w[i]
         return Epochs(rows[i], col, val, dt[i], x.size, self.n_states, ctx)
 
-    def _durations(self, x, busy, aE, aL):
-        """``(row, tE, tL, probability)`` of each pair of durations of the rows' two actions."""
+    def _durations(self, x, b, busy, aE, aL):
+        """``(row, tE, tL, probability)`` of each pair of durations of the rows' two actions (each
+        started where its robot stands in base state ``b``)."""
         out = []
+        locE, locL = self._loc[0][b], self._loc[1][b]
+        sE, sL, pE, pL = self.short[aE, locE], self.short[aL, locL], self.p_long[aE, locE], self.p_long[aL, locL]
         for longE in (0, 1):
             for longL in (0, 1):
-                tE = np.where(busy == 0, self.rem[x], self.short[aE] + longE)
-                tL = np.where(busy == 1, self.rem[x], self.short[aL] + longL)
-                wE = np.where(busy == 0, 1.0 - longE, np.where(longE, self.p_long[aE], 1.0 - self.p_long[aE]))
-                wL = np.where(busy == 1, 1.0 - longL, np.where(longL, self.p_long[aL], 1.0 - self.p_long[aL]))
+                tE = np.where(busy == 0, self.rem[x], sE + longE)
+                tL = np.where(busy == 1, self.rem[x], sL + longL)
+                wE = np.where(busy == 0, 1.0 - longE, np.where(longE, pE, 1.0 - pE))
+                wL = np.where(busy == 1, 1.0 - longL, np.where(longL, pL, 1.0 - pL))
                 keep = np.flatnonzero(wE * wL > 0)
                 out.append((keep, tE[keep], tL[keep], (wE * wL)[keep]))
         return tuple(np.concatenate([o[k] for o in out]) for k in range(4))

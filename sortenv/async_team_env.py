@@ -138,8 +138,8 @@ class AsyncTeamEnv(TeamEnv):
     def _epoch(self, b: int, a: list[int], rand):
         """One decision epoch from base state ``b``: ``(ticks, next base, runs, remaining, outcome)``."""
         aE, aL = self._actions(b, a)
-        t = [self._rem[0] if self._run[0] >= 0 else self._duration(aE, rand),
-             self._rem[1] if self._run[1] >= 0 else self._duration(aL, rand)]
+        t = [self._rem[0] if self._run[0] >= 0 else self._duration(aE, self._locE[b], rand),
+             self._rem[1] if self._run[1] >= 0 else self._duration(aL, self._locL[b], rand)]
         dt = min(t)
         k = b * self._A
         ctx = self._ctx_of[self._kindE[k + aE]][self._kindL[k + aL]]
@@ -166,10 +166,11 @@ class AsyncTeamEnv(TeamEnv):
         run = [aE if t[0] > dt else -1, aL if t[1] > dt else -1]
         return dt, b2, run, [t[0] - dt, t[1] - dt], "none"
 
-    def _duration(self, a: int, rand) -> int:
-        """Ticks of an action starting now: its short duration, or one more with its probability."""
-        p = self._p_long[a]
-        return self._short[a] + (1 if p > 0.0 and rand() < p else 0)
+    def _duration(self, a: int, loc: int, rand) -> int:
+        """Ticks of an action starting now at location ``loc``: its short duration, or one more with
+        its probability."""
+        p = self._p_long[a][loc]
+        return self._short[a][loc] + (1 if p > 0.0 and rand() < p else 0)
 
     def _index(self, b: int, busy: int, run: int, rem: int) -> int:
         """:meth:`AsyncTeamModel.index` of one state, on the scalar path."""

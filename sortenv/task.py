@@ -46,6 +46,7 @@ __all__ = [
     "ActionDurations",
     "Task",
     "TaskConfig",
+    "location_names",
     "long_table_task",
 ]
 
@@ -68,6 +69,11 @@ ACTION_RULES: dict[str, tuple[str, str]] = {
 
 #: Action kinds (the durations are given per kind; ``goto_bin`` covers every bin).
 ACTION_KINDS: tuple[str, ...] = ("goto_table", "goto_bin", "extend", "close", "pickup", "drop", "noop")
+
+
+def location_names(colors: Sequence[str]) -> tuple[str, ...]:
+    """The robots' locations: home, the pick-up table, then one bin per color (``bin_<color>``)."""
+    return ("home", "table") + tuple(f"bin_{col}" for col in colors)
 
 
 def _is_int(x: Any) -> bool:
@@ -104,17 +110,46 @@ class ActionDurations:
     """Open the gripper."""
     noop: float = 2.0
     """Wait one step."""
+    by_origin: tuple[tuple[str, str, float], ...] = ()
+    """Durations that depend on where the action starts: ``(kind, location, seconds)`` entries,
+    e.g. ``("goto_table", "home", 2.3)`` (in physics the first drive to the table, from home, is
+    half as long as one from a bin).  Read by the asynchronous model and its envs
+    (:attr:`Task.durations_from`); the synchronous model keeps one duration per kind, the field
+    above (the mean over every start, as the paper's abstraction has it).  Locations are checked
+    against the colors by :class:`TaskConfig`."""
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
+            if f.name == "by_origin":
+                continue
             v = getattr(self, f.name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(
                     f"ActionDurations.{f.name}={v!r} is invalid: a duration is a finite number of seconds > 0"
                 )
+        kinds = [f.name for f in dataclasses.fields(self) if f.name != "by_origin"]
+        entries, seen = [], set()
+        if isinstance(self.by_origin, (str, bytes)) or not isinstance(self.by_origin, Sequence):
+            raise ValueError(f"ActionDurations.by_origin={self.by_origin!r} is invalid: expected a sequence of "
+                             "(kind, location, seconds) entries")
+        for e in self.by_origin:
+            ok = isinstance(e, Sequence) and not isinstance(e, str) and len(e) == 3
+            kind, loc, sec = e if ok else (None, None, None)
+            if not ok or kind not in kinds or not isinstance(loc, str) or isinstance(sec, bool) \
+                    or not isinstance(sec, (int, float)) or not math.isfinite(sec) or sec <= 0:
+                raise ValueError(f"ActionDurations.by_origin entry {e!r} is invalid: expected (kind, location, "
+                                 f"seconds) with kind one of {kinds}, a location name and seconds > 0")
+            if (kind, loc) in seen:
+                raise ValueError(f"ActionDurations.by_origin gives ({kind!r}, {loc!r}) twice")
+            seen.add((kind, loc))
+            entries.append((str(kind), str(loc), float(sec)))
+        object.__setattr__(self, "by_origin", tuple(sorted(entries)))
 
-    def as_dict(self) -> dict[str, float]:
-        return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "by_origin"}
+        if self.by_origin:
+            d["by_origin"] = [list(e) for e in self.by_origin]
+        return d
 
 
 def _default_collision_prob() -> tuple[tuple[float, ...], ...]:
@@ -162,6 +197,13 @@ class TaskConfig:
     """The expert's planning discount, in (0, 1)."""
     durations: ActionDurations = ActionDurations()
     """Seconds per action kind."""
+    team_durations: ActionDurations | None = None
+    """Seconds per action kind when two robots share the table, where that differs from a robot
+    alone (``None``: as :attr:`durations`).  In physics each robot reaches for the balls nearest
+    it, so two robots clear the table from its two sides and each one's reaches are shorter than
+    one robot's alone: the calibration measures both.  Read by the asynchronous team model and the
+    MuJoCo team env's asynchronous clock (:attr:`Task.team_durations_from`); the solo envs and the
+    synchronous team model (the paper's abstraction) use :attr:`durations`."""
     max_steps: int = 500
     """Step limit of an episode (the env truncates there)."""
     collision_prob: tuple[tuple[float, ...], ...] = dataclasses.field(default_factory=_default_collision_prob)
@@ -225,6 +267,14 @@ class TaskConfig:
             raise _fail("max_steps", self.max_steps, "a positive integer")
         if not isinstance(self.durations, ActionDurations):
             raise _fail("durations", self.durations, "an ActionDurations instance")
+        if self.team_durations is not None and not isinstance(self.team_durations, ActionDurations):
+            raise _fail("team_durations", self.team_durations, "None or an ActionDurations instance")
+        where = location_names(colors)
+        for name in ("durations", "team_durations"):
+            d = getattr(self, name)
+            for kind, loc, _ in (d.by_origin if d is not None else ()):
+                if loc not in where:
+                    raise _fail(name, d, f"by_origin location {loc!r} (of {kind!r}) is not one of {list(where)}")
         names = feature_names(colors)
         object.__setattr__(self, "weights", _resolve_weights(self.weights, names, len(colors)))
         n = len(INTERACTION_KINDS)
@@ -297,6 +347,7 @@ class TaskConfig:
         """Plain JSON-ready dict; :meth:`from_dict` reads it back with validation."""
         d = dataclasses.asdict(self)
         d["durations"] = self.durations.as_dict()
+        d["team_durations"] = self.team_durations.as_dict() if self.team_durations is not None else None
         d["weights"] = dict(zip(feature_names(self.colors), self.weights))
         d["collision_prob"] = [list(r) for r in self.collision_prob]
         if not isinstance(self.success_prob, float):
@@ -312,12 +363,13 @@ class TaskConfig:
         if unknown:
             raise ValueError(f"unknown TaskConfig fields {sorted(unknown)}; allowed: {sorted(known)}")
         kw = dict(data)
-        if "durations" in kw and isinstance(kw["durations"], Mapping):
-            dk = {f.name for f in dataclasses.fields(ActionDurations)}
-            bad = set(kw["durations"]) - dk
-            if bad:
-                raise ValueError(f"unknown ActionDurations fields {sorted(bad)}; allowed: {sorted(dk)}")
-            kw["durations"] = ActionDurations(**kw["durations"])
+        for name in ("durations", "team_durations"):
+            if name in kw and isinstance(kw[name], Mapping):
+                dk = {f.name for f in dataclasses.fields(ActionDurations)}
+                bad = set(kw[name]) - dk
+                if bad:
+                    raise ValueError(f"unknown ActionDurations fields {sorted(bad)} in {name}; allowed: {sorted(dk)}")
+                kw[name] = ActionDurations(**kw[name])
         for k in ("colors", "mix"):
             if k in kw and isinstance(kw[k], list):
                 kw[k] = tuple(kw[k])
@@ -404,7 +456,7 @@ class Task:
         self.n_colors = C
         self.colors = c.colors
         self.counts = c.counts
-        self.locations: tuple[str, ...] = ("home", "table") + tuple(f"bin_{col}" for col in c.colors)
+        self.locations: tuple[str, ...] = location_names(c.colors)
         self.arm_positions = ARM_POSITIONS
         self.held_items: tuple[str, ...] = ("nothing",) + c.colors
         self.actions: tuple[str, ...] = ("goto_table",) + tuple(f"goto_bin_{col}" for col in c.colors) + (
@@ -431,6 +483,14 @@ class Task:
         self._rules()
         self._fields()
 
+    def _by_origin(self, d: ActionDurations) -> np.ndarray:
+        """``(A, L)`` seconds of each action by the location it starts at."""
+        out = np.repeat(np.array([getattr(d, k) for k in self.action_kinds], dtype=float)[:, None],
+                        self.n_locations, axis=1)
+        for kind, loc, sec in d.by_origin:
+            out[np.asarray(self.action_kinds) == kind, self.locations.index(loc)] = sec
+        return out
+
     def _rules(self) -> None:
         """The action kinds, durations, reaching kinds, collision table and slip matrix, as arrays."""
         c, C = self.config, self.n_colors
@@ -438,6 +498,12 @@ class Task:
         self.action_kinds: tuple[str, ...] = ("goto_table",) + ("goto_bin",) * C + (
             "extend", "close", "pickup", "drop", "noop")
         self.durations = np.array([getattr(c.durations, k) for k in self.action_kinds], dtype=float)
+        #: durations_from[a, location]: seconds of action a started at that location (the asynchronous
+        #: model's; ``durations[a]`` unless :attr:`ActionDurations.by_origin` says otherwise)
+        self.durations_from = self._by_origin(c.durations)
+        #: team_durations_from[a, location]: the same with two robots at one table
+        #: (:attr:`TaskConfig.team_durations`; the asynchronous team model's)
+        self.team_durations_from = self._by_origin(c.team_durations or c.durations)
         self.drive_steps = c.drive_steps
         drive = np.array([k in ("goto_table", "goto_bin") for k in self.action_kinds])
         #: seconds of the first step of each action from a robot not en route (a drive's share)

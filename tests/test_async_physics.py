@@ -51,6 +51,46 @@ def test_time_grid_reads_the_remaining_ticks_from_the_elapsed_time():
         TimeGrid([1.0], 0, noop=0)
 
 
+def test_a_grid_by_origin_reads_the_remaining_ticks_from_where_the_skill_started():
+    g = TimeGrid([[2.3, 4.6], [0.5, 0.5]], 0.25, noop=1)  # a drive from home (2.3 s) or from a bin (4.6 s)
+    assert g.most.tolist() == [[10, 19], [2, 2]] and g.ticks.tolist() == [19, 2]
+    assert g.remaining(0, 1.0, origin=0) == 5 and g.remaining(0, 1.0, origin=1) == 14
+    assert g.remaining(0, 0.0, origin=0) == 9  # at most its own ticks from home, less one
+    with pytest.raises(ValueError, match="origin is needed"):
+        g.remaining(0, 1.0)
+    with pytest.raises(ValueError, match=r"durations of shape \(2, 2, 1\) are invalid"):
+        TimeGrid(np.ones((2, 2, 1)), 0.25, noop=1)
+
+
+def test_calibrated_durations_by_origin_and_in_a_team():
+    from sortenv.mujoco.calibration import _measured_durations, calibrated_config, measure_team_durations
+    from sortenv.task import TaskConfig
+
+    def m(mean, n):
+        return {"mean": mean, "n": n}
+
+    skills = {"per_skill": {  # synthetic measurements: only goto_table differs by origin with enough of each
+        "goto_table": {"duration": m(4.4, 12), "duration_from": {"home": m(2.3, 3), "bin_red": m(4.6, 9)}},
+        "extend": {"duration": m(0.5, 10), "duration_from": {"table": m(0.5, 9), "bin_red": m(0.2, 1)}},
+        "drop": {"duration": m(1.5, 10), "duration_from": {"bin_red": m(1.5, 5), "bin_green": m(1.5, 5)}}}}
+    for rec in skills["per_skill"].values():
+        rec |= {"n": rec["duration"]["n"], "success": rec["duration"]["n"]}
+    skills["pooled"] = {"n": 32, "rate": 1.0}
+    d = _measured_durations(TaskConfig(), skills)
+    assert d["goto_table"] == 4.4 and d["extend"] == 0.5 and d["close"] == 2.0  # unmeasured: the base's
+    assert d["by_origin"] == (("goto_table", "bin_red", 4.6), ("goto_table", "home", 2.3))
+    base = TaskConfig(n_balls=6)
+    team = measure_team_durations(base, episodes=2, seed=0)
+    drive = team["per_skill"]["goto_table"]
+    assert drive["n"] == sum(v["n"] for v in drive["duration_from"].values()) and drive["duration_from"]["home"]["n"] == 4
+    cfg = calibrated_config(base, skills, None, team)
+    assert cfg.team_durations is not None and cfg.team_durations.noop == cfg.durations.noop
+    by = {loc: s for k, loc, s in cfg.team_durations.by_origin if k == "goto_table"}
+    assert by["home"] < min(v for loc, v in by.items() if loc != "home")  # from home the table is nearer
+    with pytest.raises(ValueError, match="episodes=0 is invalid"):
+        measure_team_durations(base, episodes=0)
+
+
 def _random_episode(cfg, seed: int, steps: int = 70):
     env = mujoco_team_v0.parallel_env(config=cfg, timing="async")
     rng = np.random.default_rng(seed)
@@ -104,6 +144,9 @@ def test_main_job_with_async_timing_in_physics(tmp_path):
     pred = pj["async"]["predicted"]
     assert 0 < pred["team"] < pred["solo"] and 0 < pred["oracle"] < pred["solo"]
     assert set(summ["predicted_saving"]) == {"team", "oracle"}
+    by = pj["async"]["predicted_by_durations"]  # the simpler duration models, planned and predicted beside
+    assert list(by) == ["one per action", "by origin", "by origin, in a team"] and by["by origin, in a team"] == pred
+    assert by["one per action"]["solo"] != by["by origin"]["solo"]  # the first drive from home is shorter
     assert any("predicted saving within 3 %" in g for g in summ["goals"])
     team = summ["agents"]["team"]
     assert team["all_sorted_correctly"] == 2 and team["time_mean"] < summ["agents"]["solo"]["time_mean"]

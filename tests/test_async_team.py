@@ -52,11 +52,12 @@ def test_the_shorter_action_ends_first_and_the_other_keeps_its_remaining_time(me
     m, t = measured, measured.task
     b = _base(m, location_E=t.TABLE, location_L=t.TABLE)
     ep = m.epochs(np.array([m.index(b)]), np.array([t.EXTEND]), np.array([t.goto_bin(0)]), m.team.outcome_prob)
-    assert m.short[t.EXTEND] == 2 and m.p_long[t.EXTEND] == pytest.approx(0.076)  # 0.519 s on a 0.25 s grid
-    assert ep.dt[0] == pytest.approx(2 + m.p_long[t.EXTEND])
+    at = t.TABLE  # both actions start at the table
+    assert m.short[t.EXTEND, at] == 2 and m.p_long[t.EXTEND, at] == pytest.approx(0.076)  # 0.519 s on a 0.25 s grid
+    assert ep.dt[0] == pytest.approx(2 + m.p_long[t.EXTEND, at])
     extended = _base(m, location_E=t.TABLE, location_L=t.TABLE, arm_E=EXTENDED)
     drive = t.goto_bin(0)  # 5.151 s: 20 ticks or 21
-    p_ext, p_drive = m.p_long[t.EXTEND], m.p_long[drive]
+    p_ext, p_drive = m.p_long[t.EXTEND, at], m.p_long[drive, at]
     for rest, p in ((18, (1 - p_ext) * (1 - p_drive) + p_ext * p_drive), (19, (1 - p_ext) * p_drive),
                     (17, p_ext * (1 - p_drive))):  # 20 - 2 = 21 - 3, 21 - 2, 20 - 3 ticks of the drive to go
         got = ep.P[0, m.index(extended, 1, drive, rest)]  # the extend's own dynamics, the drive goes on
@@ -115,9 +116,52 @@ def test_task_time_of_the_expert_alone_is_its_actions_on_the_grid():
     s, total, solo = ex.model.start, 0.0, ex.model
     while not solo.terminal[s]:
         a = int(ex.policy[s])
-        total += m.seconds[a]
+        total += m.seconds[a, solo.codec.table[s, solo.task.solo_fields["location"]]]
         s = int(solo.P_action(a)[s].indices[0])
     assert ap.task_time(m, smdp, stay) == pytest.approx(total)
+
+
+#: MEASURED with the drive to the table by where it starts, and shorter reaches in a team
+BY_ORIGIN = TaskConfig(n_balls=2, success_prob=1.0, durations=ActionDurations(
+    **(MEASURED.as_dict() | {"by_origin": [("goto_table", "home", 2.3), ("goto_table", "bin_red", 4.6)]})),
+    team_durations=ActionDurations(**(MEASURED.as_dict() | {"extend": 0.444, "by_origin": [("goto_table", "home", 2.3)]})))
+
+
+def test_an_action_lasts_what_it_lasts_from_where_it_starts_and_a_team_reaches_faster():
+    m = AsyncTeamModel(BY_ORIGIN, tick=0.25)
+    t = m.task
+    home = _base(m)
+    ep = m.epochs(np.array([m.index(home)]), np.array([t.GOTO_TABLE]), np.array([t.GOTO_TABLE]), m.team.outcome_prob)
+    assert ep.dt[0] == pytest.approx(9 + 0.2 ** 2)  # both drive from home (2.3 s: 9 ticks, 10 at 0.2): the shorter
+    at_bin = _base(m, location_E=t.bin_location(1), location_L=t.HOME)  # the expert from bin_green: the mean
+    ep = m.epochs(np.array([m.index(at_bin)]), np.array([t.GOTO_TABLE]), np.array([t.NOOP]), m.team.outcome_prob)
+    assert ep.dt[0] == pytest.approx(0.5 / 0.25)  # the learner's wait ends first ...
+    later = m.index(_base(m, location_E=t.bin_location(1), location_L=t.HOME), 0, t.GOTO_TABLE,
+                    int(round(4.412 / 0.25)) - 2)  # ... and the expert's drive goes on for the mean's ticks
+    assert ep.P[0, later] > 0
+    # no busy state runs longer than its action from where it started
+    busy = m.busy >= 0
+    origin = np.where(m.busy == 1, m.location(1), m.location(0))
+    assert (m.rem[busy] < m.most[m.run[busy], origin[busy]]).all()
+    assert m.rem[busy & (m.run == t.GOTO_TABLE) & (origin == t.HOME)].max() == 9  # 10 ticks at most from home
+    assert m.seconds[t.EXTEND, t.TABLE] == pytest.approx(0.444)  # the team's reach
+    assert ap.solo_seconds(m)[t.EXTEND, t.TABLE] == pytest.approx(0.519)  # a robot alone
+    assert ap.solo_seconds(m)[t.GOTO_TABLE].tolist() == pytest.approx([2.3, 4.412, 4.6, 4.412])
+
+
+def test_the_async_env_draws_each_duration_from_where_the_action_starts():
+    from sortenv import discrete_team_v0
+
+    m = AsyncTeamModel(BY_ORIGIN, tick=0.25)
+    t = m.task
+    env = discrete_team_v0.parallel_env(BY_ORIGIN, timing="async", model=m)
+    left = set()
+    for seed in range(30):
+        env.reset(seed=seed)
+        _, _, _, _, infos = env.step({"expert": t.GOTO_TABLE, "learner": t.NOOP})  # the wait ends after 0.5 s
+        assert infos["expert"]["busy"] and infos["expert"]["epoch_time"] == 0.5
+        left.add(infos["expert"]["remaining_time"])
+    assert left == {1.75, 2.0}  # floor(2.3 / 0.25) ticks or one more in all, never the 4.4 s of the mean
 
 
 def test_ragged_value_iteration_matches_value_iteration(rng):

@@ -61,6 +61,32 @@ def test_invalid_duration_is_named():
         ActionDurations(extend=-1)
 
 
+def test_durations_by_origin_and_in_a_team_are_validated_and_read_by_location():
+    d = ActionDurations(goto_table=4.4, by_origin=[("goto_table", "home", 2.3), ["goto_table", "bin_red", 4.6]])
+    assert d.by_origin == (("goto_table", "bin_red", 4.6), ("goto_table", "home", 2.3))  # sorted tuples: hashable
+    cfg = TaskConfig(durations=d, team_durations=ActionDurations(extend=0.4))
+    t = Task(cfg)
+    assert t.durations[t.GOTO_TABLE] == 4.4  # the synchronous model's: the mean
+    assert t.durations_from[t.GOTO_TABLE].tolist() == [2.3, 4.4, 4.6, 4.4]  # home, table, bin_red, bin_green
+    assert t.durations_from[t.EXTEND].tolist() == [2.0] * 4
+    assert t.team_durations_from[t.EXTEND].tolist() == [0.4] * 4 and t.team_durations_from[t.GOTO_TABLE].tolist() == [2.0] * 4
+    assert (Task(TaskConfig()).team_durations_from == Task(TaskConfig()).durations_from).all()  # None: as alone
+    back = TaskConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert back == cfg and hash(back) == hash(cfg)
+    with pytest.raises(ValueError, match="by_origin entry .*kind one of"):
+        ActionDurations(by_origin=[("fly", "home", 1.0)])
+    with pytest.raises(ValueError, match="by_origin entry .*seconds > 0"):
+        ActionDurations(by_origin=[("extend", "table", 0.0)])
+    with pytest.raises(ValueError, match="gives \\('extend', 'table'\\) twice"):
+        ActionDurations(by_origin=[("extend", "table", 1.0), ("extend", "table", 2.0)])
+    with pytest.raises(ValueError, match="TaskConfig.durations=.*'bin_blue'.*not one of"):
+        TaskConfig(durations=ActionDurations(by_origin=[("extend", "bin_blue", 1.0)]))
+    with pytest.raises(ValueError, match="TaskConfig.team_durations=.*None or an ActionDurations"):
+        TaskConfig(team_durations={"extend": 1.0})
+    with pytest.raises(ValueError, match="unknown ActionDurations fields \\['fly'\\] in team_durations"):
+        TaskConfig.from_dict({"team_durations": {"fly": 1.0}})
+
+
 def test_weights_by_name_and_round_trip_through_json():
     cfg = TaskConfig(weights={"RedInRed": -10, "GreenInGreen": 10, "RedInGreen": 10, "GreenInRed": -10,
                               "ActionPenalty": -1}, mix=(2, 1), n_balls=9)

@@ -148,7 +148,7 @@ class BallSortSim:
         #: started (its action takes effect when it ends), then each robot's running action and the
         #: ticks still to go on it on :attr:`grid`, read from the skill's progress
         self.timing = timing
-        self.grid = TimeGrid(self.task.durations, tick, noop=self.task.NOOP) if timing == "async" else None
+        self.grid = TimeGrid(self.task.team_durations_from, tick, noop=self.task.NOOP) if timing == "async" else None
         if self.grid is not None:
             k = int(self.grid.ticks.max())
             self.task_fields = tuple(self.task_fields) + ("run", "rem", "other_run", "other_rem")
@@ -204,9 +204,10 @@ class BallSortSim:
             self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims, places=self._current_places)
         self.time = 0.0
         self.steps = 0
-        #: (role, action, valid, start time, duration in simulated seconds) of every finished skill
-        self.skill_log: list[tuple[str, int, bool, float, float]] = []
-        self._started: dict[str, tuple[int, bool, float]] = {}
+        #: (role, action, valid, start time, duration in simulated seconds, location it started at) of
+        #: every finished skill
+        self.skill_log: list[tuple[str, int, bool, float, float, int]] = []
+        self._started: dict[str, tuple[int, bool, float, int]] = {}
         self.events.reset()
         self.last_action = dict.fromkeys(self.roles)
         self.unstable: str | None = None
@@ -374,7 +375,7 @@ class BallSortSim:
             if tick_label == "major":  # protective stop: both robots let go and retract
                 for r, run in zip(self.roles, runners):
                     if not run.busy:
-                        self._started[r] = (t.PICKUP, True, self.time)
+                        self._started[r] = (t.PICKUP, True, self.time, self._location(r))
                     run.release()
                     self._at_start[r] = self._released(r)
             if severity[tick_label] > severity[label]:
@@ -403,7 +404,7 @@ class BallSortSim:
             run.start(a, ok, int(st[i_loc]), st[i_arm] == EXTENDED)
             self._at_start[r] = st
             started[r] = a
-            self._started[r] = (a, ok, self.time)
+            self._started[r] = (a, ok, self.time, int(st[i_loc]))
             if a != t.NOOP:
                 phi[k, t.ACTION_PENALTY] += 1.0
         return started
@@ -414,8 +415,12 @@ class BallSortSim:
             if not run.busy and run.action is not None and run.finished_action is not None:
                 self.last_action[r] = run.finished_action
                 run.finished_action = None
-                a, ok, t_start = self._started.pop(r)
-                self.skill_log.append((r, a, ok, t_start, self.time - t_start))
+                a, ok, t_start, origin = self._started.pop(r)
+                self.skill_log.append((r, a, ok, t_start, self.time - t_start, origin))
+
+    def _location(self, role: str) -> int:
+        """``role``'s location as the observer last read it."""
+        return int(self._states[role][self.observer.fields.index("location")])
 
     def _read_states(self, places: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Each robot's discrete state by the observer (a robot driving is en route, see :mod:`.observer`)."""
@@ -463,7 +468,7 @@ class BallSortSim:
         run = self.runners[role]
         if not run.busy or run.action is None or not self._started.get(role, (None, False))[1]:
             return 0, 0
-        return 1 + run.action, self.grid.remaining(run.action, run.elapsed)
+        return 1 + run.action, self.grid.remaining(run.action, run.elapsed, self._started[role][3])
 
     def _released(self, role: str) -> np.ndarray:
         """``role``'s local state as its protective stop's retract starts: where it was, empty-handed."""

@@ -70,6 +70,7 @@ __all__ = [
     "measure_durations",
     "measure_interactions",
     "measure_skills",
+    "measure_team_durations",
     "save_calibration",
     "success_by_kind",
     "wilson",
@@ -153,6 +154,7 @@ def _rollouts(step_fn, reset_fn, policy, task: Task, effects: _Effects, *, episo
               rng: np.random.Generator, max_steps: int) -> dict[str, Any]:
     """Shared rollout loop of both worlds: ``reset_fn(seed) -> fields``, ``step_fn(a) -> (fields, done, dur)``."""
     samples: dict[str, dict[str, Any]] = {}
+    at = task.solo_fields["location"]
     for _ in range(episodes):
         fields = reset_fn(int(rng.integers(2**31)))
         for _ in range(max_steps):
@@ -164,7 +166,7 @@ def _rollouts(step_fn, reset_fn, policy, task: Task, effects: _Effects, *, episo
             fields2, done, dur = step_fn(a)
             if a != task.NOOP and effects.model.valid[s, a]:
                 kind = task.actions[a]
-                rec = samples.setdefault(kind, {"n": 0, "success": 0, "failures": {}, "durations": []})
+                rec = samples.setdefault(kind, {"n": 0, "success": 0, "failures": {}, "durations": [], "from": {}})
                 out = effects.classify(s, a, effects.enc(*fields2.tolist()))
                 rec["n"] += 1
                 rec["success"] += out == "success"
@@ -172,6 +174,7 @@ def _rollouts(step_fn, reset_fn, policy, task: Task, effects: _Effects, *, episo
                     rec["failures"][out] = rec["failures"].get(out, 0) + 1
                 if dur is not None:
                     rec["durations"].append(float(dur))
+                    rec["from"].setdefault(task.locations[int(fields[at])], []).append(float(dur))
             fields = fields2
             if done:
                 break
@@ -183,7 +186,8 @@ def _summarise_skills(samples: dict) -> dict:
     for kind, rec in sorted(samples.items()):
         lo, hi = wilson(rec["success"], rec["n"])
         out[kind] = {"n": rec["n"], "success": rec["success"], "rate": rec["success"] / max(rec["n"], 1),
-                     "ci": [lo, hi], "failures": rec["failures"], "duration": mean_ci(rec["durations"])}
+                     "ci": [lo, hi], "failures": rec["failures"], "duration": mean_ci(rec["durations"]),
+                     "duration_from": {loc: mean_ci(v) for loc, v in sorted(rec.get("from", {}).items())}}
     n = sum(r["n"] for r in samples.values())
     k = sum(r["success"] for r in samples.values())
     lo, hi = wilson(k, n)
@@ -220,6 +224,46 @@ def measure_skills(config: TaskConfig, *, policy, episodes: int = 8, epsilon: fl
     res["wall_seconds"] = time.perf_counter() - t0
     res["settings"] = {"episodes": episodes, "epsilon": epsilon, "seed": seed}
     return res
+
+
+def measure_team_durations(config: TaskConfig, *, episodes: int = 8, seed: int = 0) -> dict:
+    """Skill durations of two robots sharing the table: scripted team sorts in the MuJoCo team env
+    (:func:`sortenv.mujoco.scripted.team_sort_policy`, the learner yielding at the table), every
+    valid skill of both robots, per action and per the location it started at.  Each robot reaches
+    for the balls nearest it, so the two clear the table from its two sides and each one's reaches
+    are shorter than one robot's alone (:func:`measure_skills`).  Returns ``{"per_skill": {action:
+    {"n", "duration", "duration_from"}}, "episodes", "elapsed", "wall_seconds", "settings"}`` (the
+    shape :func:`calibrated_config` reads)."""
+    from sortenv import mujoco_team_v0
+    from sortenv.mujoco.scripted import team_sort_policy
+
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} is invalid: expected a positive number of team sorts")
+    t0 = time.perf_counter()
+    env = mujoco_team_v0.parallel_env(config=config.replace(drive_steps=1), timing="async")
+    t = env.task
+    rng = np.random.default_rng(seed)
+    samples: dict[str, dict[str, list[float]]] = {}
+    elapsed = []
+    for _ in range(episodes):
+        obs, infos = env.reset(seed=int(rng.integers(2**31)))
+        for _ in range(config.max_steps):
+            acts = {a: t.NOOP if infos[a]["busy"] else team_sort_policy(t, obs[a]["task"], yield_to_other=a == "learner")
+                    for a in env.agents}
+            obs, _, _, _, infos = env.step(acts)
+            if not env.agents:
+                break
+        elapsed.append(float(infos["expert"]["elapsed_time"]))
+        for _, a, ok, _, dur, origin in env.sim.skill_log:
+            if ok and a != t.NOOP:
+                rec = samples.setdefault(t.actions[a], {"all": [], "from": {}})
+                rec["all"].append(float(dur))
+                rec["from"].setdefault(t.locations[origin], []).append(float(dur))
+    env.close()
+    per = {k: {"n": len(r["all"]), "duration": mean_ci(r["all"]),
+               "duration_from": {loc: mean_ci(v) for loc, v in sorted(r["from"].items())}} for k, r in sorted(samples.items())}
+    return {"per_skill": per, "episodes": episodes, "elapsed": mean_ci(elapsed),
+            "wall_seconds": time.perf_counter() - t0, "settings": {"episodes": episodes, "seed": seed}}
 
 
 def compare_discrete(config: TaskConfig, physics: dict, *, policy, episodes: int = 200, seed: int = 1) -> dict:
@@ -338,23 +382,51 @@ def success_by_kind(base: TaskConfig, skills: dict) -> dict[str, float]:
     return out
 
 
-def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None) -> TaskConfig:
+#: skills from one origin needed before its mean duration is written apart from the kind's
+MIN_PER_ORIGIN = 3
+
+
+def _measured_durations(base: TaskConfig, skills: dict) -> dict[str, Any]:
+    """:class:`ActionDurations` fields of ``base`` with each measured kind's mean (every bin's
+    drives pooled into ``goto_bin``) and, for a kind measured from more than one location with at
+    least :data:`MIN_PER_ORIGIN` skills each, the mean from each (``by_origin``)."""
+    t = Task(base)
+    d = base.durations.as_dict()
+    d.pop("by_origin", None)
+    pooled: dict[str, list[tuple[float, int]]] = {}
+    origins: dict[str, dict[str, list[tuple[float, int]]]] = {}
+    for kind, rec in skills["per_skill"].items():
+        k = t.action_kinds[t.actions.index(kind)]
+        if rec["duration"]["n"]:
+            pooled.setdefault(k, []).append((rec["duration"]["mean"], rec["duration"]["n"]))
+        for loc, m in rec.get("duration_from", {}).items():
+            if m["n"]:
+                origins.setdefault(k, {}).setdefault(loc, []).append((m["mean"], m["n"]))
+
+    def mean(parts):
+        return round(sum(m * n for m, n in parts) / sum(n for _, n in parts), 3)
+
+    d |= {k: mean(parts) for k, parts in pooled.items()}
+    by = []
+    for k, locs in sorted(origins.items()):
+        enough = {loc: parts for loc, parts in locs.items() if sum(n for _, n in parts) >= MIN_PER_ORIGIN}
+        means = {loc: mean(parts) for loc, parts in sorted(enough.items())}
+        if len(means) > 1 and any(m != d[k] for m in means.values()):  # the same from everywhere: the mean says it
+            by += [(k, loc, m) for loc, m in means.items()]
+    return d | ({"by_origin": tuple(by)} if by else {})
+
+
+def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None, team: dict | None = None) -> TaskConfig:
     """``base`` with ``success_prob`` = each action kind's physics success rate
-    (:func:`success_by_kind`), durations = physics means,
+    (:func:`success_by_kind`), durations = physics means (and by the location a skill starts at,
+    ``ActionDurations.by_origin``, for a kind that starts from more than one),
     ``drive_steps`` = a drive's mean duration over an arm action's (rounded), noop = the shortest
-    arm action (rounded to 0.1 s; the physics' noop skill waits what the config says), and, from
-    the interaction trials, ``collision_prob`` and ``major_fraction``."""
+    arm action (rounded to 0.1 s; the physics' noop skill waits what the config says), from
+    the interaction trials ``collision_prob`` and ``major_fraction``, and from ``team`` (the
+    durations :func:`measure_team_durations` measured, if given) ``team_durations``."""
     from sortenv.task import ActionDurations
 
-    d = base.durations.as_dict()
-    for kind, rec in skills["per_skill"].items():
-        k = Task(base).action_kinds[Task(base).actions.index(kind)]
-        if rec["duration"]["n"]:
-            d[k] = round(float(rec["duration"]["mean"]), 3)
-    if any(kind.startswith("goto_bin_") for kind in skills["per_skill"]):  # one goto_bin duration: pooled
-        bins = [r for kind, r in skills["per_skill"].items() if kind.startswith("goto_bin_") and r["duration"]["n"]]
-        tot = sum(r["duration"]["n"] for r in bins)
-        d["goto_bin"] = round(sum(r["duration"]["mean"] * r["duration"]["n"] for r in bins) / tot, 3)
+    d = _measured_durations(base, skills)
     # time: a drive is split into steps about as long as an arm action, and waiting (noop) lasts
     # as long as the shortest action, so the discrete joint steps time two robots working at once
     # as the asynchronous skills do (see sortenv.task)
@@ -363,6 +435,8 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None)
     d["noop"] = round(min(arm), 1) or min(arm)
     changes: dict[str, Any] = {"success_prob": success_by_kind(base, skills), "durations": ActionDurations(**d),
                                "drive_steps": drive_steps}
+    if team is not None:  # two robots at one table: their own means, the same wait
+        changes["team_durations"] = ActionDurations(**(_measured_durations(base, team) | {"noop": d["noop"]}))
     if interactions is not None:
         c = np.asarray(interactions["counts"], dtype=float)
         n = c.sum(axis=1)
@@ -394,10 +468,13 @@ def calibrate(base: TaskConfig | None = None, *, expert: Callable[[TaskConfig], 
     inter = measure_interactions(base, trials_per_context=trials_per_context, seed=seed + 1)
     log(f"interactions: {trials_per_context} trials per context, {inter['discarded']} discarded "
         f"({inter['wall_seconds']:.1f} s)")
-    cfg = calibrated_config(base, skills, inter)
+    team = measure_team_durations(base, episodes=episodes, seed=seed + 3)
+    log(f"team durations: {episodes} scripted team sorts, {team['elapsed']['mean']:.1f} s each "
+        f"({team['wall_seconds']:.1f} s)")
+    cfg = calibrated_config(base, skills, inter, team)
     cmp = compare_discrete(cfg, skills, policy=expert(cfg), episodes=discrete_episodes, seed=seed + 2)
     return {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), "base_config": base.to_dict(),
-            "skills": skills, "interactions": inter, "comparison": cmp,
+            "skills": skills, "team_skills": team, "interactions": inter, "comparison": cmp,
             "summary_choice": "success_prob holds each action kind's physics success rate (maximum likelihood; "
                               "the pooled rate of all skills for a kind never tried)",
             "wall_seconds": time.perf_counter() - t0, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
@@ -453,7 +530,7 @@ def measure_durations(seeds: Iterable[int] = range(5), config: TaskConfig | None
             obs, _, term, trunc, _ = env.step(sort_policy(t, obs["task"]))
             if term or trunc:
                 break
-        for _, a, ok, _, dur in env.sim.skill_log:
+        for _, a, ok, _, dur, _ in env.sim.skill_log:
             if ok:
                 samples[t.action_kinds[a]].append(dur)
     samples["noop"] = samples["noop"] or [float(t.durations[t.NOOP])]
