@@ -18,6 +18,12 @@ for a teammate that wants every ball sorted, when the table and the hands are em
 main job) or at the step limit.  Its record: the time, whether every ball the teammate wants
 sorted went where it wants and none went where it does not (``as_wanted``), collisions.
 
+With ``--read-habits`` the learner also watches the teammate work at the table beside it before
+planning (:mod:`solvers.habits`; ``--habit-episodes`` episodes in :class:`TeammateWorld`, where the
+teammate acts by its own policy, habit included) and best-responds to the policy read there; with
+``--habits-deployed`` the deployed learner goes on reading them in every run and re-plans when the
+teammate's predicted policy changes (:class:`solvers.habits.HabitReadingLearner`).
+
 Goals (issue 15), per teammate: the team faster than the teammate alone, within 5 % of the oracle,
 sorting as the teammate wants in at least 95 % of the runs, 0 major collisions.
 """
@@ -25,6 +31,7 @@ sorting as the teammate wants in at least 95 % of the runs, 0 major collisions.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
@@ -33,6 +40,7 @@ import numpy as np
 from solvers import ba_dec_mdp as bdm
 from solvers import mdp
 from solvers.agents import ExpertAgent
+from solvers.habits import HabitReading, deployed_habit_learner
 from solvers.method import Plan, plan
 from solvers.settings import table, versions
 from solvers.teammates import TEAMMATES, Teammate, goal_states, habit_policy, teammate, wanted_bins
@@ -42,7 +50,8 @@ from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 
-__all__ = ["AGENTS", "Settings", "informed_response", "run", "run_to_goal", "score", "summarise", "teammate_agent"]
+__all__ = ["AGENTS", "Settings", "TeammateWorld", "informed_response", "run", "run_to_goal", "score", "summarise",
+           "teammate_agent"]
 
 #: the agents of each teammate's runs (module docstring)
 AGENTS = ("alone", "team", "naive", "oracle", "informed")
@@ -68,6 +77,12 @@ class Settings:
     """Discard finished plans and trials in --out and start over."""
     quick: bool = False
     """Tiny settings for a smoke run (4 balls, 5 trials, 100 learning episodes)."""
+    read_habits: bool = False
+    """Read the teammate's habits at the table before planning (solvers.habits), off: the paper's method."""
+    habit_episodes: int = HabitReading.episodes
+    """Habit-reading episodes at the table per teammate (with --read-habits; horizon 3)."""
+    habits_deployed: bool = False
+    """Keep reading the teammate's habits while deployed, re-planning when its predicted policy changes."""
 
     def __post_init__(self):
         bad = [n for n in self.teammates if n not in TEAMMATES]
@@ -76,12 +91,37 @@ class Settings:
         if self.trials < 1 or self.learning_episodes < 0 or self.n_balls < 1:
             raise ValueError(f"--trials={self.trials} and --n-balls={self.n_balls} must be >= 1 and "
                              f"--learning-episodes={self.learning_episodes} >= 0")
+        if self.habit_episodes < 0:
+            raise ValueError(f"--habit-episodes={self.habit_episodes} is invalid: expected >= 0")
+
+    def habit_reading(self) -> HabitReading | None:
+        """The plan's ``read_habits=`` (None: off)."""
+        return HabitReading(episodes=self.habit_episodes) if self.read_habits else None
 
     def resolved(self) -> Settings:
         return dataclasses.replace(self, n_balls=4, trials=5, learning_episodes=100) if self.quick else self
 
 
 # ----------------------------------------------------------------------------- agents and runs
+class TeammateWorld(DiscreteWorld):
+    """The discrete world of a teammate of the population: :class:`~solvers.worlds.DiscreteWorld` over
+    ``mate.config(base)`` (its solo demonstration is the one of :func:`solvers.method.watch`, where a
+    habit shown only beside another robot cannot show), whose teammate can also be watched working at
+    the table beside the learner, habit included (:meth:`teammate_at_table`, for :mod:`solvers.habits`)."""
+
+    def __init__(self, mate: Teammate, base: TaskConfig | None = None):
+        super().__init__(mate.config(base))
+        self.mate = mate
+
+    def teammate_at_table(self, team: TeamModel):
+        """``(env, agent)``: the two-robot env of ``team`` and the teammate acting there by its true policy."""
+        from sortenv.discrete_team_v0 import parallel_env
+
+        if team.config != self.config:
+            raise ValueError("teammate_at_table: the team model's configuration is not this world's")
+        return parallel_env(team.config, model=team), teammate_agent(self.mate, team, SoloModel(team.config))
+
+
 def teammate_agent(mate: Teammate, team: TeamModel, solo: SoloModel):
     """The teammate in the two-robot env: the optimal policy of its weights (:class:`ExpertAgent`),
     with its habit (:func:`solvers.teammates.habit_policy`) where it has one."""
@@ -123,17 +163,26 @@ def score(task, sorted_into) -> tuple[int, int, int]:
 
 def run_to_goal(env, goal: np.ndarray, expert, learner=None, *, seed: int) -> dict:
     """One run of ``expert`` alone (``learner`` None: ``BallSort-v0``) or with ``learner`` (the two-robot
-    env) until ``goal[state]`` holds (a state index array of the env's states) or the env ends."""
+    env) until ``goal[state]`` holds (a state index array of the env's states) or the env ends; a
+    learner's ``reset()`` is called first and its ``observe(prev_infos, actions, infos)`` after every
+    joint step, when it has them (as :func:`solvers.evaluate.run_team` does)."""
     out = env.reset(seed=seed)
     obs, info = out if learner is None else (out[0], out[1]["expert"])
+    infos = out[1]
+    observe = getattr(learner, "observe", None)
+    if hasattr(learner, "reset"):
+        learner.reset()
     steps, reached = 0, bool(goal[info["state"]])
     while not reached:
         if learner is None:
             obs, _, term, trunc, info = env.step(expert.act(obs))
             over = term or trunc
         else:
-            obs, _, _, _, infos = env.step({"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])})
+            actions, prev = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}, infos
+            obs, _, _, _, infos = env.step(actions)
             info, over = infos["expert"], not env.agents
+            if observe is not None:
+                observe(prev, actions, infos)
         steps += 1
         reached = bool(goal[info["state"]])
         if over:
@@ -144,9 +193,11 @@ def run_to_goal(env, goal: np.ndarray, expert, learner=None, *, seed: int) -> di
             "collisions_minor": int(info.get("collisions_minor", 0)), "collisions_major": int(info.get("collisions_major", 0))}
 
 
-def _pairs(mate: Teammate, p: Plan, team: TeamModel, solo: SoloModel, informed: bdm.BestResponse) -> dict:
+def _pairs(mate: Teammate, p: Plan, team: TeamModel, solo: SoloModel, informed: bdm.BestResponse, *,
+           habits_deployed: bool = False) -> dict:
     mate_agent = teammate_agent(mate, team, solo)
-    return {"alone": (ExpertAgent(solo), None), "team": (mate_agent, deployed_learner(p, team)),
+    learner = deployed_habit_learner(p, team) if habits_deployed else deployed_learner(p, team)
+    return {"alone": (ExpertAgent(solo), None), "team": (mate_agent, learner),
             "naive": (mate_agent, ExpertAgent(solo, weights=p.weights)),
             "oracle": bdm.oracle_agents(team, p.oracle_policy),
             "informed": (mate_agent, bdm.JointPolicyAgent(team, informed.policy, role="learner"))}
@@ -161,7 +212,7 @@ def _trials(mate: Teammate, p: Plan, cfg: Settings, done: dict, on_done) -> None
     solo, team = SoloModel(tc), TeamModel(tc)
     expert = ExpertAgent(solo)
     informed = informed_response(team, teammate_policy(mate, team, expert))
-    pairs = _pairs(mate, p, team, solo, informed)
+    pairs = _pairs(mate, p, team, solo, informed, habits_deployed=cfg.habits_deployed)
     held = team.fields[:, [team.codec.names.index("held_E"), team.codec.names.index("held_L")]]
     goals = {"solo": goal_states(team.task, solo.left, solo.held[:, None]), "team": goal_states(team.task, team.left, held)}
     envs = {"solo": BallSortEnv(tc, model=solo), "team": parallel_env(tc, model=team)}
@@ -180,7 +231,9 @@ def _key(cfg: Settings) -> str:
     import hashlib
     import json
 
-    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("teammates", "out", "fresh", "quick")}
+    skip = ("teammates", "out", "fresh", "quick") + (() if cfg.read_habits else ("read_habits", "habit_episodes")) \
+        + (() if cfg.habits_deployed else ("habits_deployed",))
+    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in skip}  # off: the keys of before habit reading
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
@@ -195,9 +248,9 @@ def _plan_for(mate: Teammate, cfg: Settings, out: Path, log) -> Plan:
                 return p
         except ArtifactError as exc:
             log(f"  {path} is unreadable ({exc}): planning again")
-    tc = mate.config(TaskConfig(n_balls=cfg.n_balls))
-    p = dataclasses.replace(plan(DiscreteWorld(tc), seed=cfg.seed, episodes=cfg.learning_episodes,
-                                 log=lambda *a: None), key=key)
+    world = TeammateWorld(mate, TaskConfig(n_balls=cfg.n_balls))
+    p = dataclasses.replace(plan(world, seed=cfg.seed, episodes=cfg.learning_episodes,
+                                 read_habits=cfg.habit_reading(), log=lambda *a: None), key=key)
     p.save(path)
     return p
 
@@ -268,6 +321,10 @@ def summarise(cfg: Settings, runs: dict, plans: dict) -> dict:
                        "goals": _mate_goals(per, cfg.trials), "weights_learned": np.round(p.weights, 3).tolist(),
                        "weights_true": list(p.config.weights), "divergence": p.info["divergence"],
                        "linf": p.info["curves"]["random"][-1] if p.info["curves"]["random"] else None}
+        if "habits" in p.info:
+            h = p.info["habits"]
+            mates[name]["habits"] = {k: h[k] for k in ("observations", "agree_with_irl", "classes_seen",
+                                                        "fine_classes_overridden", "states_overridden", "departures")}
     names = ("faster_than_alone", "within_5_percent_of_oracle", "sorted_as_wanted_95", "no_major")
     tally = {split: {g: sum(m["goals"][g] for m in mates.values() if m["split"] == split) for g in names}
              | {"teammates": sum(m["split"] == split for m in mates.values())} for split in ("train", "held_out")}
@@ -279,16 +336,21 @@ def _row(name: str, m: dict, trials: int) -> list:
     t = {k: f"{v['time_mean']:.1f}" for k, v in a.items()}
     return [name, m["split"], t["alone"], f"{a['team']['time_mean']:.1f} +- {a['team']['time_std']:.1f}", t["oracle"],
             t["informed"], t["naive"], f"{100 * g['saving_vs_alone']:.1f} %", f"{g['team_over_oracle']:.3f}",
+            f"{g['team_over_informed']:.3f}",
             f"{a['team']['ok']}/{trials}", f"{a['team']['minor']} / {a['team']['major']}",
             f"{a['naive']['ok']}/{trials}", f"{a['naive']['major']}", f"{100 * m['divergence']:.2f} %"]
 
 
 def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str:
     head = ["teammate", "split", "alone (s)", "team (s)", "oracle (s)", "informed (s)", "naive (s)", "saved",
-            "team / oracle", "team as wanted", "team minor / major", "naive as wanted", "naive major", "IRL divergence"]
+            "team / oracle", "team / informed", "team as wanted", "team minor / major", "naive as wanted", "naive major",
+            "IRL divergence"]
     rows = [_row(n, m, cfg.trials) for n, m in summ["teammates"].items()]
+    habits = f", habit reading ({cfg.habit_episodes} episodes at the table)" if cfg.read_habits else ""
+    habits += ", habits read while deployed" if cfg.habits_deployed else ""
     lines = [f"# Ad hoc teamwork: {len(rows)} teammates, {cfg.n_balls} balls, {cfg.trials} runs each, "
-             f"{cfg.learning_episodes} learning episodes, seed {cfg.seed}", "", f"`{command}`", "",
+             f"{cfg.learning_episodes} learning episodes{habits}, seed {cfg.seed}", "",
+             f"`{' '.join([command, *sys.argv[1:]])}`", "",
              table(rows, head), "", "Goals met (of the teammates in each split):", ""]
     for split, t in summ["goals_met"].items():
         n = t["teammates"]
@@ -296,6 +358,13 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str
             lines.append(f"- {split}: faster than alone {t['faster_than_alone']}/{n}, within 5 % of the oracle "
                          f"{t['within_5_percent_of_oracle']}/{n}, as wanted in >= 95 % of runs "
                          f"{t['sorted_as_wanted_95']}/{n}, no major collision {t['no_major']}/{n}")
+    read = {n: m["habits"] for n, m in summ["teammates"].items() if "habits" in m}
+    if read:
+        lines += ["", "Habit reading (teammate actions seen at the table, share as IRL predicts, fine classes and joint "
+                  "states now predicted from what it did):", ""]
+        lines += [f"- {n}: {h['observations']} actions, {100 * h['agree_with_irl']:.1f} % as IRL predicts, "
+                  f"{h['fine_classes_overridden']} fine classes ({h['states_overridden']} joint states) overridden"
+                  for n, h in read.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -200,10 +200,13 @@ def episodes_to_target(team: TeamModel, *, target: float, max_episodes: int, see
 
 
 def best_respond(team: TeamModel, weights, irl_policy, counts: bdm.InteractionCounts, *,
-                 collision_cost: float | None = None, normalise: bool = True) -> tuple[bdm.BestResponse, np.ndarray]:
+                 collision_cost: float | None = None, normalise: bool = True,
+                 expert_policy: np.ndarray | None = None) -> tuple[bdm.BestResponse, np.ndarray]:
     """Phase 4: the best response to the expert's learned policy, and that policy over joint states
-    (``normalise``: the weights in units of the learned ActionPenalty, see :class:`~solvers.ba_dec_mdp.JointModel`)."""
-    expert_learned = bdm.expert_joint_policy(team, irl_policy)
+    (``normalise``: the weights in units of the learned ActionPenalty, see :class:`~solvers.ba_dec_mdp.JointModel`;
+    ``expert_policy``: the expert's policy over joint states ``(S,)`` to respond to instead of ``irl_policy``'s,
+    e.g. with the habits read at the table, :mod:`solvers.habits`)."""
+    expert_learned = bdm.expert_joint_policy(team, irl_policy) if expert_policy is None else np.asarray(expert_policy)
     jm = bdm.JointModel(team, weights, collision_cost=collision_cost, normalise=normalise)
     return bdm.best_response(jm, expert_learned, counts), expert_learned
 
@@ -215,7 +218,7 @@ def _stats(r: bdm.BestResponse) -> dict:
 def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "random", demo_noise: float = 0.0,
          collision_cost: float | None = None, linf_target: float = 0.02, max_active_episodes: int = 0,
          irl_objective: str = "likelihood", normalise: bool = True, noise_aware: bool = False, prior: float = 1.0,
-         log=print) -> Plan:
+         read_habits=None, log=print) -> Plan:
     """Phases 1-4 in ``world`` (and the oracle): the :class:`Plan` the learner deploys.
 
     ``episodes`` interaction-learning episodes by random play, and by active exploration too where
@@ -225,7 +228,13 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
     IRL, ``noise_aware`` IRL when the demonstration is read with ``demo_noise``, ``normalise`` the
     weights by the learned ActionPenalty before planning, ``collision_cost`` (None: the largest learned
     weight; 0: the paper's flat penalty alone), and the Dirichlet ``prior`` of every interaction
-    context's outcomes (pseudo-counts each; 1 the paper's uniform counts, smaller trusts experience sooner)."""
+    context's outcomes (pseudo-counts each; 1 the paper's uniform counts, smaller trusts experience sooner).
+    ``read_habits`` (``True`` or a :class:`solvers.habits.HabitReading`; default off) also watches the
+    expert work at the table beside the learner and best-responds to its policy as read there
+    (:func:`solvers.habits.read_habits`: IRL's where what it does agrees, what it does where it departs)."""
+    from solvers.habits import habit_reading
+
+    reading = habit_reading(read_habits)
     if exploration not in ("random", "active"):
         raise ValueError(f"exploration={exploration!r} is invalid: allowed 'random' or 'active'")
     tc, seeds, timings = world.task_config(), PhaseSeeds.of(seed), {}
@@ -243,8 +252,15 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
         log(f"active exploration reaches L-inf <= {linf_target} after "
             f"{needed if needed is not None else f'more than {max_active_episodes}'} episodes")
     counts = learned[exploration if exploration in learned else "random"][0]
+    habits = None
+    if reading is not None:
+        from solvers.habits import read_habits as read
+
+        t0 = time.perf_counter()
+        model, habits = read(world, team, bdm.expert_joint_policy(team, irl.policy), reading, seed=seed, log=log)
+        timings["habit_reading"] = time.perf_counter() - t0
     br, expert_learned = best_respond(team, irl.weights, irl.policy, counts, collision_cost=collision_cost,
-                                      normalise=normalise)
+                                      normalise=normalise, expert_policy=None if habits is None else model.policy())
     log(f"best response: {br.summary()}")
     orc = bdm.oracle(team, collision_cost=collision_cost)  # MuJoCo: under the calibrated interaction model
     log(f"oracle: {orc.summary()}")
@@ -255,6 +271,8 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
             "active_episodes_to_target": needed, "br_stats": _stats(br), "oracle_stats": _stats(orc),
             "timings": timings, "learning_episodes": episodes,
             "reference_prob": np.asarray(world.reference_prob(team)).tolist()} | world.plan_extras(demo, learned)
+    if habits is not None:
+        info["habits"] = habits
     return Plan(world=world.name, config=tc, weights=irl.weights, irl_policy=irl.policy, expert_learned=expert_learned,
                 counts=counts.counts, counts_prior=counts.prior, br_policy=br.policy, br_V=br.V,
                 oracle_policy=orc.policy, collision_cost=collision_cost, info=info)

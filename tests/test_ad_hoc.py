@@ -1,7 +1,13 @@
 """The ad hoc benchmark's library (solvers.ad_hoc) and its script: runs to the teammate's goal, resume."""
 
+import dataclasses
+import hashlib
+import json
 import subprocess
 import sys
+
+import numpy as np
+import pytest
 
 from solvers.agents import ExpertAgent
 from solvers.teammates import goal_states
@@ -41,3 +47,52 @@ def test_ad_hoc_benchmark_runs_and_resumes(tmp_path):
     assert table == [ln for ln in again.stdout.splitlines() if ln.startswith("| ")]  # the same figures
     bad = subprocess.run(args[:3] + ["--teammates", "nobody"], capture_output=True, text=True)
     assert bad.returncode != 0 and "choose among" in bad.stderr
+
+
+def test_habit_reading_is_off_by_default_and_keeps_the_recorded_keys():
+    from solvers.ad_hoc import Settings, _key
+
+    cfg = Settings()
+    assert not cfg.read_habits and cfg.habit_reading() is None
+    before = {k: v for k, v in dataclasses.asdict(cfg).items()
+              if k not in ("teammates", "out", "fresh", "quick", "read_habits", "habit_episodes", "habits_deployed")}
+    assert _key(cfg) == hashlib.sha256(json.dumps(before, sort_keys=True, default=list).encode()).hexdigest()[:16]
+    on = Settings(read_habits=True)
+    assert _key(on) != _key(cfg) and _key(on) != _key(dataclasses.replace(on, habit_episodes=10))
+    assert _key(dataclasses.replace(cfg, habit_episodes=10)) == _key(cfg)  # off: the episodes do not matter
+    assert _key(Settings(habits_deployed=True)) not in (_key(cfg), _key(on))
+    with pytest.raises(ValueError, match="--habit-episodes=-1 is invalid"):
+        Settings(habit_episodes=-1)
+
+
+def test_the_teammate_world_shows_the_habit_at_the_table():
+    from solvers.ad_hoc import TeammateWorld
+    from solvers.ba_dec_mdp import expert_joint_policy
+    from solvers.teammates import habit_policy, teammate
+    from sortenv.tabular import SoloModel
+
+    world = TeammateWorld(teammate("arm_out"), TaskConfig(n_balls=4))
+    assert world.config.hold_interactions and world.name == "discrete"
+    team = TeamModel(world.config)
+    env, agent = world.teammate_at_table(team)
+    plain = expert_joint_policy(team, ExpertAgent(SoloModel(world.config)).policy)
+    truth = habit_policy(team, "arm_out", plain)
+    waits = np.flatnonzero(truth != plain)
+    assert waits.size
+    for s in waits[:20]:
+        obs, _ = env.reset(options={"state": int(s)})
+        assert agent.act(obs["expert"]) == truth[s]
+    with pytest.raises(ValueError, match="not this world's"):
+        world.teammate_at_table(TeamModel(TaskConfig(n_balls=4)))
+
+
+def test_ad_hoc_benchmark_reads_habits(tmp_path):
+    args = [sys.executable, "-m", "benchmarks.ad_hoc", "--n-balls", "4", "--teammates", "arm_out", "--trials", "3",
+            "--learning-episodes", "50", "--read-habits", "--habit-episodes", "150", "--out", str(tmp_path)]
+    out = subprocess.run(args, capture_output=True, text=True, check=True, timeout=600).stdout
+    assert "habit reading (150 episodes at the table)" in out and "- arm_out:" in out
+    h = json.loads((tmp_path / "results.json").read_text())["summary"]["teammates"]["arm_out"]["habits"]
+    assert h["observations"] >= 150 and h["states_overridden"] > 0
+    assert any(d["irl_action"] != d["predicted"] == "noop" for d in h["departures"])
+    bad = subprocess.run(args[:3] + ["--habit-episodes", "-1"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "--habit-episodes=-1 is invalid" in bad.stderr
