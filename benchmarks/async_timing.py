@@ -160,19 +160,25 @@ def _runs(cfg: Settings, tc, model, br, orc, path: Path, key: str) -> dict[str, 
     from solvers.evaluate import run_team
     from solvers.worlds import trial_seeds
     from sortenv import discrete_team_v0
+    from sortenv.async_team import AsyncTeamModel
 
     done = {(r["agent"], r["trial"]): r for r in resume_records(path, key, fresh=cfg.fresh)}
     env = discrete_team_v0.parallel_env(tc, timing="async", model=model)
+    # the expert alone works with a robot's own durations (the team's are two robots at one table)
+    alone = tc.replace(team_durations=None)
+    solo_model = model if alone == tc else AsyncTeamModel(alone, tick=model.tick)
+    solo_env = env if alone == tc else discrete_team_v0.parallel_env(alone, timing="async", model=solo_model)
     expert = ap.WhenFree(ExpertAgent(tc), model)
-    idle = ap.WhenFree(_Idle(model.task.NOOP), model)
-    pairs = {"solo": (expert, idle), "team": (expert, ap.AsyncAgent(model, br.policy, role="learner")),
+    pairs = {"solo": (ap.WhenFree(ExpertAgent(tc), solo_model), ap.WhenFree(_Idle(model.task.NOOP), solo_model)),
+             "team": (expert, ap.AsyncAgent(model, br.policy, role="learner")),
              "oracle": (ap.AsyncAgent(model, orc.policy, role="expert", joint_actions=True),
                         ap.AsyncAgent(model, orc.policy, role="learner", joint_actions=True))}
     seeds = trial_seeds(cfg.seed, cfg.trials)
     for i in range(cfg.trials):
         for agent, (e, l) in pairs.items():
             if (agent, i) not in done:
-                rec = run_team(env, e, l, seed=int(seeds[i])) | {"agent": agent, "trial": i, "key": key}
+                rec = run_team(solo_env if agent == "solo" else env, e, l, seed=int(seeds[i])) | {
+                    "agent": agent, "trial": i, "key": key}
                 append_record(path, rec)
                 done[(agent, i)] = rec
     return {a: [done[(a, i)] for i in range(cfg.trials)] for a in pairs}
