@@ -215,6 +215,19 @@ def _stats(r: bdm.BestResponse) -> dict:
     return dataclasses.asdict(r) | {"policy": None, "V": None, "Q": None}
 
 
+def _read_habits(world, team: TeamModel, irl_policy, reading, seed: int, timings: dict, log):
+    """``(the expert's policy over joint states as read at the table, what was read)``, or ``(None, None)``
+    without habit reading (:func:`solvers.habits.read_habits`)."""
+    if reading is None:
+        return None, None
+    from solvers.habits import read_habits
+
+    t0 = time.perf_counter()
+    model, habits = read_habits(world, team, bdm.expert_joint_policy(team, irl_policy), reading, seed=seed, log=log)
+    timings["habit_reading"] = time.perf_counter() - t0
+    return model.policy(), habits
+
+
 def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "random", demo_noise: float = 0.0,
          collision_cost: float | None = None, linf_target: float = 0.02, max_active_episodes: int = 0,
          irl_objective: str = "likelihood", normalise: bool = True, noise_aware: bool = False, prior: float = 1.0,
@@ -252,15 +265,9 @@ def plan(world, *, seed: int = 0, episodes: int = 1000, exploration: str = "rand
         log(f"active exploration reaches L-inf <= {linf_target} after "
             f"{needed if needed is not None else f'more than {max_active_episodes}'} episodes")
     counts = learned[exploration if exploration in learned else "random"][0]
-    habits = None
-    if reading is not None:
-        from solvers.habits import read_habits as read
-
-        t0 = time.perf_counter()
-        model, habits = read(world, team, bdm.expert_joint_policy(team, irl.policy), reading, seed=seed, log=log)
-        timings["habit_reading"] = time.perf_counter() - t0
+    read_policy, habits = _read_habits(world, team, irl.policy, reading, seed, timings, log)
     br, expert_learned = best_respond(team, irl.weights, irl.policy, counts, collision_cost=collision_cost,
-                                      normalise=normalise, expert_policy=None if habits is None else model.policy())
+                                      normalise=normalise, expert_policy=read_policy)
     log(f"best response: {br.summary()}")
     orc = bdm.oracle(team, collision_cost=collision_cost)  # MuJoCo: under the calibrated interaction model
     log(f"oracle: {orc.summary()}")

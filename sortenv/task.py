@@ -265,16 +265,7 @@ class TaskConfig:
             raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
         if not _is_int(self.max_steps) or self.max_steps < 1:
             raise _fail("max_steps", self.max_steps, "a positive integer")
-        if not isinstance(self.durations, ActionDurations):
-            raise _fail("durations", self.durations, "an ActionDurations instance")
-        if self.team_durations is not None and not isinstance(self.team_durations, ActionDurations):
-            raise _fail("team_durations", self.team_durations, "None or an ActionDurations instance")
-        where = location_names(colors)
-        for name in ("durations", "team_durations"):
-            d = getattr(self, name)
-            for kind, loc, _ in (d.by_origin if d is not None else ()):
-                if loc not in where:
-                    raise _fail(name, d, f"by_origin location {loc!r} (of {kind!r}) is not one of {list(where)}")
+        self._check_durations(colors)
         names = feature_names(colors)
         object.__setattr__(self, "weights", _resolve_weights(self.weights, names, len(colors)))
         n = len(INTERACTION_KINDS)
@@ -342,6 +333,18 @@ class TaskConfig:
     def replace(self, **changes: Any) -> TaskConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
+
+    def _check_durations(self, colors: tuple[str, ...]) -> None:
+        if not isinstance(self.durations, ActionDurations):
+            raise _fail("durations", self.durations, "an ActionDurations instance")
+        if self.team_durations is not None and not isinstance(self.team_durations, ActionDurations):
+            raise _fail("team_durations", self.team_durations, "None or an ActionDurations instance")
+        where = location_names(colors)
+        for name in ("durations", "team_durations"):
+            d = getattr(self, name)
+            for kind, loc, _ in (d.by_origin if d is not None else ()):
+                if loc not in where:
+                    raise _fail(name, d, f"by_origin location {loc!r} (of {kind!r}) is not one of {list(where)}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready dict; :meth:`from_dict` reads it back with validation."""
