@@ -193,9 +193,7 @@ class BallSortSim:
         p = self.phys
         p.reset_home()
         n = p.n_balls
-        slots = np.asarray(self.layout.slots, dtype=float)
-        order = rng.permutation(n)
-        xy = slots[order] + rng.uniform(-0.01, 0.01, size=(n, 2))
+        xy = self.layout.draw_balls(rng)  # the compact table's slots shuffled, or the long table's random places
         for i in range(n):
             p.place_ball(i, (xy[i, 0], xy[i, 1], self.layout.table_top + self.layout.ball_radius))
         mujoco.mj_forward(self.model, self.data)

@@ -66,9 +66,11 @@ __all__ = [
     "compare_discrete",
     "load_calibration",
     "load_measured_durations",
+    "long_table_near",
     "mean_ci",
     "measure_durations",
     "measure_interactions",
+    "measure_long_table",
     "measure_skills",
     "measure_team_durations",
     "save_calibration",
@@ -568,3 +570,218 @@ def load_measured_durations(path: Path | str = CALIBRATION_PATH) -> ActionDurati
         return ActionDurations(**d)
     except (TypeError, ValueError) as exc:
         raise ArtifactError(f"{os.fspath(path)}: field 'durations' is not valid ({exc})") from None
+
+
+# ----------------------------------------------------------------------------- the long table
+#: the reaching pairs :func:`measure_long_table` tries by default: both robots reach for a ball at once from
+#: retracted arms (extend/extend), and both close on their balls at once with their arms out over them
+LONG_TABLE_PAIRS = (("extend", "extend"), ("close", "close"))
+#: trials per ball count of :func:`measure_long_table`: one ball (both reach for it), two (the two targets lie
+#: anywhere from a few cm to the table's length apart: most of the trials), three, and a full table
+LONG_TABLE_TRIALS = {1: 40, 2: 200, 3: 60, 12: 60}
+#: edges of the distance bins (shares of the table's length) of :func:`measure_long_table`'s report
+LONG_TABLE_BINS = (0.0, 0.05, 0.10, 0.15, 0.20, 0.25, 0.35, 1.0)
+
+
+def _targets_recorder(env, store: dict, roles=None):
+    """A tick callback storing, at the first control step where each of ``roles`` (default: both robots)
+    has a target ball, the targets and their centres (the skills' claims: the ball each robot goes for)."""
+    sim = env.sim
+    roles = sim.roles if roles is None else roles
+
+    def record():
+        if "targets" not in store and all(r in sim.claims for r in roles):
+            t = {r: int(sim.claims[r]) for r in roles}
+            store["targets"] = t
+            store["xy"] = {r: sim.phys.ball_pos()[i, :2].tolist() for r, i in t.items()}
+
+    return record
+
+
+def long_table_near(config: TaskConfig, *, layouts: int = 2000, seed: int = 0) -> dict:
+    """How often the two robots' target balls lie within the reach clearance, with ``n`` balls left, by the
+    MuJoCo long table's layout rule (:meth:`sortenv.mujoco.world.Layout.draw_balls`; geometry only, no
+    physics), against the discrete model's ``near(n)`` (:meth:`sortenv.task.Task.near`).
+
+    ``fresh``: a new layout of ``n`` balls (what ``near(n)`` models); ``mid_sort``: the ``n`` balls left of a
+    full layout of ``config.n_balls`` after the others were taken one by one from either end at random (the
+    robots take the balls nearest their ends, so the balls left are the middle of the table)."""
+    from sortenv.mujoco.world import make_layout
+
+    if not config.long_table:
+        raise ValueError("long_table_near needs TaskConfig(long_table=True) (sortenv.task.long_table_task())")
+    if isinstance(layouts, bool) or not isinstance(layouts, int) or layouts < 1:
+        raise ValueError(f"layouts={layouts!r} is invalid: a positive integer")
+    task, c, N = Task(config), config.reach_clearance, config.n_balls
+    rng = np.random.default_rng(seed)
+    fresh, mid = {}, {}
+    full = make_layout(config)
+    shares = [np.sort(full.along(full.draw_balls(rng)[:, 1])) for _ in range(layouts)]
+    for n in range(1, N + 1):
+        lay = make_layout(config.replace(n_balls=n))
+        u = np.array([lay.along(lay.draw_balls(rng)[:, 1]) for _ in range(layouts)])
+        fresh[n] = float(np.mean(u.max(axis=1) - u.min(axis=1) < c))
+    within = np.zeros(N + 1)
+    for u in shares:  # take N - 1 balls off the ends, counting the balls left at each count
+        lo, hi = 0, N - 1
+        for n in range(N, 0, -1):
+            within[n] += u[hi] - u[lo] < c
+            if rng.random() < 0.5:
+                lo += 1
+            else:
+                hi -= 1
+    mid = {n: float(within[n] / layouts) for n in range(1, N + 1)}
+    model = {n: float(task.near(n)) for n in range(1, N + 1)}
+    return {"clearance": c, "layouts": layouts, "near_model": model, "fresh": fresh, "mid_sort": mid}
+
+
+def measure_long_table(config: TaskConfig, *, pairs=LONG_TABLE_PAIRS, trials: dict | None = None, seed: int = 0,
+                       log=None) -> dict:
+    """Collision outcomes of two robots reaching at once on the long table, by how far apart their target
+    balls lie (physics trials), against the discrete model's assumption.
+
+    Each trial resets a two-robot skills env of ``config`` with ``k`` balls at random places (``trials``:
+    ``{k: trials}``, default :data:`LONG_TABLE_TRIALS`, counts above ``config.n_balls`` skipped), drives both
+    robots to the table, sets up each pair's precondition (close: each extends over its ball, the expert
+    first while the learner waits), then starts the pair's two actions at once; the outcome is the worst
+    collision label until both skills end (:func:`sortenv.mujoco.abstraction.joint_step`).  The targets are
+    the balls the skills go for (each robot the ball nearest its own end); their distance along the table is a
+    share of :attr:`sortenv.mujoco.world.Layout.length`.  The discrete model says such a pair collides with
+    ``collision_prob[e][l]`` when the share is below ``reach_clearance`` and never beyond it.
+
+    A close's set-up has the second robot extend beside the first's arm out over the table: those steps are
+    trials too, of ``hold/extend`` (the discrete model's hold interaction, ``hold_interactions``).
+
+    Returns per pair (``"<expert kind>/<learner kind>"``) the trials (share, metres apart in the plane, balls,
+    outcome), collision rates within and beyond the clearance with 95 % intervals and by distance bin
+    (:data:`LONG_TABLE_BINS`), the model's rates beside them; and the trials discarded, by why: a drive
+    or the first set-up extend already collided, or a precondition did not hold (the observer read an
+    arm as retracted, say).  ``alone``: those first set-up extends, one robot reaching while the other
+    stands at the table with its arm retracted (no interaction in the discrete model), and how often
+    they collided."""
+    from sortenv.mujoco_team_v0 import parallel_env
+
+    if not config.long_table:
+        raise ValueError("measure_long_table needs TaskConfig(long_table=True) (sortenv.task.long_table_task())")
+    trials = dict(LONG_TABLE_TRIALS if trials is None else trials)
+    if not trials or not all(_is_count(k) and _is_count(v) for k, v in trials.items()):
+        raise ValueError(f"trials={trials!r} is invalid: a mapping {{balls on the table: trials}} of positive integers")
+    kinds = {"extend", "close"}
+    if not pairs or not all(isinstance(p, (tuple, list)) and len(p) == 2 and set(p) <= kinds for p in pairs):
+        raise ValueError(f"pairs={pairs!r} is invalid: (expert kind, learner kind) pairs of {sorted(kinds)}")
+    t, c = Task(config), config.reach_clearance
+    rng = np.random.default_rng(seed)
+    envs = {k: parallel_env(config=config.replace(n_balls=k)) for k in sorted(trials) if k <= config.n_balls}
+    t0 = time.perf_counter()
+    run = _LongTableTrials(t)
+    for kE, kL in pairs:
+        for k, env in envs.items():
+            for _ in range(trials[k]):
+                run.trial(env, (kE, kL), int(rng.integers(2**31)))
+        if log is not None:
+            r = run.rows.get((kE, kL), [])
+            w = [x for x in r if x["share"] < c]
+            log(f"{kE}/{kL}: {len(r)} trials, collisions within the clearance {sum(x['outcome'] != 'none' for x in w)}/"
+                f"{len(w)}, beyond {sum(x['outcome'] != 'none' for x in r if x['share'] >= c)}/{len(r) - len(w)} "
+                f"({time.perf_counter() - t0:.0f} s)")
+    out: dict[str, Any] = {"clearance": c, "pairs": {}, "trials": {str(k): v for k, v in trials.items()}}
+    for (kE, kL), r in run.rows.items():
+        p = float(t.collision_prob[INTERACTION_KINDS.index(kE), INTERACTION_KINDS.index(kL)])
+        out["pairs"][f"{kE}/{kL}"] = _long_table_summary(r, c, p)
+    out["discarded"] = run.discarded
+    out["alone"] = _rate(run.alone) | {"rows": run.alone}
+    out["wall_seconds"] = time.perf_counter() - t0
+    return out
+
+
+class _LongTableTrials:
+    """The trials of :func:`measure_long_table` and what they found: ``rows[pair]``, the first set-up
+    extends (``alone``), the trials ``discarded`` by why."""
+
+    def __init__(self, task: Task):
+        self.t = task
+        self.rows: dict[tuple[str, str], list[dict]] = {}
+        self.discarded = {"drive": 0, "set-up": 0, "precondition": 0}
+        self.alone: list[dict] = []  # the first set-up extends: one robot reaching beside the other's retracted arm
+
+    def _step(self, env, obs, infos, actions: dict, roles=None):
+        """One joint step with the targets of ``roles`` (default both) recorded: ``(obs, infos, worst, store)``."""
+        store: dict = {}
+        env.sim.tick_callback = _targets_recorder(env, store, roles)
+        try:
+            obs, infos, worst, _ = joint_step(env, obs, infos, actions)
+        finally:
+            env.sim.tick_callback = None
+        return obs, infos, worst, store
+
+    def reach(self, env, obs, infos, actions: dict, pair: tuple[str, str]):
+        """One reaching step whose trial row goes to ``rows[pair]``."""
+        obs, infos, worst, store = self._step(env, obs, infos, actions)
+        if len(store.get("targets", {})) == 2:
+            xy = np.asarray([store["xy"][r] for r in env.sim.roles])
+            self.rows.setdefault(pair, []).append({
+                "share": _share(env, store), "metres": float(np.hypot(*(xy[0] - xy[1]))), "balls": env.task.config.n_balls,
+                "same_ball": store["targets"]["expert"] == store["targets"]["learner"], "outcome": worst,
+                "targets_xy": xy.tolist()})
+        return obs, infos, worst
+
+    def trial(self, env, pair: tuple[str, str], seed: int) -> None:
+        t, (kE, kL) = self.t, pair
+        obs, infos, lab, _ = drive_to_table(env, seed)
+        if lab != "none" or not env.agents:
+            self.discarded["drive"] += 1
+            return
+        closing = [r for r, kk in (("expert", kE), ("learner", kL)) if kk == "close"]
+        for i, r in enumerate(closing):  # set up: each robot that closes extends over its ball, the expert first
+            other = "learner" if r == "expert" else "expert"
+            acts = {r: t.EXTEND, other: blink(t, obs[other]["action_mask"])}
+            if i == 0:  # alone, beside the other's retracted arm
+                obs, infos, lab, store = self._step(env, obs, infos, acts, (r,))
+                self.alone.append({"robot": r, "balls": env.task.config.n_balls, "outcome": lab,
+                                   "target_xy": store.get("xy", {}).get(r)})
+            else:  # beside the other's arm out over the table: an extend against a hold
+                obs, infos, lab = self.reach(env, obs, infos, acts, ("hold", "extend"))
+            if lab != "none" or not env.agents:
+                self.discarded["set-up"] += i == 0  # the second extend's collision is a hold/extend trial
+                return
+        if not all(obs[r]["action_mask"][t.actions.index(kk)] for r, kk in (("expert", kE), ("learner", kL))):
+            self.discarded["precondition"] += 1
+            return
+        self.reach(env, obs, infos, {"expert": t.actions.index(kE), "learner": t.actions.index(kL)}, pair)
+
+
+def _is_count(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool) and v >= 1
+
+
+def _share(env, store) -> float:
+    """Distance along the table between the two robots' targets, as a share of its length."""
+    lay = env.sim.layout
+    y = [store["xy"][r][1] for r in env.sim.roles]
+    return float(abs(y[0] - y[1]) / lay.length)
+
+
+def _rate(rows) -> dict:
+    n = len(rows)
+    k = sum(r["outcome"] != "none" for r in rows)
+    major = sum(r["outcome"] == "major" for r in rows)
+    lo, hi = wilson(k, n)
+    return {"n": n, "collisions": k, "major": major, "rate": k / n if n else float("nan"), "ci": [lo, hi]}
+
+
+def _long_table_summary(rows: list[dict], c: float, model_p: float) -> dict:
+    within = [r for r in rows if r["share"] < c]
+    beyond = [r for r in rows if r["share"] >= c]
+    bins = []
+    for lo, hi in zip(LONG_TABLE_BINS[:-1], LONG_TABLE_BINS[1:]):
+        b = _rate([r for r in rows if lo <= r["share"] < hi])
+        b["shares"] = [lo, hi]
+        b["model"] = model_p if hi <= c else (0.0 if lo >= c else None)
+        bins.append(b)
+    hit = [r["share"] for r in rows if r["outcome"] != "none"]
+    clear = [r["share"] for r in rows if r["outcome"] == "none"]
+    return {"within": _rate(within), "beyond": _rate(beyond), "model_within": model_p, "model_beyond": 0.0,
+            "same_ball": _rate([r for r in rows if r["same_ball"]]),
+            "within_other_balls": _rate([r for r in within if not r["same_ball"]]),
+            "bins": bins, "farthest_collision": max(hit) if hit else None,
+            "nearest_clear": min((s for s in clear if s > 0), default=None), "rows": rows}

@@ -7,8 +7,9 @@ current physics state and yields; the skill ends when the generator returns.  Th
 * ``goto_table`` / ``goto_bin_<color>``: unicycle path following (turn, drive, align) to the
   robot's parking pose at that location (:class:`~sortenv.mujoco.world.Layout`);
 * ``extend``: Cartesian move of the fingertips (analytic inverse kinematics, hand pointing
-  down) to just above the nearest free ball on the table (preferring one the other robot has
-  not claimed), or over the bin / in front of the robot elsewhere;
+  down) to just above the nearest free ball on the table (on the long table: the free ball
+  nearest the robot's own end of it; either way preferring one the other robot has not
+  claimed), or over the bin / in front of the robot elsewhere;
 * ``close``: descend around the ball under the hand, close the fingers until they stall on it;
 * ``pickup``: lift straight up, then back to the retracted carrying pose;
 * ``drop``: with the arm retracted at a bin (or the table), swing out over it, open, come back;
@@ -300,16 +301,21 @@ class SkillRunner:
                 return
 
     def _free_ball(self) -> int:
-        """Nearest ball on the table to this robot's shoulder, preferring unclaimed ones; -1 if none."""
+        """Nearest ball on the table to this robot's shoulder (long table: to this robot's own end of the
+        table, :attr:`~sortenv.mujoco.world.Layout.ends`), preferring unclaimed ones; -1 if none."""
         phys = self.phys
         places = self.places()
         free = np.flatnonzero(places == TABLE)
         if not len(free):
             return -1
-        pose = phys.base_pose(self.role)
-        sh = to_world(pose, (SHOULDER[0], 0.0, 0.0))
         p = phys.ball_pos()[free]
-        d = np.hypot(p[:, 0] - sh[0], p[:, 1] - sh[1])
+        lay = phys.layout
+        if lay.long_table:  # the ball nearest this robot's own end of the table
+            d = -lay.ends[self.k] * p[:, 1]
+        else:
+            pose = phys.base_pose(self.role)
+            sh = to_world(pose, (SHOULDER[0], 0.0, 0.0))
+            d = np.hypot(p[:, 0] - sh[0], p[:, 1] - sh[1])
         claimed = np.array([i in {v for r, v in self.claims.items() if r != self.role} for i in free])
         d = d + 10.0 * claimed
         return int(free[np.argmin(d)])

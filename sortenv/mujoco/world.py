@@ -7,11 +7,23 @@ collision bit so the two robots touch each other but no robot touches itself, ad
 bin per color and the configured balls (colors from ``config.counts``), and a ``home``
 keyframe.  Where things stand is described by a :class:`Layout`, the one place the geometry
 of the world (table, bins, parking poses) is written down for the controllers and the observer.
+
+With ``TaskConfig.long_table`` the scene's table is lengthened in the spec (:func:`lengthen_table`:
+its top :data:`LONG_TABLE_HALF`, the legs moved with its corners) and the balls lie at random places
+along it, a new layout every episode (:meth:`Layout.draw_balls`): the table's length runs along
+world y, the robots stand on either side of it (x), each parked off its middle towards the end it
+works from (:attr:`Layout.ends`: the expert the -y end, the learner the +y end, :data:`LONG_PARK_OFFSET`),
+reaching for the ball nearest that end, as the discrete long table's robots do.  Positions along the
+table are shares ``u`` of the length the ball centres span (:attr:`Layout.length`), drawn uniformly
+(but for :data:`MIN_BALL_GAP` between balls) as the discrete model's ``near(n)`` assumes; the reach
+clearance ``TaskConfig.reach_clearance`` is a share of that length.  The compact table (the default)
+is ``scene.xml``'s as written.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.resources
 from pathlib import Path
 
@@ -21,8 +33,8 @@ import numpy as np
 from sortenv.mujoco.scene import SceneConfig, apply_robot, apply_scene, ball_rgb, rgba
 from sortenv.task import TaskConfig
 
-__all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "ROBOT_JOINTS", "ROLES", "Layout", "asset_dir", "build_model",
-           "build_spec", "robot_home"]
+__all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "LONG_TABLE_HALF", "ROBOT_JOINTS", "ROLES", "Layout", "asset_dir",
+           "build_model", "build_spec", "lengthen_table", "robot_home"]
 
 ROLES = ("expert", "learner")
 
@@ -34,6 +46,26 @@ BIN_WALL_HEIGHT = 0.12
 BIN_WALL = 0.01
 BIN_Y = (-0.8, 0.8, -1.3, 1.3)
 ARENA = 2.85
+#: clearance between the table's edge and a robot's base parked at it (the parking pose's x is the
+#: table's half width plus the base's radius, ``robot.xml``'s ``base_collision``, plus this)
+PARK_GAP = 0.01
+#: the long table (``TaskConfig.long_table``): half extents of its top, across (x, between the two
+#: robots) and along its length (y): both arms reach every ball place (:data:`TABLE_MARGIN` inside the
+#: edge) from their parking poses with the hand pointing down, with a few cm of reach to spare at the
+#: far end (a test checks both by the arm's inverse kinematics)
+LONG_TABLE_HALF = (0.12, 0.33)
+#: long table: each robot parks beside it this far from its middle towards its own end (:attr:`Layout.ends`),
+#: so that the two arms, which reach all of the table from there, come together only where the two balls
+#: they go for lie close together (parked face to face, both carrying poses hang over the table's middle
+#: and two arms reaching the same way collide however far apart their balls are)
+LONG_PARK_OFFSET = 0.06
+#: long table: a ball's centre lies at least this far inside the table's edge
+TABLE_MARGIN = 0.05
+#: long table: no two ball centres closer than this (the compact table's grid of 0.09 m, jittered by up to
+#: 1 cm each way, lets neighbours come as close as 0.07 m; the open fingers clear a neighbour from about 0.08 m)
+MIN_BALL_GAP = 0.075
+#: long table: the most balls a layout holds (random places at :data:`MIN_BALL_GAP` fill up near there)
+LONG_TABLE_MAX_BALLS = 12
 #: robot collision bits (contype of the robot's links; conaffinity is the other robot's bit)
 ROBOT_BITS = (8, 16)
 FINGER_BIT = 4
@@ -82,10 +114,54 @@ class Layout:
     bin_half: tuple[float, float] = BIN_HALF
     bin_wall_height: float = BIN_WALL_HEIGHT
     arena: float = ARENA
+    long_table: bool = False
+    """Whether this is the long table (``TaskConfig.long_table``): balls at random places, see the module docstring."""
+    ball_region: tuple[float, float] = (0.0, 0.0)
+    """Long table: half extents (x, y) of where ball centres lie (the top less :data:`TABLE_MARGIN`)."""
+    ends: tuple[float, ...] = ()
+    """Long table: per role, the end of the table it works from (-1: the -y end, +1: the +y end)."""
 
     @property
     def n_balls(self) -> int:
         return len(self.ball_color)
+
+    @property
+    def length(self) -> float:
+        """Long table: the length the ball centres span along the table (y), of which positions are shares."""
+        return 2.0 * self.ball_region[1]
+
+    def along(self, y):
+        """Long table: the position along the table, as a share of :attr:`length` (0 the -y end, 1 the +y end)."""
+        return (np.asarray(y, dtype=float) + self.ball_region[1]) / self.length
+
+    def draw_balls(self, rng: np.random.Generator) -> np.ndarray:
+        """Ball centres ``(n_balls, 2)`` (x, y) for one episode, drawn from ``rng``.
+
+        Compact table: the :attr:`slots` in a random order, each jittered by up to 1 cm.  Long table:
+        each ball in turn at a uniform share of the length and a uniform place across the ball region,
+        no closer than :data:`MIN_BALL_GAP` to a ball already placed (another place across first, then
+        a new share along); a layout that jams is drawn again."""
+        n = self.n_balls
+        if not self.long_table:
+            slots = np.asarray(self.slots, dtype=float)
+            order = rng.permutation(n)
+            return slots[order] + rng.uniform(-0.01, 0.01, size=(n, 2))
+        bx, by = self.ball_region
+        gap2 = MIN_BALL_GAP * MIN_BALL_GAP
+        for _ in range(100):
+            xy = np.empty((n, 2))
+            k = draws = 0
+            while k < n and draws < 20000:
+                y = -by + self.length * rng.random()
+                for _ in range(20):
+                    x, draws = rng.uniform(-bx, bx), draws + 1
+                    if k == 0 or np.min((xy[:k, 0] - x) ** 2 + (xy[:k, 1] - y) ** 2) >= gap2:
+                        xy[k] = x, y
+                        k += 1
+                        break
+            if k == n:
+                return xy
+        raise RuntimeError(f"no layout of {n} balls at least {MIN_BALL_GAP} m apart found on the long table")  # pragma: no cover
 
 
 def _slots(n: int) -> list[tuple[float, float]]:
@@ -106,22 +182,62 @@ def table_of(scene: mujoco.MjSpec) -> tuple[float, tuple[float, float]]:
     return float(g.pos[2] + g.size[2]), (float(g.size[0]), float(g.size[1]))
 
 
+def _long_slots(n: int, region: tuple[float, float]) -> list[tuple[float, float]]:
+    """The long table's balls as the model is built (each episode draws its own, :meth:`Layout.draw_balls`):
+    evenly along the ball region, alternately on either side of its middle line."""
+    if n > LONG_TABLE_MAX_BALLS:
+        raise ValueError(f"the long MuJoCo table holds at most {LONG_TABLE_MAX_BALLS} balls at random places, "
+                         f"TaskConfig.n_balls={n}; use a smaller n_balls for the physics envs on the long table")
+    bx, by = region
+    ys = np.linspace(-by, by, n) if n > 1 else np.zeros(1)
+    return [(float(bx * (-1) ** i), float(y)) for i, y in enumerate(ys)]
+
+
+@functools.lru_cache(maxsize=1)
+def base_radius() -> float:
+    """Radius of the robot's base (``robot.xml``'s ``base_collision`` cylinder)."""
+    return float(mujoco.MjSpec.from_file(str(asset_dir() / "robot.xml")).geom("base_collision").size[0])
+
+
+def lengthen_table(scene: mujoco.MjSpec) -> None:
+    """Make ``scene``'s table the long table: its top :data:`LONG_TABLE_HALF` (thickness and height
+    as ``scene.xml`` has them), each leg kept as far inside its corner as ``scene.xml`` puts it."""
+    top = scene.geom("table_top")
+    old = (float(top.size[0]), float(top.size[1]))
+    for g in scene.body("table").geoms:
+        if g.name.startswith("table_leg"):
+            g.pos = [float(np.sign(g.pos[i])) * (LONG_TABLE_HALF[i] - (old[i] - abs(float(g.pos[i])))) for i in (0, 1)] \
+                + [float(g.pos[2])]
+    top.size = [LONG_TABLE_HALF[0], LONG_TABLE_HALF[1], float(top.size[2])]
+
+
 def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES, scene: mujoco.MjSpec | None = None) -> Layout:
-    """Where everything stands for ``config``; the table as ``scene`` (default ``assets/scene.xml``) has it."""
-    top, half = table_of(scene if scene is not None else mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml")))
+    """Where everything stands for ``config``; the table as ``scene`` has it (default ``assets/scene.xml``,
+    lengthened by :func:`lengthen_table` on the long table)."""
+    if scene is None:
+        scene = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
+        if config.long_table:
+            lengthen_table(scene)
+    top, half = table_of(scene)
     C = len(config.colors)
     if C > len(BIN_Y):
         raise ValueError(f"the MuJoCo world has room for {len(BIN_Y)} bins, TaskConfig.colors has {C}")
     ball_color = tuple(c for c, n in enumerate(config.counts) for _ in range(n))
+    park = half[0] + base_radius() + PARK_GAP
+    along = LONG_PARK_OFFSET if config.long_table else 0.0
     anchors = {}
     for k, role in enumerate(roles):
         side = -1.0 if k == 0 else 1.0
         yaw = 0.0 if k == 0 else float(np.pi)
-        anchors[role] = ((side * 1.0, 0.0, yaw), (side * 0.36, 0.0, yaw)) + tuple(
+        anchors[role] = ((side * 1.0, 0.0, yaw), (side * park, side * along, yaw)) + tuple(
             (side * 0.55, BIN_Y[b], yaw) for b in range(C))
-    return Layout(roles=tuple(roles), colors=config.colors, ball_color=ball_color, anchors=anchors,
-                  bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)),
-                  slots=tuple(_slots(len(ball_color))[: len(ball_color)]), table_top=top, table_half=half)
+    common = dict(roles=tuple(roles), colors=config.colors, ball_color=ball_color, anchors=anchors,
+                  bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)), table_top=top, table_half=half)
+    if not config.long_table:
+        return Layout(slots=tuple(_slots(len(ball_color))[: len(ball_color)]), **common)
+    region = (half[0] - TABLE_MARGIN, half[1] - TABLE_MARGIN)
+    return Layout(slots=tuple(_long_slots(len(ball_color), region)), long_table=True, ball_region=region,
+                  ends=tuple(-1.0 if k == 0 else 1.0 for k in range(len(roles))), **common)
 
 
 def _add_bin(spec: mujoco.MjSpec, b: int, color: str, rgb: tuple[int, int, int]) -> None:
@@ -165,6 +281,8 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES,
         raise ValueError(f"scene={scene!r} is invalid: a sortenv.mujoco.scene.SceneConfig or None")
     scene = scene if scene is not None else SceneConfig()
     spec = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
+    if config.long_table:
+        lengthen_table(spec)
     apply_scene(spec, scene)
     layout = make_layout(config, roles, spec)
     rgbs = ball_rgb(scene, config.colors)
