@@ -70,6 +70,11 @@
       <!-- the watching camera on a head mast: high and wide, so from any parking place it sees the table and the
            other robot (its pose is SceneConfig.head_pos / head_pitch / head_fovy) -->
       <camera name="head" pos="-0.1 0 1.0" xyaxes="0 -1 0 0.6 0 0.8" fovy="100"/>
+      <!-- two more on the same mast, turned 120 degrees left and right (sortenv.mujoco.camera watches through all
+           three: with the head's, their 115-degree horizontal fields cover the whole turn, so a robot behind or
+           beside the watcher, or a watcher driving with its back to it, is still seen); cameras only, no physics -->
+      <camera name="head_left" pos="-0.1 0 1.0" xyaxes="0.866 0.5 0 -0.3 0.5196 0.8" fovy="100"/>
+      <camera name="head_right" pos="-0.1 0 1.0" xyaxes="-0.866 0.5 0 -0.3 -0.5196 0.8" fovy="100"/>
       <site name="base_site" pos="0 0 0.3" size="0.01"/>
 
       <body name="arm_base" pos="0.08 0 0.32">

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -11,7 +12,14 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from sortenv import mujoco_team_v0  # noqa: E402
-from sortenv.mujoco.camera import CameraObserver, confusion, explain, noise_rates, watch_episode  # noqa: E402
+from sortenv.mujoco.camera import (  # noqa: E402
+    CameraObserver,
+    confusion,
+    enclosing_center,
+    explain,
+    noise_rates,
+    watch_episode,
+)
 from sortenv.mujoco.scene import SceneConfig  # noqa: E402
 from sortenv.mujoco.scripted import team_sort_policy  # noqa: E402
 from sortenv.task import EXTENDED, RETRACTED, Task  # noqa: E402
@@ -55,17 +63,98 @@ def test_misclassification_near_zero_by_default_and_grows_with_close_colors():
     assert close >= 0.03 and close > 5 * base, (base, close)
 
 
-def test_readings_follow_the_physics_on_a_team_sort():
+def _random_policy(env, seed):
+    rng = np.random.default_rng(seed)
+    return lambda a, o: int(rng.choice(np.flatnonzero(o["action_mask"])))
+
+
+def _team_policy(env):
+    return lambda a, o: team_sort_policy(env.task, o["task"], yield_to_other=a == "learner")
+
+
+def test_readings_follow_the_physics_on_a_team_sort_and_on_random_play():
     env, cam = _observer(width=320, height=240)
-    frames = watch_episode(env, cam, seed=0, max_steps=30,
-                           policy=lambda a, o: team_sort_policy(env.task, o["task"], yield_to_other=a == "learner"))
+    frames = watch_episode(env, cam, seed=0, max_steps=30, policy=_team_policy(env))
     assert len(frames) == 30
-    for field, radix, least in (("location", 4, 0.9), ("arm", 2, 0.8), ("held", 3, 0.85), ("left", 7, 0.8)):
+    frames += watch_episode(env, cam, seed=1, max_steps=30, policy=_random_policy(env, 1))
+    assert len(frames) == 60
+    for field, radix, least in (("location", 4, 0.98), ("arm", 2, 0.98), ("held", 3, 0.98), ("left", 7, 0.98),
+                                ("last_action", env.task.n_actions, 0.9)):
         M = confusion(frames, field, radix)
-        assert M.sum() >= 30 and np.trace(M) / M.sum() >= least, (field, M)
+        assert M.sum() >= 50 and np.trace(M) / M.sum() >= least, (field, M)
     rates = noise_rates(frames)
-    assert 0.0 <= rates["p_state"] <= 1.0 and 0.0 <= rates["p_action"] <= 1.0
+    assert 0.0 <= rates["p_state"] <= 0.1 and 0.0 <= rates["p_action"] <= 0.1, rates
     cam.close()
+
+
+def test_same_seed_same_readings():
+    env, cam = _observer(width=160, height=120)
+    runs = [watch_episode(env, cam, seed=3, max_steps=12, policy=_random_policy(env, 3)) for _ in range(2)]
+    assert runs[0] == runs[1] and len(runs[0]) == 12
+    cam.close()
+
+
+def test_a_robot_behind_the_head_camera_is_read_by_the_cameras_beside_it():
+    """The learner turned with its back to the expert: its head camera alone sees no marker of the expert (the
+    reading keeps what it had, and says so), the mast's three cameras read it where it is."""
+    env = mujoco_team_v0.parallel_env()
+    env.reset(seed=0)
+    sim = env.sim
+    try:
+        heads = {k: CameraObserver(sim, width=160, height=120, cameras=c)
+                 for k, c in (("head", ("head",)), ("all", ("head", "head_left", "head_right")))}
+    except Exception as exc:
+        pytest.skip(f"no headless GL backend: {exc}")
+    for cam in heads.values():
+        cam.reset()
+    t = sim.task
+    while sim._states["expert"][0] != t.TABLE:  # the expert drives to the table, the learner waits at home
+        env.step({"expert": t.GOTO_TABLE, "learner": t.NOOP})
+    yaw = sim.model.joint("learner/base_yaw")
+    sim.data.qpos[yaw.qposadr[0]] += 5 * math.pi / 6  # the learner turns its back to the table and the expert
+    mujoco.mj_forward(sim.model, sim.data)
+    r = {k: cam.read() for k, cam in heads.items()}
+    assert not r["head"].seen["base"] and r["head"].location == t.HOME  # hidden: the last reading, flagged
+    assert r["all"].seen["base"] and r["all"].location == t.TABLE and r["all"].arm == RETRACTED
+    for cam in heads.values():
+        cam.close()
+    with pytest.raises(ValueError, match="cameras=.*is invalid"):
+        CameraObserver(sim, cameras=("head", "nowhere"))
+    with pytest.raises(ValueError, match="cameras=.*is invalid"):
+        CameraObserver(sim, cameras="head")
+
+
+def test_a_ball_let_go_between_open_fingers_is_not_held():
+    """At the table the expert closes on a ball, then drops it in place (the arm out): the ball stays under the
+    open hand, but the camera reads the fingers and says nothing is held, as the physics does; the last action
+    is the skill finished, once the camera sees it end."""
+    env, cam = _observer(width=320, height=240)
+    sim, t = env.sim, env.task
+    env.reset(seed=0)
+    cam.reset()
+    got = []
+    for a in (t.GOTO_TABLE, t.EXTEND, t.CLOSE, t.DROP):
+        env.step({"expert": a, "learner": t.NOOP})
+        while sim.runners["expert"].busy:
+            env.step({"expert": t.NOOP, "learner": t.NOOP})
+            cam.read()
+        r = cam.read()
+        st = sim._states["expert"]
+        got.append((int(st[2]), r.held, sim.last_action["expert"], r.last_action))
+    (_, _, _, la_drive), _, (held_t, held_r, _, _), (drop_t, drop_r, la_t, la_r) = got
+    assert la_drive == t.GOTO_TABLE
+    assert held_t != t.NOTHING and held_r == held_t  # closed on it: held, its color
+    assert drop_t == t.NOTHING and drop_r == t.NOTHING and la_t == la_r == t.DROP
+    cam.close()
+
+
+def test_enclosing_center_is_the_middle_of_a_partly_seen_disc():
+    rng = np.random.default_rng(0)
+    ang, rad = rng.uniform(-2.5, 2.5, 400), 0.16 * np.sqrt(rng.uniform(0, 1, 400))
+    pts = np.c_[rad * np.cos(ang), rad * np.sin(ang)] + (1.0, -2.0)  # a disc with a wedge hidden
+    assert np.linalg.norm(enclosing_center(pts) - (1.0, -2.0)) < 0.01 < np.linalg.norm(pts.mean(axis=0) - (1.0, -2.0))
+    with pytest.raises(ValueError, match="xy of shape"):
+        enclosing_center(np.zeros((0, 2)))
 
 
 def test_last_action_is_the_change_the_rules_explain():
@@ -163,3 +252,26 @@ def test_the_mujoco_world_watches_through_the_camera_with_observer_camera():
     with pytest.raises(ValueError, match="--observer camera is a setting of the MuJoCo world"):
         Settings(observer="camera")
     assert world._spec(None)["observer"] == "camera"  # the team runs' envs read through the camera too
+
+
+def test_the_mast_cameras_turn_120_degrees_apart_and_follow_the_head_pose():
+    from sortenv.mujoco.scene import HEAD_CAMERAS, head_xyaxes
+
+    for scene in (None, SceneConfig(head_pos=(0.0, 0.0, 1.2), head_pitch=0.5, head_fovy=90.0)):
+        env = mujoco_team_v0.parallel_env(scene=scene)
+        env.reset(seed=0)
+        phys = env.sim.phys
+        axes = {}
+        for name, _ in HEAD_CAMERAS:
+            pos, R, fovy = phys.camera_pose(f"learner/{name}")
+            axes[name] = (pos, -R[:, 2], fovy)  # the optical axis looks along the camera's -z
+        head = axes["head"]
+        for name, yaw in HEAD_CAMERAS:
+            pos, look, fovy = axes[name]
+            assert np.allclose(pos, head[0]) and fovy == head[2] and np.isclose(look[2], head[1][2], atol=1e-3)
+            turned = math.atan2(look[1], look[0]) - math.atan2(head[1][1], head[1][0])
+            assert np.isclose(math.remainder(turned - yaw, 2 * math.pi), 0.0, atol=1e-3), (name, turned)
+        if scene is not None:
+            assert head[2] == 90.0 and np.isclose(math.asin(-head[1][2]), 0.5, atol=1e-3)
+        env.close()
+    assert np.allclose(head_xyaxes(math.asin(0.6), 2 * math.pi / 3), [0.866, 0.5, 0, -0.3, 0.5196, 0.8], atol=1e-3)

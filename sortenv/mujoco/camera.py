@@ -1,36 +1,45 @@
-"""The camera observer: the other robot and the table read from the watcher's head camera, in pixels.
+"""The camera observer: the other robot and the table read from the watcher's mast cameras, in pixels.
 
 In the paper the learner watches the expert through a camera and segments colors (CMVision).  Here
-the watching robot's ``head`` camera (``assets/robot.xml``, on a mast, wide: a TurtleBot 2's Kinect)
-renders one RGB-D frame per reading (:class:`RGBDCamera`: color and depth from one draw), and
-:class:`CameraObserver` reads from that frame alone, plus the watcher's own joints (its camera's
-pose and where its own hand is):
+the watching robot's cameras on its mast (``assets/robot.xml``: ``head``, wide, a TurtleBot 2's Kinect,
+and ``head_left`` / ``head_right`` beside it, turned 120 degrees, so that the three see all around)
+render one RGB-D frame each per reading (:class:`RGBDCamera`: color and depth from one draw), and
+:class:`CameraObserver` reads from those frames alone, plus the watcher's own joints (its cameras' poses,
+where its own hand is, what it holds itself) and its own clock:
 
 * **color classes** as CMVision's: a pixel's chromaticity ``rgb / (r + g + b)`` (shading scales a
   color, it keeps its chromaticity) is matched to the nearest reference color if it is saturated
   enough and near enough; the references are the balls' colors and the other robot's two markers
   (:mod:`sortenv.mujoco.scene`), and every other colored surface of the scene as a reject class
   (the table, the decks, the watcher's own markers), all read from the model's colors;
-* **geometry**: each pixel's depth gives its 3-D point (the camera's pose and field of view);
-* the other's **location**: the centroid of its base-marker points, the nearest parking place;
-* its **arm**: extended when its hand-marker points' centroid lies more than
-  :data:`~sortenv.mujoco.observer.EXTENDED_TOL` from where a retracted hand would be (its distance from
-  the base's vertical axis and its height: the watcher's own hand at home, the robots being one model;
-  a robot turning in place turns its hand with it), else retracted;
-  a robot away from every parking place drives, and drives with its arm retracted;
-* what it **holds**: the color with the most ball points within :data:`HOLD_RADIUS` of its grasp
-  point (its hand markers' centroid plus the hand's length, down the arm when extended);
-* **balls left** per color: ball points on the table top (inside its rectangle, below one ball
-  diameter above it) away from both hands, counted by area: a sphere of radius ``r`` seen from
-  distance ``z`` covers ``pi (f r / z)^2`` pixels whatever the direction, so each pixel counts
-  ``(z / f)^2 / (pi r^2)`` balls;
-* its **last action**: the action whose intended effect (:class:`~sortenv.task.Task`) turns its
-  previous reading into this one; with no change, the last one still (it is busy with its next skill,
-  whose effect has not shown yet; a wait or a failed skill is misread so).
+* **geometry**: each pixel's depth gives its 3-D point (the camera's pose and field of view); the
+  cameras' points make one cloud, so a part one camera does not see another may;
+* the other's **location**: the centre of its round base marker (the smallest circle around the points of
+  its top face: a centroid leans towards the camera), the nearest parking place;
+* its **arm**: extended when its hand marker's centroid lies more than :data:`ARM_TOL` from where a
+  retracted hand would be, yaw-free (its distance from the base's vertical axis and its height, the
+  watcher's own hand at home, the robots being one model: a robot turning in place turns its hand with
+  it), or, lowered a little (:data:`ARM_TOL_TURN`), in the parking place's frame (a reach turned
+  sideways); a robot away from every parking place drives, and drives with its arm retracted;
+* what it **holds**: the color of the ball points around its grasp point (the hand points down: its
+  marker's centroid less the hand's length), their centroid at it (:data:`HELD_TOL`) and its two light-grey
+  fingers closed on it (:meth:`CameraObserver._finger_width`: a ball let go on the table stays between the
+  open fingers); the task's rules decide what may change: a ball is taken only where a ``close`` can take
+  one, and a robot that drives does not drop what it holds;
+* **balls left** per color: tracked from the start through the takes and returns it sees (and the
+  watcher's own); ``counted`` is one frame's count, the ball points on the table top by area (a sphere
+  of radius ``r`` seen from distance ``z`` covers ``pi (f r / z)^2`` pixels whatever the direction);
+* its **last action**, as the physics reports it (the last skill it *finished*): the action whose intended
+  effect (:func:`explain`, the rules of :class:`~sortenv.task.Task`) turns its reading at its last seen
+  finish into this one, once this frame shows the skill's end (a drive parked at its destination and
+  turned as it parks, an extend at a reach's end, a pickup or a drop's return settled in the carrying
+  pose, a close or a drop-in-place at once); ``noop`` once it has stood still for a noop's duration
+  since (its own clock and :attr:`~sortenv.task.Task.durations`).  The camera sees a skill end only as
+  the frame after it shows it: the benchmark measures what that costs.
 
-What the camera does not see, the reading keeps from the frame before (a hidden marker, a table
-hidden behind an arm).  The other robot's steps to go en route and the arms' lock are not seen
-(as with :class:`~sortenv.mujoco.observer.SensorNoise` they come from the drive and the events).
+What no camera sees, the reading keeps from the frame before (``seen`` says which parts were seen).
+The other robot's steps to go en route and the arms' lock are not seen (as with
+:class:`~sortenv.mujoco.observer.SensorNoise` they come from the drive and the events).
 ``benchmarks/camera_observer.py`` calibrates it: each field's confusion against the physics truth.
 """
 
@@ -44,11 +53,11 @@ import numpy as np
 
 from sortenv.mujoco.observer import EXTENDED_TOL
 from sortenv.mujoco.scene import MARKER_RGB, ball_rgb
-from sortenv.mujoco.skills import to_base, to_world
+from sortenv.mujoco.skills import PRE_GRASP, SHOULDER, to_base, wrap
 from sortenv.task import EXTENDED, RETRACTED
 
-__all__ = ["FIELDS", "HOLD_RADIUS", "CameraObserver", "CameraReading", "Palette", "RGBDCamera", "confusion", "explain",
-           "noise_rates", "watch_episode"]
+__all__ = ["CAMERAS", "FIELDS", "HOLD_RADIUS", "CameraObserver", "CameraReading", "Palette", "RGBDCamera", "confusion",
+           "enclosing_center", "explain", "noise_rates", "watch_episode"]
 
 #: metres from the grasp point within which a ball point counts as held
 HOLD_RADIUS = 0.05
@@ -60,6 +69,44 @@ MIN_SATURATION = 0.45
 MIN_VALUE = 40
 #: metres a parked robot may stand from its parking place
 PARKED_TOL = 0.15
+#: metres from the grasp point within which the centroid of the ball points near it lies when the hand holds the ball
+HELD_TOL = 0.03
+#: metres above or below the base marker's top face within which its points count for the base's centre
+DECK_BAND = 0.003
+#: metres from its destination's parking place within which a driving robot has arrived (its drive is over)
+ARRIVED_TOL = 0.025
+#: radians from its parking place's heading within which an arrived robot is parked (its drive is over)
+YAW_TOL = 0.06
+#: metres the base centre (the hand: twice that) may move between two readings of a robot at rest
+REST_TOL = 0.02
+#: metres from the retracted pose beyond which the hand marker's centroid reads as extended: the grasp point's
+#: :data:`EXTENDED_TOL` less the 6 mm by which the centroid of the hand faces the camera sees stays nearer
+#: (measured on the default scene's short reaches, where the two part)
+ARM_TOL = EXTENDED_TOL - 0.006
+#: metres of yaw-free offset from which a hand also reads extended when its offset in the parking place's frame
+#: exceeds :data:`ARM_TOL` (a retracted hand, the base turning in place, stays within 1.2 cm yaw-free)
+ARM_TOL_TURN = 0.022
+#: where an ``extend`` away from the table puts the grasp point: metres ahead of the shoulder axis, and height
+#: (``SkillRunner._extend`` in :mod:`sortenv.mujoco.skills`, which keeps them as literals)
+REACH_AWAY = (0.3, 0.40)
+#: metres below and above an extend's end height within which the hand's grasp point has reached it
+REACH_TOL = (0.01, 0.015)
+#: metres from the retracted pose within which the hand marker's centroid has settled (a pickup, or a drop's
+#: return, is over; the arm reads retracted from :data:`ARM_TOL` in)
+SETTLED_TOL = 0.017
+#: metres across the other robot's fingers (outer faces) at most when closed on a ball: closed they measure
+#: 6-7.5 cm, open 9-10.5 cm (the default scene's frames)
+FINGER_CLOSED = 0.083
+#: metres across the fingers below which one finger hid the other (closed on a ball they measure 6 cm and more)
+FINGER_SEEN = 0.05
+#: metres from the grasp point within which light-grey points are the fingers
+FINGER_RADIUS = 0.07
+#: most saturation of a finger pixel (the fingers are light grey)
+FINGER_SATURATION = 0.15
+#: least brightness (0-255 max channel) of a finger pixel
+FINGER_VALUE = 120
+#: the watcher's cameras read by default: its head and the two beside it on the mast, turned 120 degrees
+CAMERAS = ("head", "head_left", "head_right")
 
 
 class RGBDCamera:
@@ -175,6 +222,19 @@ def scene_palette(model: mujoco.MjModel, other: int, ball_colors: list[tuple[int
     return Palette(targets=tuple(targets), rejects=tuple(rejects))
 
 
+def enclosing_center(xy: np.ndarray, iterations: int = 200) -> np.ndarray:
+    """Centre of the smallest circle around the points ``xy`` (N, 2) (Badoiu and Clarkson's iteration: step
+    towards the farthest point by ``1 / (i + 2)``; within a few millimetres of it on a deck's pixels)."""
+    xy = np.asarray(xy, dtype=float)
+    if xy.ndim != 2 or xy.shape[1] != 2 or not len(xy):
+        raise ValueError(f"xy of shape {xy.shape} is invalid: (N, 2) points, N >= 1")
+    c = xy.mean(axis=0)
+    for i in range(iterations):
+        far = xy[np.argmax(((xy - c) ** 2).sum(axis=1))]
+        c = c + (far - c) / (i + 2)
+    return c
+
+
 def explain(task, before: tuple[int, int, int], after: tuple[int, int, int]) -> int:
     """The action whose intended effect turns the robot reading ``before`` = ``(location, arm, held)`` into
     ``after``; noop when nothing changed (a wait, or a skill that failed by doing nothing)."""
@@ -195,18 +255,35 @@ def explain(task, before: tuple[int, int, int], after: tuple[int, int, int]) -> 
 
 class CameraObserver:
     """Reads the other robot's ``(location, arm, held)``, the balls left per color and its last action
-    from the ``watcher``'s head camera (see the module docstring); ``sim`` is a two-robot
-    :class:`~sortenv.mujoco.base.BallSortSim`.  Call :meth:`reset` after each env reset, :meth:`read` once
-    per reading (one frame)."""
+    from the ``watcher``'s mast cameras (see the module docstring); ``sim`` is a two-robot
+    :class:`~sortenv.mujoco.base.BallSortSim`.  ``cameras``: the watcher's cameras read at every reading (its
+    own named cameras, ``<watcher>/<name>``), the first also counting the balls on the table.  Call
+    :meth:`reset` after each env reset, :meth:`read` once per reading (one frame per camera)."""
 
-    def __init__(self, sim, watcher: str = "learner", *, width: int = 320, height: int = 240, camera: str = "head"):
+    def __init__(self, sim, watcher: str = "learner", *, width: int = 320, height: int = 240,
+                 cameras: tuple[str, ...] = CAMERAS):
         if len(sim.roles) != 2 or watcher not in sim.roles:
             raise ValueError(f"watcher={watcher!r} is invalid: one of the two robots {sim.roles} (the camera "
                              "observer needs a robot that watches another)")
+        names = [sim.model.camera(i).name for i in range(sim.model.ncam)]
+        if (isinstance(cameras, str) or not isinstance(cameras, (tuple, list)) or not cameras
+                or any(f"{watcher}/{c}" not in names for c in cameras) or len(set(cameras)) != len(cameras)):
+            own = sorted(n.split("/", 1)[1] for n in names if n.startswith(f"{watcher}/"))
+            raise ValueError(f"cameras={cameras!r} is invalid: a non-empty tuple of distinct cameras of the "
+                             f"watcher {watcher!r}: {own}")
         self.sim, self.phys, self.task, self.watcher = sim, sim.phys, sim.task, watcher
         self.other = sim.roles[1 - sim.roles.index(watcher)]
-        self.camera_name = f"{watcher}/{camera}"
-        self.cam = RGBDCamera(sim.model, self.camera_name, width, height)
+        self.camera_names = tuple(f"{watcher}/{c}" for c in cameras)
+        self.camera_name = self.camera_names[0]
+        self.cams: list[RGBDCamera] = []
+        try:
+            for name in self.camera_names:
+                self.cams.append(RGBDCamera(sim.model, name, width, height))
+        except Exception:
+            self.close()
+            raise
+        self.cam = self.cams[0]
+        self._frames: dict[int, tuple] = {}
         scene = sim.scene
         markers = scene.marker_rgb if scene is not None and scene.marker_rgb is not None else MARKER_RGB
         C = self.task.n_colors
@@ -215,17 +292,20 @@ class CameraObserver:
         lay = self.phys.layout
         self.anchors = np.asarray(lay.anchors[self.other], dtype=float)
         self.table_top, self.table_half, self.r = lay.table_top, np.asarray(lay.table_half), lay.ball_radius
+        deck = sim.model.geom(f"{watcher}/deck_high")
+        self.deck_top = float(self.phys.geom_pos(f"{watcher}/deck_high")[2] + deck.size[1])
+        self.noop_time = float(self.task.durations[self.task.NOOP])
         self.reading: CameraReading | None = None
 
     # ----------------------------------------------------------------- the robot's own model
     def _hand_model(self) -> None:
-        """The retracted hand-marker centroid and grasp point in the base frame, and the hand's length: the
-        watcher's own, at home (the two robots are one model), read once per episode."""
+        """The retracted hand-marker centroid in the base frame, and the hand's length (its marker centroid to its
+        grasp point, straight down: the hand points down retracted and in every reach, :func:`~.skills.arm_ik`):
+        the watcher's own, at home (the two robots are one model), read once per episode."""
         p, w = self.phys, self.watcher
         pose = p.base_pose(w).tolist()
         hand = np.mean([p.geom_pos(f"{w}/{g}") for g in ("wrist_visual", "palm_visual")], axis=0)
         self.retract_hand = to_base(pose, hand)
-        self.retract_grasp = to_base(pose, p.grasp_pos(w))
         self.hand_len = float(np.linalg.norm(p.grasp_pos(w) - hand))
 
     def reset(self) -> CameraReading:
@@ -237,14 +317,17 @@ class CameraObserver:
         self.reading = CameraReading(t.HOME, RETRACTED, t.NOTHING, counts, None, {}, counts)
         own = self.sim._states[self.watcher]
         self._own_prev = (int(own[0]), int(own[2]))
+        self._rest = None  # (reading, time, base centre, hand centroid) when its last skill was seen to end
+        self._deferred = False
+        self._center, self._hand = None, None
         return self.read(first=True)
 
     # ----------------------------------------------------------------- one frame
-    def points(self):
-        """``(class id, world xyz, depth, (row, column))`` of every classified pixel of a new frame, and the
-        focal length (px)."""
-        rgb, depth = self.cam.frame(self.sim.data)
-        pos, R, fovy = self.phys.camera_pose(self.camera_name)
+    def _camera_points(self, k: int):
+        """``(class id, world xyz, depth, (row, column))`` of every classified pixel of camera ``k``'s new frame, and
+        its focal length (px)."""
+        rgb, depth = self.cams[k].frame(self.sim.data)
+        pos, R, fovy = self.phys.camera_pose(self.camera_names[k])
         H, W = depth.shape
         f = (H / 2) / math.tan(math.radians(fovy) / 2)
         labels = self.palette.classify(rgb)
@@ -252,31 +335,155 @@ class CameraObserver:
         z = depth[v, u]
         local = np.stack([(u + 0.5 - W / 2) / f * z, -(v + 0.5 - H / 2) / f * z, -z], axis=1)
         self.shape = (H, W)
+        self._frames[k] = (rgb, depth, pos, R, f)
         return labels[v, u], pos + local @ R.T, z, (v, u), f
 
+    def _in_sight(self, point: np.ndarray) -> bool:
+        """Whether some camera sees ``point`` with nothing in front of it (its pixel's depth, the nearest of the
+        3x3 around it, no nearer than ``point`` less one and a half ball radii: a ball held there would show)."""
+        for _rgb, depth, pos, R, f in self._frames.values():
+            H, W = depth.shape
+            loc = (point - pos) @ R
+            if loc[2] >= -0.05:
+                continue
+            zc = -loc[2]
+            u, v = int(W / 2 + f * loc[0] / zc), int(H / 2 - f * loc[1] / zc)
+            if 1 <= u < W - 1 and 1 <= v < H - 1 and depth[v - 1:v + 2, u - 1:u + 2].min() >= zc - 1.5 * self.r:
+                return True
+        return False
+
+    def _finger_width(self, grasp: np.ndarray, center: np.ndarray) -> float | None:
+        """Metres between the outer faces of the other robot's two fingers, across its hand (horizontal, square to
+        the arm): the widest any camera sees of the light-grey, unsaturated points (:data:`FINGER_SATURATION`,
+        :data:`FINGER_VALUE`) within :data:`FINGER_RADIUS` of the grasp point and above the table top (a finger
+        hidden in one view only narrows it there); None when no camera sees three such points."""
+        radial = grasp[:2] - center[:2]
+        n = float(np.hypot(*radial))
+        if n < 1e-6:
+            return None
+        side = np.array([-radial[1], radial[0]]) / n
+        best = None
+        for rgb, depth, pos, R, f in self._frames.values():
+            H, W = depth.shape
+            loc = (grasp - pos) @ R
+            if loc[2] >= -0.05:
+                continue
+            zc = -loc[2]
+            uc, vc = W / 2 + f * loc[0] / zc, H / 2 - f * loc[1] / zc
+            half = int(math.ceil(f * FINGER_RADIUS / max(zc - FINGER_RADIUS, 0.05))) + 1
+            u0, u1 = max(0, int(uc) - half), min(W, int(uc) + half + 1)
+            v0, v1 = max(0, int(vc) - half), min(H, int(vc) + half + 1)
+            if u0 >= u1 or v0 >= v1:
+                continue
+            v, u = np.mgrid[v0:v1, u0:u1]
+            z = depth[v0:v1, u0:u1]
+            local = np.stack([(u + 0.5 - W / 2) / f * z, -(v + 0.5 - H / 2) / f * z, -z], axis=-1).reshape(-1, 3)
+            xyz = pos + local @ R.T
+            c = rgb[v0:v1, u0:u1].reshape(-1, 3)
+            pick = ((_saturation(c) < FINGER_SATURATION) & (c.max(axis=1) >= FINGER_VALUE)
+                    & (np.linalg.norm(xyz - grasp, axis=1) <= FINGER_RADIUS) & (xyz[:, 2] > self.table_top + 0.004))
+            if pick.sum() >= 3:
+                across = (xyz[pick, :2] - grasp[:2]) @ side
+                w = float(across.max() - across.min())
+                best = w if best is None else max(best, w)
+        return best
+
+    def points(self):
+        """The classified pixels of camera 0's new frame as :meth:`_camera_points` gives them (for the table
+        count), and ``(class id, world xyz)`` of every camera's classified pixels, merged (one cloud of points)."""
+        per = [self._camera_points(k) for k in range(len(self.cams))]
+        lab = np.concatenate([p[0] for p in per])
+        xyz = np.concatenate([p[1] for p in per]) if per else np.zeros((0, 3))
+        return per, lab, xyz
+
     def read(self, first: bool = False) -> CameraReading:
-        """A new reading from a new frame (the previous reading fills in what this frame does not show)."""
+        """A new reading from a new frame of each camera (what none of them shows is kept from the reading
+        before, the task's rules deciding what may change; see the module docstring)."""
         prev = self.reading
         if prev is None:
             raise RuntimeError("CameraObserver.read() before reset(): call reset() after the env's reset")
-        lab, xyz, z, vu, f = self.points()
+        per, lab, xyz = self.points()
         seen = {}
-        loc, pose, seen["base"] = self._locate(xyz[lab == self.BASE], prev.location)
-        arm, grasp, seen["hand"] = self._arm(xyz[lab == self.HAND], pose, prev.arm)
-        held = self._held(lab, xyz, grasp) if seen["hand"] and grasp is not None else prev.held
-        seen["table"] = self._table_in_view()
-        counted = self._left(lab, xyz, z, vu, f, grasp) if seen["table"] else prev.counted
-        before = (prev.location, prev.arm, prev.held)
+        loc, center, parked, seen["base"] = self._locate(xyz[lab == self.BASE], prev.location)
+        arm, grasp, seen["hand"] = self._arm(xyz[lab == self.HAND], center, parked, prev.arm)
+        # one skill at a time (the task's rules): a robot that drives holds on to what it holds
+        held = self._held(lab, xyz, grasp, loc, arm, prev) if seen["hand"] and parked is not False else prev.held
+        k_table = next((k for k in range(len(self.cams)) if self._table_in_view(k)), None)
+        seen["table"] = k_table is not None
+        counted = self._left(*per[k_table], grasp) if seen["table"] else prev.counted
         now = (loc, arm, held)
-        # a change is the action that made it; no change: the last action still (the other is busy with its next
-        # skill, whose effect has not shown yet)
-        action = None if first else explain(self.task, before, now) if now != before else prev.last_action
         # an episode starts with every ball on the table (the task says how many): from there, tracked
-        left = prev.left.copy() if first else self._track_left(prev, loc, held)
+        left = prev.left.copy() if first else self._track_left(prev, loc, arm, held)
+        action = self._last_action(now, center, first, prev.last_action)
         self.reading = CameraReading(loc, arm, held, left, action, seen, counted)
         return self.reading
 
-    def _track_left(self, prev: CameraReading, loc: int, held: int) -> np.ndarray:
+    def _last_action(self, now, center, first: bool, last):
+        """The skill the other robot was last seen to *finish* (what the physics' ``last_action`` is): the action
+        whose intended effect turns the reading at its previous finish into this one, once this frame shows the
+        skill's end (a drive: parked at the destination; a drop: the hand empty and the arm back as it was; an
+        extend while holding, which a drop passes through, one reading later); ``noop`` when it has not moved
+        for a noop's duration since; else the one before."""
+        t, time = self.task, float(self.sim.time)
+        hand = self._hand
+        if first or self._rest is None:
+            self._rest = (now, time, center, hand)
+            return None
+        rest, t0, c0, h0 = self._rest
+        if now == rest:
+            self._deferred = False
+            moved = (center is not None and c0 is not None and np.hypot(*(center[:2] - c0[:2])) > REST_TOL) or (
+                hand is not None and h0 is not None and np.linalg.norm(hand - h0) > 2 * REST_TOL)
+            if moved:  # busy with a skill whose effect has not shown yet: its start is not an end
+                self._rest = (rest, t0, c0 if c0 is not None else center, h0 if h0 is not None else hand)
+                return last
+            if time - t0 >= self.noop_time - 0.5 * self.sim.dt:
+                self._rest = (now, time, center, hand)
+                return t.NOOP
+            return last
+        a = explain(t, rest, now)
+        (_, a0, _), (l1, a1, h1) = rest, now
+        done = True
+        if a == t.GOTO_TABLE or 1 <= a <= t.n_colors:
+            dest = t.TABLE if a == t.GOTO_TABLE else t.bin_location(a - 1)
+            done = (center is not None and l1 == dest and np.hypot(*(center[:2] - self.anchors[dest][:2])) <= ARRIVED_TOL
+                    and hand is not None and a1 == RETRACTED  # and turned as it parks (its retracted hand ahead)
+                    and abs(wrap(math.atan2(*(self._hand_xy - center[:2])[::-1]) - self.anchors[dest][2])) <= YAW_TOL)
+        elif a == t.DROP:  # done when the arm is back as it was (from the carrying pose: settled there)
+            done = a1 == a0 and (a1 == EXTENDED or self._off is not None and self._off <= SETTLED_TOL)
+        elif a == t.PICKUP:
+            done = self._off is not None and self._off <= SETTLED_TOL
+        elif a == t.EXTEND:  # done at a reach's end (:meth:`_reached`); a drop from the carrying pose swings out
+            done = self._reached(l1)  # to the same place at a bin first: there, while holding, one reading later
+            if done and h1 != t.NOTHING and l1 != t.TABLE:
+                done, self._deferred = self._deferred, True
+        elif a == t.NOOP:  # no action has this effect (home is no destination): a misreading, not an end
+            done = False
+        if not done:
+            return last
+        self._deferred = False
+        self._rest = (now, time, center, hand)
+        return a
+
+    def _reached(self, loc: int) -> bool:
+        """Whether the other's hand is where an ``extend`` from ``loc`` ends (:mod:`~sortenv.mujoco.skills`): over a
+        ball at the table (its grasp point :data:`~sortenv.mujoco.skills.PRE_GRASP` above one, or half that), or
+        in front of it elsewhere; its centroid's height within :data:`REACH_TOL` (the centroid of the faces seen
+        sits up to a centimetre high)."""
+        hand, c = self._hand, self._center
+        if hand is None or c is None:
+            return False
+        z = hand[2] - self.hand_len  # the grasp point's height
+        if loc == self.task.TABLE:
+            ball = self.table_top + self.r
+            heights = (ball + PRE_GRASP, ball + PRE_GRASP / 2, self.table_top + 0.1)
+            return any(-REACH_TOL[0] <= z - h <= REACH_TOL[1] for h in heights)
+        rho = math.hypot(hand[0] - c[0], hand[1] - c[1])
+        # farther off (home), the faces seen lean higher still: half a tolerance more, the reach's length pins it
+        return (-REACH_TOL[0] <= z - REACH_AWAY[1] <= 1.5 * REACH_TOL[1]
+                and abs(rho - (SHOULDER[0] + REACH_AWAY[0])) <= REACH_TOL[1])
+
+    def _track_left(self, prev: CameraReading, loc: int, arm: int, held: int) -> np.ndarray:
         """Balls left: the last reading's, less a ball either robot was seen to take at the table (its hand
         empty before, holding now, at the table then or now), plus one it put back there (the rules of
         :class:`~sortenv.task.Task`); the watcher's own hand it reads from its own state."""
@@ -284,8 +491,11 @@ class CameraObserver:
         left = prev.left.copy()
         own = self.sim._states[self.watcher]
         own_now = (int(own[0]), int(own[2]))
-        for (l0, h0), (l1, h1) in (((prev.location, prev.held), (loc, held)), (self._own_prev, own_now)):
-            if t.TABLE in (l0, l1) and h0 == t.NOTHING and h1 != t.NOTHING:  # taken at the table, or seen as it left
+        out = EXTENDED in (prev.arm, arm)
+        for k, ((l0, h0), (l1, h1)) in enumerate((((prev.location, prev.held), (loc, held)), (self._own_prev, own_now))):
+            # taken at the table, or seen as it left; the other's take as a close can take one (its arm out then or
+            # now: a ball it is seen to hold again after a misreading elsewhere is no new take)
+            if t.TABLE in (l0, l1) and h0 == t.NOTHING and h1 != t.NOTHING and (k == 1 or out):
                 left[h1 - 1] -= 1
             elif l1 == t.TABLE and h0 != t.NOTHING and h1 == t.NOTHING:
                 left[h0 - 1] += 1
@@ -293,41 +503,81 @@ class CameraObserver:
         return np.clip(left, 0, np.asarray(self.sim.config.counts))
 
     def _locate(self, pts: np.ndarray, prev_loc: int):
-        """Location and, parked, the parking pose; ``(loc, pose or None, seen)``."""
+        """``(location, base centre or None, parked, seen)``: the centre is that of the smallest circle around the
+        base marker's top-face points (within :data:`DECK_BAND` of the deck's height; the centroid of every base
+        point if too few: a centroid leans to the side the camera sees, a round deck's enclosing circle does not),
+        the location the nearest parking place, parked within :data:`PARKED_TOL` of it."""
         if len(pts) < 4:
-            return prev_loc, tuple(self.anchors[prev_loc]), False
-        xy = pts[:, :2].mean(axis=0)
-        d = np.hypot(*(self.anchors[:, :2] - xy).T)
+            self._center = None
+            return prev_loc, None, None, False
+        top = pts[np.abs(pts[:, 2] - self.deck_top) <= DECK_BAND]
+        c = np.r_[enclosing_center(top[:, :2]), self.deck_top] if len(top) >= 4 else pts.mean(axis=0)
+        d = np.hypot(*(self.anchors[:, :2] - c[:2]).T)
         k = int(d.argmin())
-        return k, (tuple(self.anchors[k]) if d[k] <= PARKED_TOL else None), True
+        self._center = c
+        return k, c, bool(d[k] <= PARKED_TOL), True
 
-    def _arm(self, pts: np.ndarray, pose, prev_arm: int):
-        """``(arm, grasp point estimate or None, seen)``."""
-        if pose is None:  # away from every parking place: driving, arm retracted
-            return RETRACTED, None, len(pts) >= 3
-        retracted_grasp = to_world(pose, self.retract_grasp)
+    def _arm(self, pts: np.ndarray, center, parked, prev_arm: int):
+        """``(arm, grasp point estimate or None, seen)``: extended when the hand-marker centroid lies more than
+        :data:`ARM_TOL` from where a retracted hand would be, yaw-free (its distance from the base's vertical axis
+        through the seen centre, and its height); a robot away from every parking place drives, retracted."""
         if len(pts) < 3:
-            return prev_arm, (retracted_grasp if prev_arm == RETRACTED else None), False
+            self._hand, self._off = None, None
+            return (RETRACTED if parked is False else prev_arm), None, False
         hand = pts.mean(axis=0)
-        # yaw-free: the hand's distance from the base's vertical axis and its height (a robot turning in place
-        # turns its retracted hand with it)
+        self._hand, self._off = hand, None
+        self._hand_xy = enclosing_center(pts[:, :2])  # the hand's middle seen from above (its faces lean the centroid)
+        grasp = hand - np.array([0.0, 0.0, self.hand_len])  # the hand points down (skills.arm_ik; home too)
+        if center is None:  # the base hidden: the arm as it was
+            return prev_arm, grasp, True
+        if not parked:
+            return RETRACTED, grasp, True
         rh = self.retract_hand
-        off = math.hypot(math.hypot(hand[0] - pose[0], hand[1] - pose[1]) - math.hypot(rh[0], rh[1]), hand[2] - rh[2])
-        if off > EXTENDED_TOL:  # reaching: the hand points down (skills.arm_ik)
-            return EXTENDED, hand - np.array([0.0, 0.0, self.hand_len]), True
-        yaw = math.atan2(hand[1] - pose[1], hand[0] - pose[0]) - math.atan2(rh[1], rh[0])  # the way it faces now
-        return RETRACTED, to_world((pose[0], pose[1], yaw), self.retract_grasp), True
+        off = math.hypot(math.hypot(hand[0] - center[0], hand[1] - center[1]) - math.hypot(rh[0], rh[1]),
+                         hand[2] - rh[2])
+        self._off = off
+        if off > ARM_TOL:
+            return EXTENDED, grasp, True
+        if off > ARM_TOL_TURN:  # lowered a little: a reach turned sideways, which the yaw-free offset misses; in
+            # the base frame of the parking place (a robot turning in place keeps its hand's height and distance)
+            k = int(np.argmin(np.hypot(*(self.anchors[:, :2] - center[:2]).T)))
+            full = np.linalg.norm(to_base((center[0], center[1], self.anchors[k][2]), hand) - rh)
+            if full > ARM_TOL:
+                return EXTENDED, grasp, True
+        return RETRACTED, grasp, True
 
-    def _held(self, lab, xyz, grasp) -> int:
+    def _held(self, lab, xyz, grasp, loc: int, arm: int, prev: CameraReading) -> int:
+        """The color of the ball at the grasp point: ball points within :data:`HOLD_RADIUS` of it whose centroid
+        lies within :data:`HELD_TOL` (a ball under a hovering hand is farther), the fingers closed on it (at most
+        :data:`FINGER_CLOSED` across, :meth:`_finger_width`; a ball let go on the table stays between them).
+        What may change follows the task's rules and what is seen: a ball is let go only when the fingers are
+        seen open, or, their spread unseen (:data:`FINGER_SEEN`), the grasp point is in sight (:meth:`_in_sight`;
+        a ball the hand hides is still held), and
+        taken when the fingers are seen closed on it, or, the fingers unseen, where :class:`~sortenv.task.Task`
+        allows a ``close`` (at the table with the arm out, now or at the reading before); else the hand is as
+        it was."""
         t = self.task
         near = (lab < t.n_colors) & (np.linalg.norm(xyz - grasp, axis=1) <= HOLD_RADIUS)
-        if near.sum() < 3:
-            return t.NOTHING
-        return 1 + int(np.bincount(lab[near], minlength=t.n_colors).argmax())
+        width = self._finger_width(grasp, self._center) if self._center is not None else None
+        if width is not None and width < FINGER_SEEN:  # one finger hides the other: their spread is not seen
+            width = None
+        held = t.NOTHING
+        if near.sum() >= 3 and np.linalg.norm(xyz[near].mean(axis=0) - grasp) <= HELD_TOL and (
+                width is None or width <= FINGER_CLOSED):  # a ball between open fingers is not held
+            held = 1 + int(np.bincount(lab[near], minlength=t.n_colors).argmax())
+        if prev.held != t.NOTHING and held == t.NOTHING and not (
+                width > FINGER_CLOSED if width is not None else self._in_sight(grasp)):
+            return prev.held  # the fingers closed on a ball the hand hides, or unseen with the grasp point hidden
+        if prev.held == t.NOTHING and held != t.NOTHING and width is None:
+            total = int(prev.left.sum())
+            if not any(bool(t.valid(t.CLOSE, lo, EXTENDED if EXTENDED in (arm, prev.arm) else RETRACTED, t.NOTHING,
+                                    total)) for lo in {loc, prev.location}):
+                return prev.held
+        return held
 
-    def _table_in_view(self) -> bool:
-        """Whether every corner of the table top projects into the frame."""
-        pos, R, fovy = self.phys.camera_pose(self.camera_name)
+    def _table_in_view(self, k: int) -> bool:
+        """Whether every corner of the table top projects into camera ``k``'s frame."""
+        pos, R, fovy = self.phys.camera_pose(self.camera_names[k])
         H, W = self.shape
         f = (H / 2) / math.tan(math.radians(fovy) / 2)
         hx, hy = self.table_half
@@ -365,7 +615,8 @@ class CameraObserver:
         return out
 
     def close(self) -> None:
-        self.cam.close()
+        for c in getattr(self, "cams", []):
+            c.close()
 
 
 #: the fields a camera reading is compared on with the physics truth, in order

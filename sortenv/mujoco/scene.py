@@ -77,7 +77,8 @@ class SceneConfig:
     overview_pos: tuple[float, float, float] | None = None
     """World position of the ``overview`` camera (it keeps looking at the table)."""
     head_pos: tuple[float, float, float] | None = None
-    """Position of each robot's ``head`` camera in its base frame."""
+    """Position of each robot's ``head`` camera in its base frame (the two beside it on the mast, ``head_left`` and
+    ``head_right``, turned 120 degrees, take the same position, tilt and field of view)."""
     head_pitch: float | None = None
     """Downward tilt of the ``head`` camera from the horizontal, in radians."""
     head_fovy: float | None = None
@@ -123,9 +124,15 @@ class SceneConfig:
 PRETTY = SceneConfig(shadows=True, multisample=4, reflection=0.05)
 
 
-def head_xyaxes(pitch: float) -> list[float]:
-    """``xyaxes`` of a camera looking along the base's +x, tilted down by ``pitch`` (image right is the base's -y)."""
-    return [0.0, -1.0, 0.0, math.sin(pitch), 0.0, math.cos(pitch)]
+#: the mast's cameras and how far each is turned from the base's +x (radians, counter-clockwise)
+HEAD_CAMERAS = (("head", 0.0), ("head_left", 2 * math.pi / 3), ("head_right", -2 * math.pi / 3))
+
+
+def head_xyaxes(pitch: float, yaw: float = 0.0) -> list[float]:
+    """``xyaxes`` of a camera looking along the base's +x turned by ``yaw``, tilted down by ``pitch`` (unturned,
+    image right is the base's -y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return [s, -c, 0.0, math.sin(pitch) * c, math.sin(pitch) * s, math.cos(pitch)]
 
 
 def apply_robot(robot: mujoco.MjSpec, scene: SceneConfig, k: int) -> None:
@@ -134,14 +141,15 @@ def apply_robot(robot: mujoco.MjSpec, scene: SceneConfig, k: int) -> None:
     if k < len(markers):
         for name, rgb in zip(MARKER_MATERIALS, markers[k]):
             robot.material(name).rgba = rgba(rgb)
-    cam = robot.camera("head")
-    if scene.head_pos is not None:
-        cam.pos = list(scene.head_pos)
-    if scene.head_pitch is not None:
-        cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-        cam.alt.xyaxes = head_xyaxes(scene.head_pitch)
-    if scene.head_fovy is not None:
-        cam.fovy = float(scene.head_fovy)
+    for name, yaw in HEAD_CAMERAS:
+        cam = robot.camera(name)
+        if scene.head_pos is not None:
+            cam.pos = list(scene.head_pos)
+        if scene.head_pitch is not None:
+            cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+            cam.alt.xyaxes = head_xyaxes(scene.head_pitch, yaw)
+        if scene.head_fovy is not None:
+            cam.fovy = float(scene.head_fovy)
 
 
 def apply_scene(spec: mujoco.MjSpec, scene: SceneConfig) -> None:
