@@ -53,7 +53,7 @@ import numpy as np
 
 from sortenv.mujoco.observer import EXTENDED_TOL
 from sortenv.mujoco.scene import MARKER_RGB, ball_rgb
-from sortenv.mujoco.skills import PRE_GRASP, SHOULDER, to_base, wrap
+from sortenv.mujoco.skills import PRE_GRASP, REACH_AWAY, SHOULDER, to_base, wrap
 from sortenv.task import EXTENDED, RETRACTED
 
 __all__ = ["CAMERAS", "FIELDS", "HOLD_RADIUS", "CameraObserver", "CameraReading", "Palette", "RGBDCamera", "confusion",
@@ -86,9 +86,6 @@ ARM_TOL = EXTENDED_TOL - 0.006
 #: metres of yaw-free offset from which a hand also reads extended when its offset in the parking place's frame
 #: exceeds :data:`ARM_TOL` (a retracted hand, the base turning in place, stays within 1.2 cm yaw-free)
 ARM_TOL_TURN = 0.022
-#: where an ``extend`` away from the table puts the grasp point: metres ahead of the shoulder axis, and height
-#: (``SkillRunner._extend`` in :mod:`sortenv.mujoco.skills`, which keeps them as literals)
-REACH_AWAY = (0.3, 0.40)
 #: metres below and above an extend's end height within which the hand's grasp point has reached it
 REACH_TOL = (0.01, 0.015)
 #: metres from the retracted pose within which the hand marker's centroid has settled (a pickup, or a drop's

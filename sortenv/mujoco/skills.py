@@ -34,6 +34,10 @@ import numpy as np
 from sortenv.mujoco.physics import TABLE, Physics
 from sortenv.task import Task
 
+#: where an ``extend`` (or a drop's swing) away from the table puts the grasp point: metres ahead of the
+#: shoulder axis, and height (the camera observer reads an arm there as extended)
+REACH_AWAY = (0.3, 0.40)
+
 __all__ = ["SkillRunner", "arm_fk", "arm_ik", "unicycle_to_ctrl"]
 
 SHOULDER = (0.08, 0.37)  # shoulder-yaw axis: forward offset in the base frame, pitch-axis height
@@ -338,7 +342,7 @@ class SkillRunner:
                 return
             target = self._over_pose(0.2, phys.layout.table_top + 0.1)
         else:
-            target = self._over_pose(0.3, 0.40)
+            target = self._over_pose(*REACH_AWAY)
         yield from self._move([target])
 
     def _close(self):
@@ -377,7 +381,7 @@ class SkillRunner:
         if location == t.TABLE:
             target = self._over_pose(0.14, self.phys.layout.table_top + self.phys.layout.ball_radius + 0.01)
         else:
-            target = self._over_pose(0.3, 0.40)
+            target = self._over_pose(*REACH_AWAY)
         yield from self._move([target], speed=0.35)
         yield from self._grip_to(self._open, min_time=0.4, max_time=0.8)
         yield from self._move([to_world(self.phys.base_pose(self.role), self.retract_tip)], speed=0.35)
