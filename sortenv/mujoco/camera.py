@@ -250,6 +250,17 @@ def explain(task, before: tuple[int, int, int], after: tuple[int, int, int]) -> 
     return task.NOOP
 
 
+
+def _project(point: np.ndarray, pos: np.ndarray, R: np.ndarray, f: float, shape: tuple[int, int]):
+    """``(u, v, depth)`` of world ``point`` in the image of a camera at ``pos`` with axes ``R`` (columns) and
+    focal length ``f`` pixels, ``shape`` ``(H, W)``; None when it lies less than 5 cm in front of the camera."""
+    loc = (point - pos) @ R
+    if loc[2] >= -0.05:
+        return None
+    zc = -loc[2]
+    H, W = shape
+    return W / 2 + f * loc[0] / zc, H / 2 - f * loc[1] / zc, zc
+
 class CameraObserver:
     """Reads the other robot's ``(location, arm, held)``, the balls left per color and its last action
     from the ``watcher``'s mast cameras (see the module docstring); ``sim`` is a two-robot
@@ -340,11 +351,10 @@ class CameraObserver:
         3x3 around it, no nearer than ``point`` less one and a half ball radii: a ball held there would show)."""
         for _rgb, depth, pos, R, f in self._frames.values():
             H, W = depth.shape
-            loc = (point - pos) @ R
-            if loc[2] >= -0.05:
+            seen = _project(point, pos, R, f, depth.shape)
+            if seen is None:
                 continue
-            zc = -loc[2]
-            u, v = int(W / 2 + f * loc[0] / zc), int(H / 2 - f * loc[1] / zc)
+            u, v, zc = int(seen[0]), int(seen[1]), seen[2]
             if 1 <= u < W - 1 and 1 <= v < H - 1 and depth[v - 1:v + 2, u - 1:u + 2].min() >= zc - 1.5 * self.r:
                 return True
         return False
@@ -362,11 +372,10 @@ class CameraObserver:
         best = None
         for rgb, depth, pos, R, f in self._frames.values():
             H, W = depth.shape
-            loc = (grasp - pos) @ R
-            if loc[2] >= -0.05:
+            seen = _project(grasp, pos, R, f, depth.shape)
+            if seen is None:
                 continue
-            zc = -loc[2]
-            uc, vc = W / 2 + f * loc[0] / zc, H / 2 - f * loc[1] / zc
+            uc, vc, zc = seen
             half = int(math.ceil(f * FINGER_RADIUS / max(zc - FINGER_RADIUS, 0.05))) + 1
             u0, u1 = max(0, int(uc) - half), min(W, int(uc) + half + 1)
             v0, v1 = max(0, int(vc) - half), min(H, int(vc) + half + 1)
