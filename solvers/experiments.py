@@ -139,7 +139,7 @@ class Settings:
     """MuJoCo: render one team run to team_run.gif (or .mp4 with imageio-ffmpeg)."""
     observer: str = "physics"
     """MuJoCo: how the learner reads the expert and the table in the demonstration and the team runs: 'physics'
-    (the observer) or 'camera' (its head camera, sortenv.mujoco.camera.CameraObserver: color segmentation and
+    (the observer) or 'camera' (its mast cameras, sortenv.mujoco.camera.CameraObserver: color segmentation and
     depth, with the errors it makes; the interaction-learning episodes at the table still read the physics)."""
     timing: str = "sync"
     """'sync' (the paper's joint steps: both robots decide at once, a step lasts as long as the slower action) or

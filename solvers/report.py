@@ -300,7 +300,7 @@ def _physics_lines(cfg, p: dict, summ: dict) -> list[str]:
         f"{p.get('unmodelled_collisions', 0)}.",
     ]
     if getattr(cfg, "observer", "physics") == "camera":
-        out.append(f"- Observer: the learner's head camera, in the demonstration and in every team run "
+        out.append(f"- Observer: the learner's mast cameras, in the demonstration and in every team run "
                    f"({p['demo_steps']} demonstration steps seen, {100 * p.get('demo_true_states_match', float('nan')):.1f} % "
                    "of them read as the physics observer reads them).")
     ctx = summ["agents"]["team"].get("collision_contexts")

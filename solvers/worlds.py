@@ -344,7 +344,7 @@ class MujocoWorld(_Trials):
         stagger: learn the interactions from skills overlapping at random phases
             (:class:`PhysicsSite`'s ``stagger``; for asynchronous timing).
         observer: how the learner reads the expert and the table, in the demonstration and in the
-            team runs: ``"physics"`` (the observer) or ``"camera"`` (its head camera,
+            team runs: ``"physics"`` (the observer) or ``"camera"`` (its mast cameras,
             :class:`sortenv.mujoco.camera.CameraObserver`; the interaction-learning episodes at the
             table still read the physics).
     """
@@ -411,7 +411,7 @@ class MujocoWorld(_Trials):
         return record_physics_demonstration(env, expert, seed=seed, n_episodes=1, noise=noise, rng=rng)
 
     def _camera_demonstration(self, solo, expert, seed: int, noise):
-        """The expert sorts alone while the learner watches from home through its head camera
+        """The expert sorts alone while the learner watches from home through its mast cameras
         (:func:`solvers.demos.record_camera_demonstration`)."""
         from solvers.demos import record_camera_demonstration
         from sortenv import mujoco_team_v0

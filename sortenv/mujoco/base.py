@@ -99,7 +99,7 @@ class BallSortSim:
             raise ValueError(f"frame_skip={frame_skip!r} is invalid: a positive integer")
         if observer not in OBSERVERS or (observer == "camera" and len(roles) != 2):
             raise ValueError(f"observer={observer!r} is invalid: one of {OBSERVERS} ('camera' needs two robots: the "
-                             "learner watches the expert through its head camera)")
+                             "learner watches the expert through its mast cameras)")
         _check_timing(timing, mode, observer, roles, config)
         if noise is not None and not isinstance(noise, SensorNoise):
             raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.SensorNoise or None")
