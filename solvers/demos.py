@@ -311,12 +311,12 @@ def record_camera_demonstration(env, agent, observer, *, seed: int, max_steps: i
     terminated = False
     for _ in range(max_steps if max_steps is not None else sim.config.max_steps):
         obs, _, terms, _, _ = env.step({"expert": int(agent.act(obs["expert"]["task"])), "learner": sim.task.NOOP})
+        cam = observer.read()  # the frame after every skill, the last one's too
+        read.append((cam.location, cam.arm, cam.held, *cam.left.tolist()))
+        true.append(tuple(int(obs["learner"]["task"][i]) for i in other + left))
         if not env.agents:
             terminated = bool(terms.get("expert", False))
             break
-        cam = observer.read()
-        read.append((cam.location, cam.arm, cam.held, *cam.left.tolist()))
-        true.append(tuple(int(obs["learner"]["task"][i]) for i in other + left))
     return _segmented(model, read, true, terminated, seed, explain)
 
 

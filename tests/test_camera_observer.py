@@ -196,6 +196,15 @@ def test_a_camera_demonstration_is_a_valid_demonstration_close_to_the_truth():
     assert np.mean(demo.states == demo.true_states) >= 0.75 and np.mean(demo.actions == demo.true_actions) >= 0.6
     t = model.task
     assert demo.actions[0] == t.GOTO_TABLE and demo.true_actions[0] == t.GOTO_TABLE
+    # a finished sort ends on the table sorted: the frame after the last skill is read too
+    assert demo.terminated[0] and model.terminal[int(demo.final_states[0])] and demo.actions[-1] == t.DROP
+    # so noise-aware IRL, which needs a finished episode to end on a finished task, learns from it
+    from solvers.demos import DemoNoise
+    from solvers.metrics import policy_divergence
+    from solvers.noisy_irl import noise_aware_irl
+
+    aware = noise_aware_irl(model, demo, DemoNoise(p_state=0.05, p_action=0.05), rng=np.random.default_rng(0))
+    assert policy_divergence(model, aware.policy) <= 0.05
     cam.close()
 
 
