@@ -172,10 +172,9 @@ class AsyncTeamModel:
         #: or one more with probability ``p_long[a, l]``; ``ticks[a]`` the most, ``seconds[a, l]`` its
         #: mean on the grid
         self.grid = g
-        self.tick, self.rounding, self.short, self.p_long, self.ticks, self.seconds, self.lock_ticks = (
-            g.tick, g.rounding, g.short, g.p_long, g.ticks, g.seconds, g.lock_ticks)
-        #: most[a, l]: the most ticks action a started at location l lasts
-        self.most = g.most
+        #: (``most[a, l]``: the most ticks action a started at location l lasts)
+        self.tick, self.rounding, self.short, self.p_long, self.most, self.ticks, self.seconds, self.lock_ticks = (
+            g.tick, g.rounding, g.short, g.p_long, g.most, g.ticks, g.seconds, g.lock_ticks)
         self.n_actions = team.n_actions
         self._enumerate()
         F = self.task.team_fields

@@ -119,15 +119,13 @@ class ActionDurations:
     against the colors by :class:`TaskConfig`."""
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            if f.name == "by_origin":
-                continue
-            v = getattr(self, f.name)
+        for kind in ACTION_KINDS:
+            v = getattr(self, kind)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(
-                    f"ActionDurations.{f.name}={v!r} is invalid: a duration is a finite number of seconds > 0"
+                    f"ActionDurations.{kind}={v!r} is invalid: a duration is a finite number of seconds > 0"
                 )
-        kinds = [f.name for f in dataclasses.fields(self) if f.name != "by_origin"]
+        kinds = list(ACTION_KINDS)
         entries, seen = [], set()
         if isinstance(self.by_origin, (str, bytes)) or not isinstance(self.by_origin, Sequence):
             raise ValueError(f"ActionDurations.by_origin={self.by_origin!r} is invalid: expected a sequence of "
@@ -146,7 +144,7 @@ class ActionDurations:
         object.__setattr__(self, "by_origin", tuple(sorted(entries)))
 
     def as_dict(self) -> dict[str, Any]:
-        d: dict[str, Any] = {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self) if f.name != "by_origin"}
+        d: dict[str, Any] = {kind: float(getattr(self, kind)) for kind in ACTION_KINDS}
         if self.by_origin:
             d["by_origin"] = [list(e) for e in self.by_origin]
         return d

@@ -183,13 +183,19 @@ def _rollouts(step_fn, reset_fn, policy, task: Task, effects: _Effects, *, episo
     return samples
 
 
+def _duration_stats(rec: dict) -> dict:
+    """``{"duration", "duration_from"}``: :func:`mean_ci` of a skill's durations (``rec["durations"]``), and of
+    those from each location it started at (``rec["from"]``)."""
+    return {"duration": mean_ci(rec["durations"]),
+            "duration_from": {loc: mean_ci(v) for loc, v in sorted(rec["from"].items())}}
+
+
 def _summarise_skills(samples: dict) -> dict:
     out = {}
     for kind, rec in sorted(samples.items()):
         lo, hi = wilson(rec["success"], rec["n"])
         out[kind] = {"n": rec["n"], "success": rec["success"], "rate": rec["success"] / max(rec["n"], 1),
-                     "ci": [lo, hi], "failures": rec["failures"], "duration": mean_ci(rec["durations"]),
-                     "duration_from": {loc: mean_ci(v) for loc, v in sorted(rec.get("from", {}).items())}}
+                     "ci": [lo, hi], "failures": rec["failures"]} | _duration_stats(rec)
     n = sum(r["n"] for r in samples.values())
     k = sum(r["success"] for r in samples.values())
     lo, hi = wilson(k, n)
@@ -258,12 +264,11 @@ def measure_team_durations(config: TaskConfig, *, episodes: int = 8, seed: int =
         elapsed.append(float(infos["expert"]["elapsed_time"]))
         for _, a, ok, _, dur, origin in env.sim.skill_log:
             if ok and a != t.NOOP:
-                rec = samples.setdefault(t.actions[a], {"all": [], "from": {}})
-                rec["all"].append(float(dur))
+                rec = samples.setdefault(t.actions[a], {"durations": [], "from": {}})
+                rec["durations"].append(float(dur))
                 rec["from"].setdefault(t.locations[origin], []).append(float(dur))
     env.close()
-    per = {k: {"n": len(r["all"]), "duration": mean_ci(r["all"]),
-               "duration_from": {loc: mean_ci(v) for loc, v in sorted(r["from"].items())}} for k, r in sorted(samples.items())}
+    per = {k: {"n": len(r["durations"])} | _duration_stats(r) for k, r in sorted(samples.items())}
     return {"per_skill": per, "episodes": episodes, "elapsed": mean_ci(elapsed),
             "wall_seconds": time.perf_counter() - t0, "settings": {"episodes": episodes, "seed": seed}}
 
