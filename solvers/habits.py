@@ -147,9 +147,10 @@ class HabitModel:
     (:func:`habit_classes`); ``fine`` ``(S,)`` and ``fine_keys`` ``(F, 1 + C)`` the fine classes
     (:func:`fine_classes`); ``prior_action`` ``(S,)`` the IRL-predicted action per joint state;
     ``allowed`` ``(S, A)`` the teammate's action mask; ``counts`` ``(K, A)`` and ``fine_counts``
-    ``(F, A)`` the actions observed per class and per fine class; ``trust`` / ``other`` the prior's
-    pseudo-counts on IRL's action and on each other one; ``share`` the weight in a fine class of an
-    observation made in the rest of its class, ``cap`` the most they weigh together."""
+    ``(F, A)`` the actions observed per class and per fine class; ``prior`` the :class:`HabitReading`
+    whose ``trust`` / ``other`` are the prior's pseudo-counts on IRL's action and on each other one,
+    ``share`` the weight in a fine class of an observation made in the rest of its class and ``cap``
+    the most they weigh together."""
 
     classes: np.ndarray
     keys: np.ndarray
@@ -159,24 +160,22 @@ class HabitModel:
     allowed: np.ndarray
     counts: np.ndarray
     fine_counts: np.ndarray
-    trust: float = 5.0
-    other: float = 0.5
-    share: float = 0.5
-    cap: float = 10.0
+    prior: HabitReading = HabitReading()
 
     @classmethod
-    def of(cls, team: TeamModel, expert_policy: np.ndarray, *, trust: float = 5.0, other: float = 0.5,
-           share: float = 0.5, cap: float = 10.0) -> HabitModel:
-        """The prior: no observation yet, so the prediction is ``expert_policy`` (joint states ``(S,)``)."""
-        HabitReading(trust=trust, other=other, share=share, cap=cap)  # validates the prior
+    def of(cls, team: TeamModel, expert_policy: np.ndarray, reading: HabitReading | None = None,
+           **prior) -> HabitModel:
+        """The prior: no observation yet, so the prediction is ``expert_policy`` (joint states ``(S,)``);
+        its settings those of ``reading`` (default :class:`HabitReading`'s) with the ``prior`` fields
+        given (``trust``, ``other``, ``share``, ``cap``) changed, and validated."""
+        reading = dataclasses.replace(reading if reading is not None else HabitReading(), **prior)
         classes, keys = habit_classes(team, expert_policy)
         fine, fine_keys = fine_classes(team, classes)
         A = team.n_actions
         return cls(classes=classes, keys=keys, fine=fine, fine_keys=fine_keys,
                    prior_action=np.asarray(expert_policy, dtype=np.int64).copy(),
                    allowed=np.asarray(team.action_masks[0], dtype=bool), counts=np.zeros((len(keys), A)),
-                   fine_counts=np.zeros((len(fine_keys), A)), trust=float(trust), other=float(other),
-                   share=float(share), cap=float(cap))
+                   fine_counts=np.zeros((len(fine_keys), A)), prior=reading)
 
     @property
     def class_action(self) -> np.ndarray:
@@ -198,12 +197,12 @@ class HabitModel:
         """``(F, A)`` the posterior mean of the teammate's action per fine class: the prior (``trust`` on
         IRL's action, ``other`` on each other), the fine class's counts, and the rest of its class's
         counts, each weighing ``share``, together at most ``cap``."""
-        k = self.fine_keys[:, 0]
+        k, pr = self.fine_keys[:, 0], self.prior
         rest = self.counts[k] - self.fine_counts
         n = rest.sum(axis=1, keepdims=True)
-        weight = np.minimum(self.share * n, self.cap)
-        alpha = self.other + self.fine_counts + np.divide(weight * rest, n, out=np.zeros_like(rest), where=n > 0)
-        alpha[np.arange(len(alpha)), self.class_action[k]] += self.trust - self.other
+        weight = np.minimum(pr.share * n, pr.cap)
+        alpha = pr.other + self.fine_counts + np.divide(weight * rest, n, out=np.zeros_like(rest), where=n > 0)
+        alpha[np.arange(len(alpha)), self.class_action[k]] += pr.trust - pr.other
         return alpha / alpha.sum(axis=1, keepdims=True)
 
     def policy(self) -> np.ndarray:
@@ -302,8 +301,7 @@ def read_habits(world, team: TeamModel, expert_policy: np.ndarray, reading: Habi
     env, mate = _teammate_at_table(world, team)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), HABIT_STREAM]))
     seen = watch_at_table(env, mate, episodes=reading.episodes, rng=rng, horizon=reading.horizon)
-    model = HabitModel.of(team, expert_policy, trust=reading.trust, other=reading.other, share=reading.share,
-                          cap=reading.cap)
+    model = HabitModel.of(team, expert_policy, reading)
     model.observe(seen["states"], seen["actions"])
     pi = model.policy()
     agree = float(np.mean(seen["actions"] == model.prior_action[seen["states"]])) if seen["steps"] else float("nan")
@@ -362,8 +360,7 @@ def deployed_habit_learner(plan, team: TeamModel) -> HabitReadingLearner:
     with the default :class:`HabitReading`), its interaction counts, weights and best response."""
     h = plan.info.get("habits")
     reading = HabitReading(**h["settings"]) if h else HabitReading()
-    habits = HabitModel.of(team, bdm.expert_joint_policy(team, plan.irl_policy), trust=reading.trust,
-                           other=reading.other, share=reading.share, cap=reading.cap)
+    habits = HabitModel.of(team, bdm.expert_joint_policy(team, plan.irl_policy), reading)
     if h:
         seen = np.asarray(h["observed"], dtype=np.int64).reshape(-1, 2)
         habits.observe(seen[:, 0], seen[:, 1])
