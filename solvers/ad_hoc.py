@@ -40,6 +40,7 @@ import numpy as np
 from solvers import ba_dec_mdp as bdm
 from solvers import mdp
 from solvers.agents import ExpertAgent
+from solvers.evaluate import reset_agent, team_step
 from solvers.habits import HabitReading, deployed_habit_learner
 from solvers.method import Plan, plan
 from solvers.settings import table, versions
@@ -169,20 +170,15 @@ def run_to_goal(env, goal: np.ndarray, expert, learner=None, *, seed: int) -> di
     out = env.reset(seed=seed)
     obs, info = out if learner is None else (out[0], out[1]["expert"])
     infos = out[1]
-    observe = getattr(learner, "observe", None)
-    if hasattr(learner, "reset"):
-        learner.reset()
+    reset_agent(learner)
     steps, reached = 0, bool(goal[info["state"]])
     while not reached:
         if learner is None:
             obs, _, term, trunc, info = env.step(expert.act(obs))
             over = term or trunc
         else:
-            actions, prev = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}, infos
-            obs, _, _, _, infos = env.step(actions)
+            obs, _, infos = team_step(env, obs, infos, expert, learner)
             info, over = infos["expert"], not env.agents
-            if observe is not None:
-                observe(prev, actions, infos)
         steps += 1
         reached = bool(goal[info["state"]])
         if over:

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RUN_FIELDS", "run_physics_solo", "run_physics_team", "run_solo", "run_team", "summarise_team_runs"]
+__all__ = ["RUN_FIELDS", "reset_agent", "run_physics_solo", "run_physics_team", "run_solo", "run_team", "summarise_team_runs",
+           "team_step"]
 
 #: each robot's index in the joint observations (the expert's fields first)
 AGENT_INDEX = {"expert": 0, "learner": 1}
@@ -29,9 +30,22 @@ RUN_FIELDS = ("sorted_correctly", "sorted_wrongly", "time", "steps", "collisions
               "floor", "finished")
 
 
-def _reset(agent) -> None:
+def reset_agent(agent) -> None:
+    """Call ``agent.reset()`` when it has one (at the start of every evaluated run)."""
     if callable(getattr(agent, "reset", None)):
         agent.reset()
+
+
+def team_step(env, obs, infos, expert, learner):
+    """One joint step of the two-robot discrete env: both robots act on their observations, and a
+    learner with ``observe(prev_infos, actions, infos)`` is told of the step.  Returns ``(obs,
+    terminations, infos)``."""
+    actions = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}
+    obs, _, terms, _, after = env.step(actions)
+    observe = getattr(learner, "observe", None)
+    if observe is not None:
+        observe(infos, actions, after)
+    return obs, terms, after
 
 
 def run_solo(env, agent, *, seed: int) -> dict[str, Any]:
@@ -57,17 +71,12 @@ def run_team(env, expert, learner, *, seed: int) -> dict[str, Any]:
     """One episode of the two-robot discrete env with ``expert`` and ``learner`` acting."""
     obs, infos = env.reset(seed=seed)
     steps = 0
-    observe = getattr(learner, "observe", None)
-    _reset(learner)
+    reset_agent(learner)
     term = False
     while env.agents:
-        actions = {"expert": expert.act(obs["expert"]), "learner": learner.act(obs["learner"])}
-        prev = infos
-        obs, _, terms, _, infos = env.step(actions)
+        obs, terms, infos = team_step(env, obs, infos, expert, learner)
         steps += 1
         term = terms["expert"]
-        if observe is not None:
-            observe(prev, actions, infos)
     return _team_record(infos["expert"], steps, term)
 
 
@@ -132,7 +141,7 @@ def run_physics_team(env, team, expert, learner, *, seed: int) -> dict[str, Any]
     log = _CollisionLog(t)
     obs, infos = env.reset(seed=seed)
     observe = getattr(learner, "observe", None)
-    _reset(learner)
+    reset_agent(learner)
     if isinstance(team, AsyncTeamModel):  # timing="async": the async observation, no deployed learning
         model = team
 
