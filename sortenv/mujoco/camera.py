@@ -52,7 +52,7 @@ import mujoco
 import numpy as np
 
 from sortenv.mujoco.observer import EXTENDED_TOL
-from sortenv.mujoco.scene import MARKER_RGB, ball_rgb
+from sortenv.mujoco.scene import HEAD_CAMERAS, MARKER_RGB, ball_rgb
 from sortenv.mujoco.skills import PRE_GRASP, REACH_AWAY, SHOULDER, to_base, wrap
 from sortenv.task import EXTENDED, RETRACTED
 
@@ -103,7 +103,7 @@ FINGER_SATURATION = 0.15
 #: least brightness (0-255 max channel) of a finger pixel
 FINGER_VALUE = 120
 #: the watcher's cameras read by default: its head and the two beside it on the mast, turned 120 degrees
-CAMERAS = ("head", "head_left", "head_right")
+CAMERAS = tuple(name for name, _ in HEAD_CAMERAS)
 
 
 class RGBDCamera:
