@@ -35,8 +35,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +95,11 @@ def _loadavg() -> list[float] | None:
         return [float(v) for v in Path("/proc/loadavg").read_text().split()[:3]]
     except OSError:
         return None
+
+
+def _chunk_task(task: tuple) -> list[dict]:
+    """:func:`_chunk` of one ``(settings, scene, seeds)`` task (a worker process's)."""
+    return _chunk(*task)
 
 
 def _chunk(s: Settings, name: str, seeds: list[int]) -> list[dict]:
@@ -195,9 +198,11 @@ def main(argv=None) -> dict:
                 done[(name, rec["seed"])] = rec = {"key": key} | rec
                 append_record(path, rec)
     else:
-        with ProcessPoolExecutor(s.workers, mp_context=get_context("spawn")) as pool:
-            for fut in as_completed([pool.submit(_chunk, s, name, chunk) for name, chunk in todo]):
-                for rec in fut.result():
+        from solvers.parallel import Executor
+
+        with Executor(workers=s.workers).pool(s.workers) as pool:
+            for recs in pool.imap_unordered(_chunk_task, [(s, name, chunk) for name, chunk in todo]):
+                for rec in recs:
                     done[(rec["scene"], rec["seed"])] = rec = {"key": key} | rec
                     append_record(path, rec)
     from sortenv.task import Task
