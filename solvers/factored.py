@@ -66,6 +66,12 @@ class FactoredJoint:
         #: the free interaction states, where pairs of actions can interact (locked and terminal ones cannot)
         self.I = np.flatnonzero(team.interaction & ~team.locked & ~team.terminal)
         self._mixes: dict[int, tuple] = {}
+        self._expert_rewards: dict[int, np.ndarray] = {}
+        #: the learner's share of the team reward, (S, A): 0 in interaction states (the flat penalty is the
+        #: expert block's share there) and in terminal states, so a block's reward is one broadcast sum
+        self._learner_reward = np.where(team.interaction[:, None], 0.0, jm.R_local[1])
+        self._learner_reward[self.terminal] = 0.0
+        self._buffer = np.empty((S, A))  # a block's reward, written afresh by every backup (no new pages each time)
         self.nonzeros = int(team.L_step.nnz) + sum(int(E.nnz) for _, E in self.blocks)
 
     def _mix(self, k: int):
@@ -80,16 +86,23 @@ class FactoredJoint:
                               np.where(hit, p[..., MAJOR], 0.0))
         return self._mixes[k]
 
-    def _reward(self, k: int) -> np.ndarray:
+    def _reward(self, k: int, out: np.ndarray | None = None) -> np.ndarray:
         """``(S, A)`` team reward of block ``k``'s expert action and each learner action
         (:meth:`~solvers.ba_dec_mdp.JointModel._reward`: the flat penalty in interaction states, the
-        expected collision cost on interacting pairs, 0 in terminal states)."""
-        jm, team = self.jm, self.team
-        aE = self.blocks[k][0]
-        R = np.where(team.interaction[:, None], jm.penalty, jm.R_local[0, self.ar, aE][:, None] + jm.R_local[1])
+        expected collision cost on interacting pairs, 0 in terminal states), into ``out`` if given.
+
+        The same numbers as ``where(interaction, penalty, R_E + R_L)``: the expert's share (the penalty in
+        interaction states, cached per block) plus the learner's (0 there), one pass instead of a masked
+        select over a fresh array."""
+        jm = self.jm
+        if k not in self._expert_rewards:
+            aE = self.blocks[k][0]
+            rE = np.where(self.team.interaction, jm.penalty, jm.R_local[0, self.ar, aE])
+            rE[self.terminal] = 0.0
+            self._expert_rewards[k] = rE
+        R = np.add(self._expert_rewards[k][:, None], self._learner_reward, out=out)
         if jm.collision_cost:
             R[self.I] -= jm.collision_cost * (1.0 - self._mix(k)[0])
-        R[self.terminal] = 0.0
         return R
 
     def q_block(self, k: int, V: np.ndarray, LV: np.ndarray) -> np.ndarray:
@@ -102,12 +115,13 @@ class FactoredJoint:
         cont[self.locked] = V[self.team.lock_next[self.locked]][:, None]
         cont[self.terminal] = V[self.terminal][:, None]
         cont *= self.jm.discount
-        cont += self._reward(k)
+        cont += self._reward(k, out=self._buffer)
         return cont
 
     def learner_values(self, V: np.ndarray) -> np.ndarray:
-        """``LV[m, aL] = (L_step[aL] V)(m)``."""
-        return (self.team.L_step @ V).reshape(self.A, self.S).T
+        """``LV[m, aL] = (L_step[aL] V)(m)``, C-contiguous: each block's product ``E @ LV`` would
+        otherwise copy the transposed view first."""
+        return np.ascontiguousarray((self.team.L_step @ V).reshape(self.A, self.S).T)
 
     def backup(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(max Q, first argmax)`` over the joint index ``block * A + aL``."""
@@ -117,8 +131,9 @@ class FactoredJoint:
             Q = self.q_block(k, V, LV)
             a = np.argmax(Q, axis=1)
             v = Q[self.ar, a]
-            better = v > best
-            best[better], arg[better] = v[better], k * self.A + a[better]
+            better = v > best  # masked copies: no gathered temporaries per block
+            np.copyto(best, v, where=better)
+            np.copyto(arg, a + k * self.A, where=better)
         return best, arg
 
     def greedy(self, V: np.ndarray, tol: float = 1e-9) -> np.ndarray:

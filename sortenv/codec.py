@@ -79,15 +79,16 @@ class StateCodec:
         for i in range(len(self.radices) - 2, -1, -1):
             self.place[i] = self.place[i + 1] * self.radices[i + 1]
         self.n_full = int(np.prod(self.radices))
-        # the full product is enumerated in chunks: only the valid tuples are kept as fields
+        # the full product is enumerated in chunks: only the valid tuples are kept as fields; one
+        # contiguous array per field (a (chunk, fields) broadcast spends its time on rows of a dozen)
         kept, tables = [], []
         for lo in range(0, self.n_full, _CHUNK):
             full = np.arange(lo, min(lo + _CHUNK, self.n_full), dtype=np.int64)
-            fields = (full[:, None] // self.place[None, :]) % self.radices[None, :]
+            fields = [full // p % r for p, r in zip(self.place.tolist(), self.radices.tolist())]
             ok = np.ones(full.size, dtype=bool) if valid is None else np.asarray(
-                valid(**{n: fields[:, i] for i, n in enumerate(self.names)}), dtype=bool)
+                valid(**dict(zip(self.names, fields))), dtype=bool)
             kept.append(full[ok])
-            tables.append(fields[ok])
+            tables.append(np.stack([f[ok] for f in fields], axis=1))
         self.full_of_state = np.concatenate(kept)
         self.n_states = int(self.full_of_state.size)
         #: state index of each full index, -1 for invalid tuples

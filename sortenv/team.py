@@ -86,7 +86,7 @@ class TeamModel:
         self._state_sets(f)
         self._special_successors(f)
         #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longer)
-        self.step_seconds = np.stack([solo.step_seconds[self.local[r]] for r in range(2)])
+        self.step_seconds = self._per_robot(solo.step_seconds)
         self.E_step = self._step_matrix(0)
         self.L_step = self._step_matrix(1)
         self._interaction_model()
@@ -94,8 +94,8 @@ class TeamModel:
         #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
         self.swap_roles = self.task.team_view(1)
         #: true team reward pieces: R_local[r, s, a] under the configured weights
-        self.R_local = np.stack([solo.reward()[self.local[r]] for r in range(2)])
-        self.phi_local = np.stack([solo.phi[self.local[r]] for r in range(2)])
+        self.R_local = self._per_robot(solo.reward())
+        self.phi_local = self._per_robot(solo.phi)
 
     # ------------------------------------------------------------------ construction
     def _valid(self, location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
@@ -191,36 +191,46 @@ class TeamModel:
         fields.update({f"left_{c}": left[:, i] for i, c in enumerate(self.task.colors)})
         return self.solo.codec.encode_fields(fields)
 
+    def _per_robot(self, table: np.ndarray) -> np.ndarray:
+        """``[table[local[0]], table[local[1]]]``: a solo table read at each robot's local states, gathered
+        straight into the result (stacking two gathered copies doubled the peak: the features alone are
+        0.6 GB at 18 balls of three colors)."""
+        out = np.empty((2, self.n_states, *table.shape[1:]), dtype=table.dtype)
+        for r in range(2):
+            np.take(table, self.local[r], axis=0, out=out[r])
+        return out
+
     def _step_matrix(self, r: int) -> sp.csr_matrix:
-        """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed)."""
+        """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed).
+
+        A step moves robot ``r``'s own fields, the balls left and its transit, and keeps the others,
+        so the successor's full index is ``rest[s] + put[m]``: the joint state's full index without the
+        moved fields plus the place values of the solo successor ``m``'s.  Integer sums over the solo
+        rows of every action at once, written straight into the CSR arrays (locked states stay, one
+        entry each): no field table is copied and encoded per transition, no COO triplets are sorted."""
         S, A = self.n_states, self.n_actions
         solo, F, Fs = self.solo, self.task.team_fields, self.task.solo_fields
-        R = ("E", "L")[r]
-        own = F.index(f"location_{R}", f"arm_{R}", f"held_{R}")
-        own_local = Fs.index("location", "arm", "held")
-        sl = self.local[r]
-        Ssolo = solo.n_states
-        rows, cols, vals = [], [], []
-        active = np.flatnonzero(~self.locked)
-        for a in range(A):
-            P = solo.P[a * Ssolo:(a + 1) * Ssolo][sl[active]].tocoo()
-            src = active[P.row]
-            nxt_local = solo.codec.table[P.col]  # location, arm, held, left..., transit
-            nf = self.fields[src].copy()
-            nf[:, own] = nxt_local[:, own_local]
-            nf[:, F.span("left_")] = nxt_local[:, Fs.span("left_")]
-            nf[:, F[f"transit_{R}"]] = nxt_local[:, Fs["transit"]]
-            nxt = self.codec.encode_fields({n: nf[:, i] for i, n in enumerate(self.codec.names)})
-            if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
-                raise AssertionError(f"{ROLES[r]}'s {self.task.actions[a]} leaves the joint state space")
-            rows.append(a * S + src)
-            cols.append(nxt)
-            vals.append(P.data)
-            locked = np.flatnonzero(self.locked)
-            rows.append(a * S + locked)
-            cols.append(locked)
-            vals.append(np.ones(locked.size))
-        M = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(A * S, S))
+        R, left = ("E", "L")[r], [f"left_{c}" for c in self.task.colors]
+        moved = F.index(f"location_{R}", f"arm_{R}", f"held_{R}", *left, f"transit_{R}")
+        place = self.codec.place[moved]
+        rest = self.codec.full_of_state - self.fields[:, moved] @ place
+        put = solo.codec.table[:, Fs.index("location", "arm", "held", *left, "transit")] @ place
+        active, locked = np.flatnonzero(~self.locked), np.flatnonzero(self.locked)
+        base = np.arange(A, dtype=np.int64)[:, None]
+        G = solo.P[(base * solo.n_states + self.local[r][active]).ravel()]  # row a * len(active) + i: active[i] under a
+        per_row = np.diff(G.indptr)
+        nxt = self.codec.state_of_full[rest[np.repeat(np.tile(active, A), per_row)] + put[G.indices]]
+        if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
+            raise AssertionError(f"{ROLES[r]}'s step leaves the joint state space")
+        n_row = np.ones(A * S, dtype=np.int64)
+        n_row[(base * S + active).ravel()] = per_row
+        indptr = np.r_[0, np.cumsum(n_row)]
+        own = np.ones(indptr[-1], dtype=bool)  # entries from the solo rows; the rest are the locked rows' own
+        own[indptr[(base * S + locked).ravel()]] = False
+        indices, data = np.empty(indptr[-1], dtype=G.indices.dtype), np.empty(indptr[-1])
+        indices[own], data[own] = nxt, G.data
+        indices[~own], data[~own] = np.tile(locked, A), 1.0
+        M = sp.csr_matrix((data, indices, indptr), shape=(A * S, S))
         M.sum_duplicates()
         M.sort_indices()
         return M
