@@ -13,6 +13,12 @@ settings; ``--fresh`` starts over).
     python -m benchmarks.ad_hoc                       # the whole population, 100 runs each
     python -m benchmarks.ad_hoc --quick               # about a minute
     python -m benchmarks.ad_hoc --teammates paper,red_only
+    python -m benchmarks.ad_hoc --sim mujoco          # in physics: the teammates physics can express
+
+With ``--sim mujoco`` (:mod:`solvers.ad_hoc_physics`) each teammate's demonstration, the interaction
+learning and every run are MuJoCo's, planned over the physics calibration; output in
+``results/ad_hoc_mujoco``.  A teammate physics cannot express (a discrete slip, the long table, a policy
+that puts balls back on the table) is refused with the reason (:func:`solvers.teammates.physics_gap`).
 """
 
 from __future__ import annotations

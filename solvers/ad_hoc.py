@@ -24,6 +24,11 @@ teammate acts by its own policy, habit included) and best-responds to the policy
 ``--habits-deployed`` the deployed learner goes on reading them in every run and re-plans when the
 teammate's predicted policy changes (:class:`solvers.habits.HabitReadingLearner`).
 
+With ``--sim mujoco`` the same in physics (:mod:`solvers.ad_hoc_physics`): the teammate's physics
+demonstration, IRL, interaction learning at the physics table, the plan over the physics calibration,
+and every run in MuJoCo; by default the teammates physics can express (:func:`solvers.teammates.physics_teammates`;
+naming another is an error that says why, :func:`solvers.teammates.physics_gap`).
+
 Goals (issue 15), per teammate: the team faster than the teammate alone, within 5 % of the oracle,
 sorting as the teammate wants in at least 95 % of the runs, 0 major collisions.
 """
@@ -44,7 +49,16 @@ from solvers.evaluate import reset_agent, team_step
 from solvers.habits import HabitReading, deployed_habit_learner
 from solvers.method import Plan, plan
 from solvers.settings import table, versions
-from solvers.teammates import TEAMMATES, Teammate, goal_states, habit_policy, teammate, wanted_bins
+from solvers.teammates import (
+    TEAMMATES,
+    Teammate,
+    goal_states,
+    habit_policy,
+    physics_gap,
+    physics_teammates,
+    teammate,
+    wanted_bins,
+)
 from solvers.worlds import DiscreteWorld, deployed_learner, trial_seeds
 from sortenv._io import ArtifactError, append_record, atomic_write, resume_records, write_json_atomic
 from sortenv.tabular import SoloModel
@@ -62,8 +76,9 @@ AGENTS = ("alone", "team", "naive", "oracle", "informed")
 class Settings:
     """Ad hoc teamwork: the learner watches each teammate of the population once and teams up."""
 
-    teammates: tuple[str, ...] = tuple(TEAMMATES)
-    """Teammates to meet (solvers.teammates.TEAMMATES)."""
+    teammates: tuple[str, ...] = ()
+    """Teammates to meet (solvers.teammates.TEAMMATES; default: all of them, and with --sim mujoco those physics
+    can express, solvers.teammates.physics_teammates())."""
     trials: int = 100
     """Evaluation runs of each agent per teammate."""
     n_balls: int = 12
@@ -72,35 +87,79 @@ class Settings:
     """Interaction-learning episodes per teammate (horizon 3, random play: the paper's protocol)."""
     seed: int = 0
     """Master seed (the same plan and trial seeds as the main job's for the paper's expert)."""
-    out: str = "results/ad_hoc"
-    """Output folder."""
+    out: str = ""
+    """Output folder (default results/ad_hoc, results/ad_hoc_mujoco with --sim mujoco)."""
     fresh: bool = False
     """Discard finished plans and trials in --out and start over."""
     quick: bool = False
-    """Tiny settings for a smoke run (4 balls, 5 trials, 100 learning episodes)."""
+    """Tiny settings for a smoke run (4 balls, 5 trials, 100 learning episodes; in MuJoCo 3 trials, 40 episodes)."""
     read_habits: bool = False
     """Read the teammate's habits at the table before planning (solvers.habits), off: the paper's method."""
     habit_episodes: int = HabitReading.episodes
     """Habit-reading episodes at the table per teammate (with --read-habits; horizon 3)."""
     habits_deployed: bool = False
     """Keep reading the teammate's habits while deployed, re-planning when its predicted policy changes."""
+    sim: str = "discrete"
+    """World: 'discrete' (the tabular envs) or 'mujoco' (physics, planned over the calibrated abstraction)."""
+    physics_episodes: int = 1000
+    """MuJoCo: interaction-learning episodes at the physics table (replaces --learning-episodes there)."""
+    physics_interaction_penalty: float = -2.0
+    """MuJoCo: the flat team reward per step in interaction states, the main job's physics choice (README, "The
+    whole method in physics")."""
+    calibration: str = ""
+    """MuJoCo: physics calibration JSON (default: the package's, sortenv/data/physics_calibration.json)."""
+    workers: int = 1
+    """MuJoCo: processes for the physics runs (1: this one; 0: every core); the records do not depend on it."""
 
     def __post_init__(self):
         bad = [n for n in self.teammates if n not in TEAMMATES]
-        if bad or not self.teammates:
+        if bad:
             raise ValueError(f"--teammates={list(self.teammates)} is invalid: choose among {sorted(TEAMMATES)}")
-        if self.trials < 1 or self.learning_episodes < 0 or self.n_balls < 1:
+        if self.trials < 1 or self.learning_episodes < 0 or self.n_balls < 1 or self.physics_episodes < 0:
             raise ValueError(f"--trials={self.trials} and --n-balls={self.n_balls} must be >= 1 and "
-                             f"--learning-episodes={self.learning_episodes} >= 0")
+                             f"--learning-episodes={self.learning_episodes}, --physics-episodes={self.physics_episodes} >= 0")
         if self.habit_episodes < 0:
             raise ValueError(f"--habit-episodes={self.habit_episodes} is invalid: expected >= 0")
+        if self.sim not in ("discrete", "mujoco"):
+            raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if self.sim == "mujoco":
+            self._check_physics()
+
+    def _check_physics(self) -> None:
+        """Refuse, by name and reason, what the MuJoCo world cannot run faithfully."""
+        gaps = [physics_gap(TEAMMATES[n]) for n in self.teammates]
+        if any(gaps):
+            raise ValueError("; ".join(g for g in gaps if g) + f" (physics runs {list(physics_teammates())})")
+        if self.read_habits or self.habits_deployed:
+            raise ValueError("--read-habits and --habits-deployed read the teammate beside the learner in the discrete "
+                             "env (solvers.habits); the physics table has no such protocol yet: use them without --sim mujoco")
+        if self.workers < 0:
+            raise ValueError(f"--workers={self.workers} is invalid: expected >= 0 (0: every core)")
 
     def habit_reading(self) -> HabitReading | None:
         """The plan's ``read_habits=`` (None: off)."""
         return HabitReading(episodes=self.habit_episodes) if self.read_habits else None
 
+    @property
+    def mujoco(self) -> bool:
+        return self.sim == "mujoco"
+
+    @property
+    def episodes(self) -> int:
+        """The interaction-learning episodes of this world."""
+        return self.physics_episodes if self.mujoco else self.learning_episodes
+
     def resolved(self) -> Settings:
-        return dataclasses.replace(self, n_balls=4, trials=5, learning_episodes=100) if self.quick else self
+        """``--quick`` applied and the defaults of ``--teammates`` and ``--out`` filled in."""
+        cfg = self
+        if cfg.quick:
+            cfg = dataclasses.replace(cfg, n_balls=4, trials=3, physics_episodes=min(cfg.physics_episodes, 40)) \
+                if cfg.mujoco else dataclasses.replace(cfg, n_balls=4, trials=5, learning_episodes=100)
+        if not cfg.teammates:
+            cfg = dataclasses.replace(cfg, teammates=physics_teammates() if cfg.mujoco else tuple(TEAMMATES))
+        if not cfg.out:
+            cfg = dataclasses.replace(cfg, out="results/ad_hoc" + ("_mujoco" if cfg.mujoco else ""))
+        return cfg
 
 
 # ----------------------------------------------------------------------------- agents and runs
@@ -200,7 +259,12 @@ def _pairs(mate: Teammate, p: Plan, team: TeamModel, solo: SoloModel, informed: 
 
 
 def _trials(mate: Teammate, p: Plan, cfg: Settings, done: dict, on_done) -> None:
-    """Every run of one teammate not in ``done`` (``{(agent, trial): record}``), ``on_done`` after each."""
+    """Every run of one teammate not in ``done`` (``{(agent, trial): record}``), ``on_done`` after each
+    (in MuJoCo: :func:`solvers.ad_hoc_physics.physics_trials`)."""
+    if cfg.mujoco:
+        from solvers.ad_hoc_physics import physics_trials
+
+        return physics_trials(mate, p, cfg, done, on_done, AGENTS)
     from sortenv.discrete_solo import BallSortEnv
     from sortenv.discrete_team_v0 import parallel_env
 
@@ -222,14 +286,26 @@ def _trials(mate: Teammate, p: Plan, cfg: Settings, done: dict, on_done) -> None
 
 
 # ----------------------------------------------------------------------------- the job
+#: the settings of the MuJoCo world only (not in a discrete key: the keys of before physics)
+_PHYSICS_ONLY = ("sim", "physics_episodes", "physics_interaction_penalty", "calibration")
+
+
 def _key(cfg: Settings) -> str:
-    """A hash of the settings a record or plan depends on (not which teammates, where, or --fresh)."""
+    """A hash of the settings a record or plan depends on (not which teammates, where, --fresh or --workers);
+    in MuJoCo not --trials either (the trial seeds of fewer runs are the first of more, so a run of 30 extends
+    to 100) and the calibration planned over instead of --calibration's path."""
     import hashlib
     import json
 
-    skip = ("teammates", "out", "fresh", "quick") + (() if cfg.read_habits else ("read_habits", "habit_episodes")) \
-        + (() if cfg.habits_deployed else ("habits_deployed",))
+    skip = ("teammates", "out", "fresh", "quick", "workers") \
+        + (() if cfg.read_habits else ("read_habits", "habit_episodes")) \
+        + (() if cfg.habits_deployed else ("habits_deployed",)) \
+        + (("trials", "learning_episodes", "calibration") if cfg.mujoco else _PHYSICS_ONLY)
     keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in skip}  # off: the keys of before habit reading
+    if cfg.mujoco:
+        from solvers.ad_hoc_physics import calibration_key
+
+        keep["calibration"] = calibration_key(cfg)
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
@@ -244,8 +320,13 @@ def _plan_for(mate: Teammate, cfg: Settings, out: Path, log) -> Plan:
                 return p
         except ArtifactError as exc:
             log(f"  {path} is unreadable ({exc}): planning again")
-    world = TeammateWorld(mate, TaskConfig(n_balls=cfg.n_balls))
-    p = dataclasses.replace(plan(world, seed=cfg.seed, episodes=cfg.learning_episodes,
+    if cfg.mujoco:
+        from solvers.ad_hoc_physics import physics_world
+
+        world = physics_world(mate, cfg, log=log)
+    else:
+        world = TeammateWorld(mate, TaskConfig(n_balls=cfg.n_balls))
+    p = dataclasses.replace(plan(world, seed=cfg.seed, episodes=cfg.episodes,
                                  read_habits=cfg.habit_reading(), log=lambda *a: None), key=key)
     p.save(path)
     return p
@@ -264,6 +345,8 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     for name in cfg.teammates:
         mate = teammate(name)
         tp = time.perf_counter()
+        if cfg.mujoco:
+            log(f"  {name}: watching, learning and planning in physics (or reading the plan back)")
         p = plans[name] = _plan_for(mate, cfg, out, log)
         mine = {(a, i): r for (m, a, i), r in done.items() if m == name}
 
@@ -278,11 +361,12 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     summ = summarise(cfg, runs, plans)
     text = markdown(cfg, summ, command)
     log(text)
-    write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
+    write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg),
+                                             "versions": versions(*(("mujoco",) if cfg.mujoco else ())),
                                              "command": command, "summary": summ,
                                              "wall_seconds": time.perf_counter() - t0})
     atomic_write(out / "summary.md", lambda fh: fh.write(text))
-    plot(out, summ)
+    plot(out, summ, "MuJoCo" if cfg.mujoco else "")
     log(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'ad_hoc.png'}")
     return summ
 
@@ -317,6 +401,9 @@ def summarise(cfg: Settings, runs: dict, plans: dict) -> dict:
                        "goals": _mate_goals(per, cfg.trials), "weights_learned": np.round(p.weights, 3).tolist(),
                        "weights_true": list(p.config.weights), "divergence": p.info["divergence"],
                        "linf": p.info["curves"]["random"][-1] if p.info["curves"]["random"] else None}
+        if cfg.mujoco:
+            mates[name] |= {"floor": {a: int(sum(r.get("floor", 0) for r in rs)) for a, rs in by_agent.items()},
+                            "unmodelled_collisions": p.info.get("unmodelled_collisions")}
         if "habits" in p.info:
             h = p.info["habits"]
             mates[name]["habits"] = {k: h[k] for k in ("observations", "agree_with_irl", "classes_seen",
@@ -344,10 +431,12 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str
     rows = [_row(n, m, cfg.trials) for n, m in summ["teammates"].items()]
     habits = f", habit reading ({cfg.habit_episodes} episodes at the table)" if cfg.read_habits else ""
     habits += ", habits read while deployed" if cfg.habits_deployed else ""
-    lines = [f"# Ad hoc teamwork: {len(rows)} teammates, {cfg.n_balls} balls, {cfg.trials} runs each, "
-             f"{cfg.learning_episodes} learning episodes{habits}, seed {cfg.seed}", "",
+    world = " in physics (MuJoCo)" if cfg.mujoco else ""
+    where = " at the physics table" if cfg.mujoco else ""
+    lines = [f"# Ad hoc teamwork{world}: {len(rows)} teammates, {cfg.n_balls} balls, {cfg.trials} runs each, "
+             f"{cfg.episodes} learning episodes{where}{habits}, seed {cfg.seed}", "",
              f"`{' '.join([command, *sys.argv[1:]])}`", "",
-             table(rows, head), "", "Goals met (of the teammates in each split):", ""]
+             table(rows, head), "", *_physics_notes(cfg, summ), "Goals met (of the teammates in each split):", ""]
     for split, t in summ["goals_met"].items():
         n = t["teammates"]
         if n:
@@ -364,7 +453,16 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str
     return "\n".join(lines) + "\n"
 
 
-def plot(out: Path, summ: dict) -> Path:
+def _physics_notes(cfg: Settings, summ: dict) -> list[str]:
+    """What the MuJoCo table's figures mean where they differ from the discrete ones (none in discrete)."""
+    if not cfg.mujoco:
+        return []
+    floor = ", ".join(f"{n} {m['floor']['team']}/{m['floor']['naive']}" for n, m in summ["teammates"].items())
+    return ["Oracle and informed are planned under the physics calibration's interaction model (the measured "
+            "frequencies) and run in physics; balls on the floor in all runs (team / naive): " + floor + ".", ""]
+
+
+def plot(out: Path, summ: dict, world: str = "") -> Path:
     """Mean task time of each agent per teammate (bars), one group per teammate."""
     import matplotlib
 
@@ -380,7 +478,7 @@ def plot(out: Path, summ: dict) -> Path:
     ax.set_xticks(np.arange(len(names)))
     ax.set_xticklabels([f"{n}\n({summ['teammates'][n]['split']})" for n in names], fontsize=8)
     ax.set_ylabel("time until the teammate's goal (s)")
-    ax.set_title("Ad hoc teamwork: the learner with each teammate")
+    ax.set_title("Ad hoc teamwork: the learner with each teammate" + (f" ({world})" if world else ""))
     ax.legend(fontsize=8, ncol=len(AGENTS))
     path = atomic_write(out / "ad_hoc.png", lambda fh: fig.savefig(fh, dpi=110, bbox_inches="tight", format="png"), binary=True,
                suffix=".tmp.png")

@@ -16,6 +16,7 @@ discrete joint step (so a learner can update its model online, as
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -91,15 +92,18 @@ def summarise_team_runs(runs) -> dict[str, Any]:
             "finished": int(sum(bool(r["finished"]) for r in runs)), "episodes": len(runs)}
 
 
-def run_physics_solo(env, expert, *, seed: int) -> dict[str, Any]:
+def run_physics_solo(env, expert, *, seed: int, until: Callable[[], bool] | None = None) -> dict[str, Any]:
     """One episode of the solo MuJoCo env (skills mode), ``expert`` acting on ``obs["task"]``,
-    at most the configuration's ``max_steps`` steps."""
+    at most the configuration's ``max_steps`` steps; with ``until``, it stops as soon as ``until()``
+    holds after a step (a goal short of an empty table: the ad hoc benchmark's teammate goals)."""
     obs, info = env.reset(seed=seed)
     term = trunc = False
     steps = 0
     while not (term or trunc) and steps < env.config.max_steps:
         obs, _, term, trunc, info = env.step(expert.act(obs["task"]))
         steps += 1
+        if until is not None and until():
+            break
     return {"sorted_correctly": info["sorted_correctly"], "sorted_wrongly": info["sorted_wrongly"],
             "time": info["elapsed_time"], "steps": steps, "collisions_minor": 0, "collisions_major": 0,
             "floor": info["balls"]["floor"], "finished": bool(term), "robot_contacts": 0, "replans": 0}
@@ -126,13 +130,14 @@ class _CollisionLog:
             self.contact_at = None
 
 
-def run_physics_team(env, team, expert, learner, *, seed: int) -> dict[str, Any]:
+def run_physics_team(env, team, expert, learner, *, seed: int, until: Callable[[], bool] | None = None) -> dict[str, Any]:
     """One episode of the MuJoCo team env (skills mode): each robot acts whenever it is free, on its
     reading of the team state (:func:`sortenv.mujoco.abstraction.project_team_vector`; with
     ``team`` an :class:`sortenv.async_team.AsyncTeamModel`, the env's async observation,
     :func:`~sortenv.mujoco.abstraction.project_async_vector`).  A learner
     with ``observe`` is told of every interacting transition where both robots start reaching actions
-    at once, with the worst collision label the physics reports until both skills end."""
+    at once, with the worst collision label the physics reports until both skills end.  With ``until``,
+    the run stops as soon as ``until()`` holds after a step (as :func:`run_physics_solo`)."""
     from sortenv.async_team import AsyncTeamModel
     from sortenv.mujoco.abstraction import project_async_vector, project_team_vector
     from sortenv.team import worse
@@ -172,6 +177,8 @@ def run_physics_team(env, team, expert, learner, *, seed: int) -> dict[str, Any]
             if not infos["expert"]["busy"] and not infos["learner"]["busy"] or not env.agents:
                 observe({"expert": {"state": pending[0]}}, pending[1], {"expert": {"collision": pending[2]}})
                 pending = None
+        if until is not None and env.agents and until():
+            break
     return _team_record(infos["expert"], steps, terms["expert"]) | {
         "robot_contacts": infos["expert"]["robot_contacts"],
         "replans": int(getattr(learner, "replans", 0)) - replans0, "collision_contexts": log.entries}

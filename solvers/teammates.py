@@ -17,7 +17,9 @@ Ad hoc teamwork means teaming up with a robot you did not design.  Each :class:`
 
 ``Teammate.config(base)`` is the task the teammate works in (``base`` with its changes), so the
 same definition drives :class:`solvers.worlds.DiscreteWorld` (the expert of every run is
-:class:`solvers.agents.ExpertAgent` of that config) and, for the weights, ``MujocoWorld``.
+:class:`solvers.agents.ExpertAgent` of that config) and, for the weights, ``MujocoWorld``; what
+physics cannot express (a slip, the long table, a policy that puts balls back) :func:`physics_gap`
+says, and :func:`physics_teammates` are the others.
 ``split`` is ``"train"`` or ``"held_out"``: the method's defaults (penalties, collision cost,
 learning episodes) were chosen on the paper's expert, and no reference agent is tuned on a
 held-out teammate.
@@ -30,6 +32,7 @@ otherwise; :func:`goal_states` marks the states where nothing it wants is left u
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -37,8 +40,8 @@ import numpy as np
 
 from sortenv.task import EXTENDED, Task, TaskConfig, feature_names, long_table_task
 
-__all__ = ["SPLITS", "TEAMMATES", "Teammate", "goal_states", "habit_policy", "sort_weights", "teammate",
-           "teammates", "wanted_bins"]
+__all__ = ["SPLITS", "TEAMMATES", "Teammate", "goal_states", "habit_policy", "physics_gap", "physics_teammates",
+           "puts_balls_back", "sort_weights", "teammate", "teammates", "wanted_bins"]
 
 SPLITS = ("train", "held_out")
 HABITS = (None, "arm_out")
@@ -133,6 +136,58 @@ TEAMMATES: dict[str, Teammate] = {t.name: t for t in (
              "end: it reaches for the ball nearest its own end, so two arms interfere only when the two balls "
              "nearest their ends lie close together.", into=_paper, long_table=True),
 )}
+
+
+def puts_balls_back(mate: Teammate, base: TaskConfig | None = None) -> int:
+    """How many states of ``mate``'s optimal solo policy (its weights, at ``base``'s table, default 12 balls)
+    drop a held ball at the table, putting it back (0: it never does; ``red_first`` and ``red_only`` do)."""
+    from solvers.agents import ExpertAgent
+    from sortenv.tabular import SoloModel
+
+    solo = SoloModel(mate.config(base))
+    t = solo.task
+    drop = t.actions.index("drop")
+    return int(((solo.loc == t.TABLE) & (solo.held != t.NOTHING) & (ExpertAgent(solo).policy == drop)).sum())
+
+
+def physics_gap(mate: Teammate) -> str | None:
+    """Why the MuJoCo world cannot express ``mate`` faithfully (``None``: it can).
+
+    ``MujocoWorld`` takes a teammate's weights (its preferences) and plans over the physics calibration,
+    where a held arm is in the other's way (``hold_interactions`` on), and the teammate acts by its own
+    policy there, habit included; every other part of its definition is a discrete-model setting with no
+    physics counterpart, and a policy that puts balls back relies on the discrete model's draw of a color at
+    ``close`` (:func:`puts_balls_back`), which physics does not make: running either anyway would run another
+    teammate under its name."""
+    if "success_prob" in mate.changes:
+        return (f"teammate {mate.name!r} is clumsy by the discrete model's slip (success_prob "
+                f"{mate.changes['success_prob']}: another action is executed instead, uniformly, for both robots); "
+                "physics has no such slip (its skills succeed at their measured rates, the calibration's), so the "
+                "MuJoCo world would run the paper's expert under its name")
+    if mate.long_table:
+        return (f"teammate {mate.name!r} works from one end of the long table; MuJoCo has the long table "
+                "(sortenv.mujoco.calibration.measure_long_table) but no calibration of it into the task's "
+                "interaction contexts and durations (the physics calibration is the short table's), so the MuJoCo "
+                "world would plan over the short table")
+    back = puts_balls_back(mate)
+    if back:
+        return (f"teammate {mate.name!r} puts a ball it drew back on the table ({back} states of its optimal policy "
+                "drop at the table): the discrete model's close then draws a color again, in proportion to the balls "
+                "left, but physics' close takes the nearest free ball, the one just put back, so in MuJoCo it takes "
+                "the same ball over and over (measured: alone at 12 balls, 5 of 5 physics runs loop until the "
+                "500-step limit)")
+    other = sorted(set(mate.changes) - {"weights", "hold_interactions"})
+    if other:
+        return (f"teammate {mate.name!r} changes TaskConfig fields {other}, which the MuJoCo world takes from the "
+                "physics calibration, not from the teammate")
+    return None
+
+
+@functools.cache
+def physics_teammates() -> tuple[str, ...]:
+    """The teammates the MuJoCo world expresses faithfully (:func:`physics_gap`), the ``--sim mujoco`` default
+    (computed on first use: :func:`puts_balls_back` solves each teammate's task, which an import should not)."""
+    return tuple(n for n, t in TEAMMATES.items() if physics_gap(t) is None)
 
 
 def teammate(name: str) -> Teammate:

@@ -55,12 +55,15 @@ def test_habit_reading_is_off_by_default_and_keeps_the_recorded_keys():
     cfg = Settings()
     assert not cfg.read_habits and cfg.habit_reading() is None
     before = {k: v for k, v in dataclasses.asdict(cfg).items()
-              if k not in ("teammates", "out", "fresh", "quick", "read_habits", "habit_episodes", "habits_deployed")}
+              if k not in ("teammates", "out", "fresh", "quick", "read_habits", "habit_episodes", "habits_deployed",
+                           "sim", "physics_episodes", "physics_interaction_penalty", "calibration", "workers")}
     assert _key(cfg) == hashlib.sha256(json.dumps(before, sort_keys=True, default=list).encode()).hexdigest()[:16]
     on = Settings(read_habits=True)
     assert _key(on) != _key(cfg) and _key(on) != _key(dataclasses.replace(on, habit_episodes=10))
     assert _key(dataclasses.replace(cfg, habit_episodes=10)) == _key(cfg)  # off: the episodes do not matter
     assert _key(Settings(habits_deployed=True)) not in (_key(cfg), _key(on))
+    assert before == {"trials": 100, "n_balls": 12, "learning_episodes": 1000, "seed": 0}  # the keys of before physics
+    assert _key(dataclasses.replace(cfg, workers=2, physics_episodes=5, calibration="x.json")) == _key(cfg)
     with pytest.raises(ValueError, match="--habit-episodes=-1 is invalid"):
         Settings(habit_episodes=-1)
 

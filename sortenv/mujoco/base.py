@@ -286,13 +286,16 @@ class BallSortSim:
                              "extreme action or a numerical blow-up; the episode is truncated")
             log.warning(self.unstable)
 
-    def done(self) -> bool:
-        """Every ball rests in a bin or on the floor (nothing on the table, in a hand or in flight)."""
-        places = self._places
-        if ((places == TABLE) | (places == GRIPPER)).any():
+    def done(self, colors=None) -> bool:
+        """Every ball rests in a bin or on the floor (nothing on the table, in a hand or in flight); with
+        ``colors`` (color indices), every ball of those colors: a teammate that wants only some colors
+        sorted is done when those are (the ad hoc benchmark's goal), whatever else is left on the table."""
+        places, ev = self._places, self.events
+        mine = slice(None) if colors is None else np.isin(self.phys.ball_color, np.asarray(colors, dtype=np.int64))
+        if ((places[mine] == TABLE) | (places[mine] == GRIPPER)).any():
             return False
-        ev = self.events
-        return bool(np.all((ev.in_bin >= 0) | (ev.fell & (places == FLOOR) & (self.phys.ball_speed() < 0.05))))
+        rest = (ev.in_bin >= 0) | (ev.fell & (places == FLOOR) & (self.phys.ball_speed() < 0.05))
+        return bool(np.all(rest[mine]))
 
     # --- the two step kinds ---------------------------------------------------------------
     def check_actions(self, actions, live) -> dict:

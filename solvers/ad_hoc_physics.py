@@ -1,0 +1,185 @@
+"""The ad hoc benchmark in physics (``--sim mujoco``): the teammates of the population in the MuJoCo world.
+
+:mod:`solvers.ad_hoc` meets each teammate in the discrete world; this module is what changes in physics,
+so that the discrete benchmark stays as it was.  Per teammate:
+
+* the world is :class:`~solvers.worlds.MujocoWorld` over the teammate's config: the learner plans over
+  the physics calibration (durations, skill success rates, the interaction frequencies measured at the
+  table, ``hold_interactions`` on: a held arm is in the other's way) with the teammate's weights; the
+  teammate's demonstration is physics, read by the observer, and the teammate there acts by the optimal
+  policy of its own weights (:func:`solvers.method.watch`), as the main job's expert does;
+* the interaction learning runs at the physics table as the main job's does, its episodes split into
+  :data:`LEARNING_CHUNKS` chunks run one after the other in this process (:class:`SerialChunks`);
+* in every run the teammate is :func:`solvers.ad_hoc.teammate_agent` over the calibrated model: the
+  optimal policy of its weights, with its habit (``arm_out``, :func:`solvers.teammates.habit_policy`)
+  acted out in physics;
+* a run ends when every ball of a color the teammate wants sorted rests in a bin or on the floor
+  (:meth:`sortenv.mujoco.base.BallSortSim.done` with those colors; for a teammate that wants every ball
+  sorted, when the env terminates, as in the main job), or at the step limit;
+* ``oracle`` and ``informed`` are planned under the calibrated interaction model (the physics-measured
+  frequencies: the abstraction's truth; physics itself has no transition table to plan with).
+
+Teammates the physics world cannot express faithfully (:func:`solvers.teammates.physics_gap`: a discrete
+slip, the long table) are refused by name, never run under another teammate's physics.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import time
+
+import numpy as np
+
+from solvers.agents import ExpertAgent
+from solvers.evaluate import run_physics_solo, run_physics_team
+from solvers.parallel import Executor
+from solvers.teammates import Teammate, physics_gap, teammate, wanted_bins
+from solvers.worlds import MujocoWorld, trial_seeds
+from sortenv._io import jsonable
+from sortenv.tabular import SoloModel
+from sortenv.task import TaskConfig
+from sortenv.team import TeamModel
+
+__all__ = ["LEARNING_CHUNKS", "PhysicsRunner", "SerialChunks", "calibration_key", "physics_trials", "physics_world"]
+
+#: chunks of the interaction-learning episodes: the main job's split on this 2-core machine (``--workers 0``),
+#: so the paper's plan here is the main job's physics plan, and no plan depends on ``--workers``
+LEARNING_CHUNKS = 2
+
+
+class _InProcess:
+    """The ``map`` / ``imap_unordered`` of a pool, in this process."""
+
+    def map(self, fn, items) -> list:
+        return [fn(x) for x in items]
+
+    def imap_unordered(self, fn, items):
+        return (fn(x) for x in items)
+
+
+class SerialChunks:
+    """An executor for :class:`~solvers.worlds.MujocoWorld`'s learning: the episodes split into ``chunks``
+    as a pool of that many workers splits them (the same seeds, the same counts), run one after the other
+    in this process, so a plan neither depends on the machine nor takes more than one core of a shared one."""
+
+    ray = False
+
+    def __init__(self, chunks: int = LEARNING_CHUNKS):
+        self.chunks = chunks
+
+    def n_workers(self, tasks: int | None = None) -> int:
+        return max(1, min(self.chunks, tasks)) if tasks is not None else self.chunks
+
+    @contextlib.contextmanager
+    def pool(self, processes: int, initializer=None, initargs: tuple = ()):
+        if initializer is not None:
+            initializer(*initargs)
+        yield _InProcess()
+
+
+def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
+    """The MuJoCo world of ``mate`` (``cfg``: :class:`solvers.ad_hoc.Settings`); a ``ValueError`` names the
+    teammate and why when physics cannot express it (:func:`solvers.teammates.physics_gap`)."""
+    gap = physics_gap(mate)
+    if gap is not None:
+        raise ValueError(f"--sim mujoco: {gap}")
+    world = MujocoWorld(mate.config(TaskConfig(n_balls=cfg.n_balls)), calibration=cfg.calibration or None,
+                        interaction_penalty=cfg.physics_interaction_penalty, seed=cfg.seed,
+                        executor=SerialChunks(), log=log)
+    if mate.config().hold_interactions and not world.task_config().hold_interactions:
+        raise ValueError(f"--sim mujoco: teammate {mate.name!r} holds its arm out in the other's way, and the physics "
+                         f"calibration {world.calibration['path']} models no hold interactions (recalibrate)")
+    return world
+
+
+def calibration_key(cfg) -> str:
+    """A hash of the calibration the plans are made over (its config and measured interaction frequencies):
+    a new calibration makes new plans and runs."""
+    from sortenv.mujoco import calibration as cal
+
+    tc, rec = cal.load_calibration(cfg.calibration or cal.CALIBRATION_PATH, n_balls=cfg.n_balls)
+    blob = json.dumps([tc.to_dict(), rec["interactions"]["freq"]], sort_keys=True, default=jsonable)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+class PhysicsRunner:
+    """One process's MuJoCo envs and agent pairs for one teammate's runs (:func:`solvers.ad_hoc._pairs`
+    over the calibrated model: the teammate by its own policy, habit included)."""
+
+    def __init__(self, spec: dict):
+        from solvers.ad_hoc import _pairs, informed_response, teammate_policy
+        from sortenv.mujoco_solo import BallSortMujocoEnv
+        from sortenv.mujoco_team_v0 import parallel_env
+
+        mate, p = teammate(spec["mate"]), spec["plan"]
+        tc = p.config
+        solo, self.team = SoloModel(tc), TeamModel(tc)
+        informed = informed_response(self.team, teammate_policy(mate, self.team, ExpertAgent(solo)))
+        self.pairs = _pairs(mate, p, self.team, solo, informed)
+        self.wanted = np.flatnonzero(wanted_bins(self.team.task) >= 0)
+        self.envs = {"solo": BallSortMujocoEnv(tc), "team": parallel_env(config=tc)}
+
+    def run(self, agent: str, seed: int) -> dict:
+        """One run of ``agent`` to the teammate's goal: the ad hoc record (:func:`solvers.ad_hoc.run_to_goal`'s
+        fields), with the balls on the floor and the wall time beside them."""
+        t0 = time.perf_counter()
+        e, l = self.pairs[agent]
+        env = self.envs["solo" if l is None else "team"]
+
+        def reached() -> bool:
+            return env.sim.done(self.wanted)
+
+        rec = run_physics_solo(env, e, seed=seed, until=reached) if l is None else \
+            run_physics_team(env, self.team, e, l, seed=seed, until=reached)
+        return _record(env.sim, self.team.task, rec, reached()) | {"wall_seconds": time.perf_counter() - t0}
+
+
+def _record(sim, task, rec: dict, reached: bool) -> dict:
+    from solvers.ad_hoc import score
+
+    into = np.zeros((task.n_colors, task.n_colors), dtype=np.int64)
+    in_bin = sim.events.in_bin
+    rest = in_bin >= 0
+    np.add.at(into, (sim.phys.ball_color[rest], in_bin[rest]), 1)
+    good, wanted, bad = score(task, into)
+    return {"time": float(rec["time"]), "steps": int(rec["steps"]), "reached": bool(reached), "as_wanted": good,
+            "wanted": wanted, "unwanted": bad, "ok": bool(reached and good == wanted and bad == 0),
+            "collisions_minor": int(rec["collisions_minor"]), "collisions_major": int(rec["collisions_major"]),
+            "floor": int(rec["floor"])}
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(spec: dict) -> None:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    _WORKER["w"] = PhysicsRunner(spec)
+
+
+def _trial(task) -> tuple[str, int, dict]:
+    agent, i, seed = task
+    return agent, i, _WORKER["w"].run(agent, seed)
+
+
+def physics_trials(mate: Teammate, p, cfg, done: dict, on_done, agents) -> None:
+    """Every physics run of one teammate not in ``done`` (``{(agent, trial): record}``), ``on_done`` after
+    each; in this process with ``cfg.workers`` 1, else in a pool of that many (the same records)."""
+    todo = [(a, i, int(s)) for i, s in enumerate(trial_seeds(cfg.seed, cfg.trials)) for a in agents
+            if (a, i) not in done]
+    if not todo:
+        return
+    spec = {"mate": mate.name, "plan": p}
+    ex = Executor(workers=cfg.workers)
+    n = ex.n_workers(len(todo))
+    if n == 1:
+        _init_worker(spec)
+        for t in todo:
+            on_done(*_trial(t))
+        return
+    with ex.pool(n, _init_worker, (spec,)) as pool:
+        for agent, i, rec in pool.imap_unordered(_trial, todo):
+            on_done(agent, i, rec)

@@ -1,0 +1,105 @@
+"""The ad hoc benchmark in physics (``--sim mujoco``, solvers.ad_hoc_physics): what it refuses, the goal
+that ends a run short of an empty table, and a tiny run that resumes and agrees with the main job's."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from solvers.teammates import TEAMMATES, physics_gap, physics_teammates, puts_balls_back
+
+pytest.importorskip("mujoco")
+
+
+def test_physics_runs_the_teammates_it_expresses_and_refuses_the_others_by_name():
+    from solvers.ad_hoc import Settings
+
+    assert physics_teammates() == ("paper", "mis_sorter", "arm_out")
+    assert Settings(sim="mujoco").resolved().teammates == physics_teammates()
+    assert Settings().resolved().teammates == tuple(TEAMMATES)  # the discrete default: the whole population
+    why = {"clumsy": "slip", "one_end": "long table", "red_first": "puts a ball it drew back",
+           "red_only": "puts a ball it drew back"}
+    for name, reason in why.items():
+        with pytest.raises(ValueError, match=f"teammate '{name}'.*{reason}"):
+            Settings(sim="mujoco", teammates=("paper", name))
+        Settings(teammates=(name,))  # the discrete world runs it
+    assert puts_balls_back(TEAMMATES["red_only"]) > 0 and puts_balls_back(TEAMMATES["paper"]) == 0
+    assert all(physics_gap(TEAMMATES[n]) is None for n in physics_teammates())
+    with pytest.raises(ValueError, match="no such protocol"):
+        Settings(sim="mujoco", read_habits=True)
+    with pytest.raises(ValueError, match="--sim='gazebo' is invalid"):
+        Settings(sim="gazebo")
+
+
+def test_a_physics_run_stops_at_a_goal_of_some_colors():
+    """``until`` with ``done(colors)``: the run stops once every red ball rests in a bin, green or not."""
+    from solvers.agents import ExpertAgent
+    from solvers.evaluate import run_physics_solo
+    from sortenv.mujoco import calibration as cal
+    from sortenv.mujoco_solo import BallSortMujocoEnv
+    from sortenv.tabular import SoloModel
+
+    tc, _ = cal.load_calibration(cal.CALIBRATION_PATH, n_balls=4)
+    env, expert = BallSortMujocoEnv(tc), ExpertAgent(SoloModel(tc))
+    shorter = 0
+    for seed in range(3):
+        full = run_physics_solo(env, expert, seed=seed)
+        assert full["finished"] and env.sim.done() and env.sim.done([0])
+        red = run_physics_solo(env, expert, seed=seed, until=lambda: env.sim.done([0]))
+        red_balls = env.sim.phys.ball_color == 0
+        assert (env.sim.events.in_bin[red_balls] >= 0).all() and red["steps"] <= full["steps"]
+        shorter += red["steps"] < full["steps"]
+        if red["steps"] < full["steps"]:
+            assert not env.sim.done()  # green left: the whole table is not done
+    assert shorter  # in some run the reds were done before the greens
+
+
+def test_ad_hoc_benchmark_in_physics_runs_resumes_and_is_the_main_jobs_run(tmp_path):
+    def args(trials=1):
+        return [sys.executable, "-m", "benchmarks.ad_hoc", "--sim", "mujoco", "--n-balls", "3", "--teammates",
+                "paper,arm_out", "--trials", str(trials), "--physics-episodes", "4", "--out", str(tmp_path)]
+
+    first = subprocess.run(args(), capture_output=True, text=True, check=True, timeout=600)
+    assert "in physics (MuJoCo)" in first.stdout and "| arm_out" in first.stdout
+    lines = (tmp_path / "trials.jsonl").read_text().splitlines()
+    assert len(lines) == 2 * 1 * 5
+    (tmp_path / "trials.jsonl").write_text("\n".join(lines[:7]) + '\n{"torn')
+    again = subprocess.run(args(), capture_output=True, text=True, check=True, timeout=600)
+    assert again.stdout.splitlines()[0].startswith("resuming: 7 finished runs")
+    table = [ln for ln in first.stdout.splitlines() if ln.startswith("| ")]
+    assert table == [ln for ln in again.stdout.splitlines() if ln.startswith("| ")]  # the same figures
+    more = subprocess.run(args(2), capture_output=True, text=True, check=True, timeout=600)
+    assert more.stdout.splitlines()[0].startswith("resuming: ")  # more runs extend the fewer, not start over
+    recs = {}
+    for ln in (tmp_path / "trials.jsonl").read_text().splitlines():
+        try:
+            r = json.loads(ln)
+        except json.JSONDecodeError:  # the torn line (and the record appended to it, run again)
+            continue
+        recs.setdefault((r["teammate"], r["agent"], r["trial"]), r)
+    assert len(recs) == 2 * 2 * 5 and len(lines) == 10
+
+    def same(a, b):  # a run again is the same run (physics is deterministic given the seed), but for its wall time
+        return {k: v for k, v in a.items() if k != "wall_seconds"} == {k: v for k, v in b.items() if k != "wall_seconds"}
+
+    assert all(same(recs[(r["teammate"], r["agent"], r["trial"])], r) for r in map(json.loads, lines))
+    bad = subprocess.run(args()[:5] + ["--teammates", "clumsy"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "teammate 'clumsy'" in bad.stderr and "slip" in bad.stderr
+    _same_as_the_main_job(tmp_path, recs)
+
+
+def _same_as_the_main_job(out, recs: dict):
+    """For the paper's expert (who wants every ball sorted) a run to its goal is the main job's physics run."""
+    from solvers.method import Plan
+    from solvers.worlds import MujocoWorld
+
+    plan = Plan.load(out / "plans" / "paper.npz")
+    assert plan.world == "mujoco" and plan.config.hold_interactions
+    runs = MujocoWorld(plan.config, workers=1).run_trials(plan, 1, agents=("solo", "team", "oracle"))
+    mine = {(a, i): r for (m, a, i), r in recs.items() if m == "paper"}
+    for ours, theirs in (("alone", "solo"), ("team", "team"), ("oracle", "oracle")):
+        a, b = mine[(ours, 0)], runs[theirs][0]
+        assert np.isclose(a["time"], b["time"]) and a["collisions_major"] == b["collisions_major"]
+        assert a["ok"] == (b["sorted_correctly"] == plan.config.n_balls)
