@@ -358,6 +358,8 @@ def _start(cfg: Settings, log):
 def run(cfg: Settings, *, command: str = "ballsort solo-vs-team", log=print) -> dict:
     """The whole main job with ``cfg`` (see the module docstring); returns ``results.json``'s record."""
     cfg = cfg.resolved()
+    if cfg.sim == "mujoco":  # headless, as every physics job: the camera observer and the videos render offscreen
+        os.environ.setdefault("MUJOCO_GL", "egl")
     if cfg.learner and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())  # as `python -m` does: a learner module in the current folder is found
     t_all = time.perf_counter()
