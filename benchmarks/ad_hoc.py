@@ -14,6 +14,13 @@ settings; ``--fresh`` starts over).
     python -m benchmarks.ad_hoc --quick               # about a minute
     python -m benchmarks.ad_hoc --teammates paper,red_only
     python -m benchmarks.ad_hoc --sim mujoco          # in physics: the teammates physics can express
+    python -m benchmarks.ad_hoc --rl MaskablePPO,PPO --rl-budget 200000   # and the RL baselines
+
+With ``--rl`` (off by default: the reference agents' runs are the same either way, and read back when
+finished) each named baseline is trained once by reward beside the four training teammates
+(:mod:`solvers.ad_hoc_rl`; model and record under ``rl/``, read back when made with the same settings) and
+its reloaded model, deterministic, is run with every teammate in the team's place; its rows are a second
+table of ``summary.md`` and an ``rl`` entry of ``results.json``.
 
 With ``--sim mujoco`` (:mod:`solvers.ad_hoc_physics`) each teammate's demonstration, the interaction
 learning and every run are MuJoCo's, planned over the physics calibration; output in

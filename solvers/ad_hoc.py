@@ -24,6 +24,11 @@ teammate acts by its own policy, habit included) and best-responds to the policy
 ``--habits-deployed`` the deployed learner goes on reading them in every run and re-plans when the
 teammate's predicted policy changes (:class:`solvers.habits.HabitReadingLearner`).
 
+With ``--rl MaskablePPO,PPO`` RL baselines learn the learner's role from reward beside the training
+teammates only (:mod:`solvers.ad_hoc_rl`) and their reloaded models run with every teammate, held-out ones
+included, in the team's place, scored as the team is; their records carry a key of their own, so the other
+agents' runs are the same with or without them.
+
 With ``--sim mujoco`` the same in physics (:mod:`solvers.ad_hoc_physics`): the teammate's physics
 demonstration, IRL, interaction learning at the physics table, the plan over the physics calibration,
 and every run in MuJoCo; by default the teammates physics can express (:func:`solvers.teammates.physics_teammates`;
@@ -60,13 +65,13 @@ from solvers.teammates import (
     wanted_bins,
 )
 from solvers.worlds import DiscreteWorld, deployed_learner, trial_seeds
-from sortenv._io import ArtifactError, append_record, atomic_write, resume_records, write_json_atomic
+from sortenv._io import ArtifactError, append_record, atomic_write, read_records, resume_records, write_json_atomic
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 
 __all__ = ["AGENTS", "Settings", "TeammateWorld", "informed_response", "run", "run_to_goal", "score", "summarise",
-           "teammate_agent"]
+           "team_goal", "teammate_agent"]
 
 #: the agents of each teammate's runs (module docstring)
 AGENTS = ("alone", "team", "naive", "oracle", "informed")
@@ -110,6 +115,13 @@ class Settings:
     """MuJoCo: physics calibration JSON (default: the package's, sortenv/data/physics_calibration.json)."""
     workers: int = 1
     """MuJoCo: processes for the physics runs (1: this one; 0: every core); the records do not depend on it."""
+    rl: tuple[str, ...] = ()
+    """RL baselines to train beside the training teammates and run with every teammate (PPO, MaskablePPO;
+    solvers.ad_hoc_rl); off by default: the reference agents' records are unchanged either way."""
+    rl_budget: int = 200_000
+    """With --rl: env steps of training of each baseline (over all training teammates)."""
+    rl_seed: int = 0
+    """With --rl: the training seed (the algorithm, PyTorch, the envs and the draw of teammates)."""
 
     def __post_init__(self):
         bad = [n for n in self.teammates if n not in TEAMMATES]
@@ -124,6 +136,20 @@ class Settings:
             raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
         if self.sim == "mujoco":
             self._check_physics()
+        self._check_rl()
+
+    def _check_rl(self) -> None:
+        """Refuse what the RL baselines cannot run: an algorithm they do not set up, a budget of nothing, physics."""
+        from solvers.ad_hoc_rl import RL_ALGOS
+
+        bad = [a for a in self.rl if a not in RL_ALGOS]
+        if bad or len(set(self.rl)) != len(self.rl):
+            raise ValueError(f"--rl={','.join(self.rl)} is invalid: choose among {','.join(RL_ALGOS)}, each once "
+                             "(DQN reads a one-hot observation the ad hoc runner does not make)")
+        if self.rl_budget < 1:
+            raise ValueError(f"--rl-budget={self.rl_budget} is invalid: expected at least 1 env step")
+        if self.rl and self.sim == "mujoco":
+            raise ValueError("--rl trains in the discrete env (solvers.ad_hoc_rl): use it without --sim mujoco")
 
     def _check_physics(self) -> None:
         """Refuse, by name and reason, what the MuJoCo world cannot run faithfully."""
@@ -189,6 +215,13 @@ def teammate_agent(mate: Teammate, team: TeamModel, solo: SoloModel):
     if mate.habit is None:
         return expert
     return bdm.JointPolicyAgent(team, teammate_policy(mate, team, expert), role="expert")
+
+
+def team_goal(team: TeamModel) -> np.ndarray:
+    """``(S,)`` the joint states of ``team`` where nothing its teammate wants is left undone
+    (:func:`solvers.teammates.goal_states` over both robots' hands): where a run ends."""
+    held = team.fields[:, [team.codec.names.index("held_E"), team.codec.names.index("held_L")]]
+    return goal_states(team.task, team.left, held)
 
 
 def teammate_policy(mate: Teammate, team: TeamModel, expert: ExpertAgent) -> np.ndarray:
@@ -273,8 +306,7 @@ def _trials(mate: Teammate, p: Plan, cfg: Settings, done: dict, on_done) -> None
     expert = ExpertAgent(solo)
     informed = informed_response(team, teammate_policy(mate, team, expert))
     pairs = _pairs(mate, p, team, solo, informed, habits_deployed=cfg.habits_deployed)
-    held = team.fields[:, [team.codec.names.index("held_E"), team.codec.names.index("held_L")]]
-    goals = {"solo": goal_states(team.task, solo.left, solo.held[:, None]), "team": goal_states(team.task, team.left, held)}
+    goals = {"solo": goal_states(team.task, solo.left, solo.held[:, None]), "team": team_goal(team)}
     envs = {"solo": BallSortEnv(tc, model=solo), "team": parallel_env(tc, model=team)}
     for i, s in enumerate(trial_seeds(cfg.seed, cfg.trials)):
         for agent in AGENTS:
@@ -291,13 +323,14 @@ _PHYSICS_ONLY = ("sim", "physics_episodes", "physics_interaction_penalty", "cali
 
 
 def _key(cfg: Settings) -> str:
-    """A hash of the settings a record or plan depends on (not which teammates, where, --fresh or --workers);
+    """A hash of the settings a record or plan depends on (not which teammates, where, --fresh or --workers, nor
+    the RL baselines': their records carry a key of their own, :func:`_rl_runs`, so --rl reuses the plans and runs);
     in MuJoCo not --trials either (the trial seeds of fewer runs are the first of more, so a run of 30 extends
     to 100) and the calibration planned over instead of --calibration's path."""
     import hashlib
     import json
 
-    skip = ("teammates", "out", "fresh", "quick", "workers") \
+    skip = ("teammates", "out", "fresh", "quick", "workers", "rl", "rl_budget", "rl_seed") \
         + (() if cfg.read_habits else ("read_habits", "habit_episodes")) \
         + (() if cfg.habits_deployed else ("habits_deployed",)) \
         + (("trials", "learning_episodes", "calibration") if cfg.mujoco else _PHYSICS_ONLY)
@@ -342,6 +375,7 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     if done:
         log(f"resuming: {len(done)} finished runs read back from {path}")
     runs, plans = {}, {}
+    models = _rl_models(cfg, out, log)
     for name in cfg.teammates:
         mate = teammate(name)
         tp = time.perf_counter()
@@ -357,8 +391,10 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
 
         _trials(mate, p, cfg, mine, on_done)
         runs[name] = {a: [mine[(a, i)] for i in range(cfg.trials)] for a in AGENTS}
+        if models:
+            runs[name] |= _rl_runs(mate, models, cfg, path, key, log)
         log(f"  {name}: planned and ran in {time.perf_counter() - tp:.0f} s")
-    summ = summarise(cfg, runs, plans)
+    summ = summarise(cfg, runs, plans, models)
     text = markdown(cfg, summ, command)
     log(text)
     write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg),
@@ -369,6 +405,48 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     plot(out, summ, "MuJoCo" if cfg.mujoco else "")
     log(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'ad_hoc.png'}")
     return summ
+
+
+def _rl_models(cfg: Settings, out: Path, log) -> dict:
+    """``{algo: {"model", "record", "ref"}}`` for ``--rl`` (empty when off): each baseline trained beside the
+    training teammates, or read back (:func:`solvers.ad_hoc_rl.trained_model`), and a training teammate's env
+    to check every evaluated teammate's spaces against."""
+    if not cfg.rl:
+        return {}
+    from solvers.ad_hoc_rl import member, trained_model
+    from solvers.teammates import teammates
+
+    ref = member(teammates("train")[0], TaskConfig(n_balls=cfg.n_balls))
+    models = {}
+    for algo in cfg.rl:
+        model, rec = trained_model(cfg, algo, out, log)
+        models[algo] = {"model": model, "record": rec, "ref": ref}
+    return models
+
+
+def _rl_runs(mate: Teammate, models: dict, cfg: Settings, path: Path, key: str, log) -> dict:
+    """``{agent: records}`` of the RL baselines beside ``mate`` (none for a teammate whose spaces differ), resumed
+    from ``trials.jsonl``: their records' key is the run's and the model's, so the reference agents' resume
+    never reads them and a retrained model's runs are made again."""
+    from solvers.ad_hoc_rl import agent_name, rl_key, rl_trials
+
+    keys = {agent_name(a): f"{key}-rl-{rl_key(cfg, a)}" for a in models}
+    mine = {(r["agent"], r["trial"]): r for k in keys.values() for r in read_records(path, k) if r["teammate"] == mate.name}
+    if mine:
+        log(f"  {mate.name}: {len(mine)} finished RL runs read back")
+
+    def on_done(agent, i, rec):
+        rec = rec | {"teammate": mate.name, "agent": agent, "trial": i, "key": keys[agent]}
+        append_record(path, rec)
+        mine[(agent, i)] = rec
+
+    ref = next(iter(models.values()))["ref"]
+    gaps = rl_trials(mate, {a: m["model"] for a, m in models.items()}, cfg, mine, on_done, ref=ref)
+    for algo, gap in gaps.items():
+        if gap:
+            models[algo].setdefault("skipped", {})[mate.name] = gap
+            log(f"  {mate.name}: {algo} not run: {gap}")
+    return {agent_name(a): [mine[(agent_name(a), i)] for i in range(cfg.trials)] for a, g in gaps.items() if not g}
 
 
 # ----------------------------------------------------------------------------- the report
@@ -390,9 +468,9 @@ def _mate_goals(per: dict, trials: int) -> dict:
             "saving_vs_alone": 1.0 - team["time_mean"] / alone["time_mean"]}
 
 
-def summarise(cfg: Settings, runs: dict, plans: dict) -> dict:
+def summarise(cfg: Settings, runs: dict, plans: dict, models: dict | None = None) -> dict:
     """Per teammate: each agent's statistics, the plan's figures and the issue's goals; and how many
-    teammates of each split meet each goal."""
+    teammates of each split meet each goal (with ``models``, the RL baselines', :func:`_rl_summary`)."""
     mates = {}
     for name, by_agent in runs.items():
         per = {a: _stats(rs) for a, rs in by_agent.items()}
@@ -411,7 +489,31 @@ def summarise(cfg: Settings, runs: dict, plans: dict) -> dict:
     names = ("faster_than_alone", "within_5_percent_of_oracle", "sorted_as_wanted_95", "no_major")
     tally = {split: {g: sum(m["goals"][g] for m in mates.values() if m["split"] == split) for g in names}
              | {"teammates": sum(m["split"] == split for m in mates.values())} for split in ("train", "held_out")}
-    return {"teammates": mates, "goals_met": tally}
+    out = {"teammates": mates, "goals_met": tally}
+    if models:
+        out["rl"] = _rl_summary(cfg, mates, models, names)
+    return out
+
+
+def _rl_summary(cfg: Settings, mates: dict, models: dict, names: tuple) -> dict:
+    """Per RL baseline: its training record, the issue's goals per teammate (its runs in the team's place,
+    against the same alone, oracle and informed runs), the teammates it was not run with and why, and the tally
+    per split.  Also writes each teammate's ``rl`` entry (the goals by algorithm)."""
+    from solvers.ad_hoc_rl import agent_name
+
+    out = {}
+    for algo, m in models.items():
+        goals = {}
+        for name, mt in mates.items():
+            a = mt["agents"]
+            if agent_name(algo) in a:
+                goals[name] = _mate_goals(a | {"team": a[agent_name(algo)]}, cfg.trials)
+                mt.setdefault("rl", {})[algo] = goals[name]
+        tally = {split: {g: sum(goals[n][g] for n in goals if mates[n]["split"] == split) for g in names}
+                 | {"teammates": sum(mates[n]["split"] == split for n in goals)} for split in ("train", "held_out")}
+        rec = {k: v for k, v in m["record"].items() if k != "key"}
+        out[algo] = {"training": rec, "goals_met": tally, "not_run": m.get("skipped", {})}
+    return out
 
 
 def _row(name: str, m: dict, trials: int) -> list:
@@ -443,6 +545,7 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str
             lines.append(f"- {split}: faster than alone {t['faster_than_alone']}/{n}, within 5 % of the oracle "
                          f"{t['within_5_percent_of_oracle']}/{n}, as wanted in >= 95 % of runs "
                          f"{t['sorted_as_wanted_95']}/{n}, no major collision {t['no_major']}/{n}")
+    lines += _rl_markdown(cfg, summ)
     read = {n: m["habits"] for n, m in summ["teammates"].items() if "habits" in m}
     if read:
         lines += ["", "Habit reading (teammate actions seen at the table, share as IRL predicts, fine classes and joint "
@@ -451,6 +554,42 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort ad-hoc") -> str
                   f"{h['fine_classes_overridden']} fine classes ({h['states_overridden']} joint states) overridden"
                   for n, h in read.items()]
     return "\n".join(lines) + "\n"
+
+
+def _rl_markdown(cfg: Settings, summ: dict) -> list[str]:
+    """The RL baselines' table (none without --rl): per teammate and baseline the issue's metrics beside the
+    teammate alone, the oracle and the reference learner's team, then the goals met per split."""
+    if "rl" not in summ:
+        return []
+    from solvers.ad_hoc_rl import agent_name
+
+    head = ["teammate", "split", "agent", "time (s)", "alone (s)", "oracle (s)", "team (s)", "/ oracle", "saved",
+            "as wanted", "goal reached", "minor / major"]
+    rows = []
+    for name, m in summ["teammates"].items():
+        a = m["agents"]
+        for algo in summ["rl"]:
+            r = a.get(agent_name(algo))
+            if r is None:
+                continue
+            g = m["rl"][algo]
+            rows.append([name, m["split"], algo, f"{r['time_mean']:.1f} +- {r['time_std']:.1f}",
+                         f"{a['alone']['time_mean']:.1f}", f"{a['oracle']['time_mean']:.1f}",
+                         f"{a['team']['time_mean']:.1f}", f"{g['team_over_oracle']:.3f}",
+                         f"{100 * g['saving_vs_alone']:.1f} %", f"{r['ok']}/{cfg.trials}", f"{r['reached']}/{cfg.trials}",
+                         f"{r['minor']} / {r['major']}"])
+    lines = ["", f"RL baselines trained beside the training teammates ({cfg.rl_budget:,} env steps, seed {cfg.rl_seed}; "
+             "the reloaded model, deterministic), run with each teammate in the team's place:", "", table(rows, head), ""]
+    for algo, r in summ["rl"].items():
+        tr = r["training"]
+        lines.append(f"- {algo} (trained on {', '.join(tr['trained_on'])}: {tr['timesteps']:,} env steps, "
+                     f"{tr['train_seconds']:.0f} s): " + "; ".join(
+                         f"{split} faster than alone {t['faster_than_alone']}/{t['teammates']}, within 5 % of the "
+                         f"oracle {t['within_5_percent_of_oracle']}/{t['teammates']}, as wanted in >= 95 % "
+                         f"{t['sorted_as_wanted_95']}/{t['teammates']}, no major {t['no_major']}/{t['teammates']}"
+                         for split, t in r["goals_met"].items() if t["teammates"]))
+        lines += [f"  - not run with {n}: {why}" for n, why in r["not_run"].items()]
+    return lines
 
 
 def _physics_notes(cfg: Settings, summ: dict) -> list[str]:
@@ -470,16 +609,17 @@ def plot(out: Path, summ: dict, world: str = "") -> Path:
     import matplotlib.pyplot as plt
 
     names = list(summ["teammates"])
+    agents = [a for a in summ["teammates"][names[0]]["agents"] if all(a in m["agents"] for m in summ["teammates"].values())]
     fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2.5, 3.8))
-    width = 0.8 / len(AGENTS)
-    for k, agent in enumerate(AGENTS):
+    width = 0.8 / len(agents)
+    for k, agent in enumerate(agents):
         y = [summ["teammates"][n]["agents"][agent]["time_mean"] for n in names]
-        ax.bar(np.arange(len(names)) + (k - (len(AGENTS) - 1) / 2) * width, y, width, label=agent)
+        ax.bar(np.arange(len(names)) + (k - (len(agents) - 1) / 2) * width, y, width, label=agent)
     ax.set_xticks(np.arange(len(names)))
     ax.set_xticklabels([f"{n}\n({summ['teammates'][n]['split']})" for n in names], fontsize=8)
     ax.set_ylabel("time until the teammate's goal (s)")
     ax.set_title("Ad hoc teamwork: the learner with each teammate" + (f" ({world})" if world else ""))
-    ax.legend(fontsize=8, ncol=len(AGENTS))
+    ax.legend(fontsize=8, ncol=len(agents))
     path = atomic_write(out / "ad_hoc.png", lambda fh: fig.savefig(fh, dpi=110, bbox_inches="tight", format="png"), binary=True,
                suffix=".tmp.png")
     plt.close(fig)

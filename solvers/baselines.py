@@ -35,8 +35,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 __all__ = ["ALGOS", "ENV_IDS", "AlgoSpec", "CurveCallback", "TqdmCallback", "build_model", "evaluate_agent_runs",
-           "env_kwargs", "evaluate_policy_runs", "load", "make_env", "make_vec", "reference_targets", "summarise_runs",
-           "train"]
+           "env_kwargs", "evaluate_policy_runs", "load", "make_env", "make_vec", "reference_targets", "save_model",
+           "summarise_runs", "train"]
 
 #: the envs the baselines train on
 ENV_IDS = ("BallSort-v0", "BallSortTeam-v0")
@@ -407,16 +407,21 @@ def train(algo: str, env_id: str, *, timesteps: int, seed: int, path: str | os.P
         callbacks.append(TqdmCallback(timesteps, desc=f"{algo} {env_id} seed {seed}",
                                       report=None if progress is True else progress))
     model.learn(total_timesteps=int(timesteps), callback=CallbackList(callbacks), progress_bar=False)
-    saved = None
-    if path is not None:
-        saved = Path(path)
-        saved.parent.mkdir(parents=True, exist_ok=True)
-        tmp = saved.with_name(saved.stem + ".partial.zip")
-        model.save(tmp)  # then renamed: a model file is never half-written
-        os.replace(tmp, saved)
+    saved = save_model(model, path) if path is not None else None
     venv.close()
     return {"model": model, "curve": curve_cb.curve if curve_cb else [], "path": saved,
             "seconds": time.perf_counter() - t0, "eval_envs": curve_cb.envs if curve_cb else []}
+
+
+def save_model(model, path: str | os.PathLike) -> Path:
+    """``model.save`` to ``path`` atomically: written beside it, then renamed, so a model file is never
+    half-written (an interrupted run leaves the old file or none, and a resumed run can trust what it finds)."""
+    saved = Path(path)
+    saved.parent.mkdir(parents=True, exist_ok=True)
+    tmp = saved.with_name(saved.stem + ".partial.zip")
+    model.save(tmp)
+    os.replace(tmp, saved)
+    return saved
 
 
 def load(algo: str, path: str | os.PathLike, env=None):

@@ -56,7 +56,8 @@ def test_habit_reading_is_off_by_default_and_keeps_the_recorded_keys():
     assert not cfg.read_habits and cfg.habit_reading() is None
     before = {k: v for k, v in dataclasses.asdict(cfg).items()
               if k not in ("teammates", "out", "fresh", "quick", "read_habits", "habit_episodes", "habits_deployed",
-                           "sim", "physics_episodes", "physics_interaction_penalty", "calibration", "workers")}
+                           "sim", "physics_episodes", "physics_interaction_penalty", "calibration", "workers",
+                           "rl", "rl_budget", "rl_seed")}
     assert _key(cfg) == hashlib.sha256(json.dumps(before, sort_keys=True, default=list).encode()).hexdigest()[:16]
     on = Settings(read_habits=True)
     assert _key(on) != _key(cfg) and _key(on) != _key(dataclasses.replace(on, habit_episodes=10))
