@@ -284,3 +284,52 @@ def test_the_mast_cameras_turn_120_degrees_apart_and_follow_the_head_pose():
             assert head[2] == 90.0 and np.isclose(math.asin(-head[1][2]), 0.5, atol=1e-3)
         env.close()
     assert np.allclose(head_xyaxes(math.asin(0.6), 2 * math.pi / 3), [0.866, 0.5, 0, -0.3, 0.5196, 0.8], atol=1e-3)
+
+
+def test_last_action_sees_an_extend_held_out_at_a_bin_then_a_wait_then_a_pickup():
+    """An extend holding a ball at a bin looks like a drop swinging out, so the camera holds it back a reading; the
+    reading after it tells: the arm still out after a noop's stillness, a noop; back in the carrying pose still
+    holding, a pickup (the rest of a sort: the last action at every end of the expert's skills is the physics')."""
+    env, cam = _observer(width=320, height=240)
+    t = env.task
+    obs, _ = env.reset(seed=0)
+    cam.reset()
+    script = [t.GOTO_TABLE, t.EXTEND, t.CLOSE, t.PICKUP, None, t.EXTEND, t.NOOP, t.PICKUP, t.EXTEND, t.DROP]
+    seen = []
+    while script and env.agents:
+        run = env.sim.runners["expert"]
+        a = t.NOOP
+        if not run.busy:
+            a = script.pop(0)
+            if a is None:  # to the bin of the ball it holds
+                a = t.goto_bin(int(env.sim._states["expert"][2]) - 1)
+        obs, *_ = env.step({"expert": a, "learner": t.NOOP})
+        r = cam.read()
+        if not env.sim.runners["expert"].busy:
+            seen.append((env.sim.last_action["expert"], r.last_action))
+    kinds = [t.action_kinds[truth] for truth, _ in seen]
+    assert kinds[-6:] == ["goto_bin", "extend", "noop", "pickup", "extend", "drop"], kinds
+    truth, read = zip(*seen)
+    # the extends at the bin are held back one reading (a drop passes through that pose); every other end is read
+    held_back = [k for k, (a, b) in enumerate(seen) if a != b]
+    assert [kinds[k] for k in held_back] == ["extend", "extend"], (kinds, [t.action_kinds[b] for b in read])
+    cam.close()
+
+
+def test_a_robot_turning_in_place_keeps_its_ball_so_the_demonstration_reads_as_the_physics():
+    """Seed 1's demonstration: as the expert turns from the table towards a bin, one frame hid the ball in its hand;
+    read as let go, the balls left were off by one for the rest of the sort (a quarter of its states).  A robot seen
+    turned away from its parking place's heading drives, and keeps what it holds: every state is the physics'."""
+    from solvers.agents import ExpertAgent
+    from solvers.demos import record_camera_demonstration
+    from solvers.irl import maxent_irl
+    from solvers.metrics import policy_divergence
+    from sortenv.tabular import SoloModel
+
+    env, cam = _observer(width=320, height=240)
+    model = SoloModel(env.sim.config)
+    demo = record_camera_demonstration(env, ExpertAgent(model), cam, seed=1)
+    assert len(demo) >= 12 * 5 and np.array_equal(demo.states, demo.true_states)
+    assert np.array_equal(demo.actions, demo.true_actions)
+    assert policy_divergence(model, maxent_irl(model, demo).policy) == 0.0
+    cam.close()

@@ -25,7 +25,8 @@ where its own hand is, what it holds itself) and its own clock:
   marker's centroid less the hand's length), their centroid at it (:data:`HELD_TOL`) and its two light-grey
   fingers closed on it (:meth:`CameraObserver._finger_width`: a ball let go on the table stays between the
   open fingers); the task's rules decide what may change: a ball is taken only where a ``close`` can take
-  one, and a robot that drives does not drop what it holds;
+  one, and a robot that drives does not drop what it holds (one at a parking place but turned away from its
+  heading, its arm retracted, drives: it turns in place as a drive starts and ends);
 * **balls left** per color: tracked from the start through the takes and returns it sees (and the
   watcher's own); ``counted`` is one frame's count, the ball points on the table top by area (a sphere
   of radius ``r`` seen from distance ``z`` covers ``pi (f r / z)^2`` pixels whatever the direction);
@@ -33,9 +34,13 @@ where its own hand is, what it holds itself) and its own clock:
   effect (:func:`explain`, the rules of :class:`~sortenv.task.Task`) turns its reading at its last seen
   finish into this one, once this frame shows the skill's end (a drive parked at its destination and
   turned as it parks, an extend at a reach's end, a pickup or a drop's return settled in the carrying
-  pose, a close or a drop-in-place at once); ``noop`` once it has stood still for a noop's duration
-  since (its own clock and :attr:`~sortenv.task.Task.durations`).  The camera sees a skill end only as
-  the frame after it shows it: the benchmark measures what that costs.
+  pose, a close or a drop-in-place at once; an extend holding a ball away from the table, which a drop
+  from the carrying pose passes through, a reading later, when that reading tells which it was);
+  ``noop`` once it has stood still for a noop's duration since (its own clock and
+  :attr:`~sortenv.task.Task.durations`).  The camera sees a skill end only as a frame shows it, one
+  frame per step: a frame in a skill's last settling (a drive's final turn into its heading, a
+  pickup's joints converging on the carrying pose with the hand already there) looks like its end, and
+  the benchmark measures what that costs.
 
 What no camera sees, the reading keeps from the frame before (``seen`` says which parts were seen).
 The other robot's steps to go en route and the arms' lock are not seen (as with
@@ -76,7 +81,10 @@ DECK_BAND = 0.003
 #: metres from its destination's parking place within which a driving robot has arrived (its drive is over)
 ARRIVED_TOL = 0.025
 #: radians from its parking place's heading within which an arrived robot is parked (its drive is over)
-YAW_TOL = 0.06
+YAW_TOL = 0.04
+#: radians from its parking place's heading beyond which a robot at a parking place, its arm retracted, is turning in
+#: place, driving (a drive turns towards its destination first and ends turning into its heading): it keeps its ball
+TURNING_TOL = 0.25
 #: metres the base centre (the hand: twice that) may move between two readings of a robot at rest
 REST_TOL = 0.02
 #: metres from the retracted pose beyond which the hand marker's centroid reads as extended: the grasp point's
@@ -326,7 +334,7 @@ class CameraObserver:
         own = self.sim._states[self.watcher]
         self._own_prev = (int(own[0]), int(own[2]))
         self._rest = None  # (reading, time, base centre, hand centroid) when its last skill was seen to end
-        self._deferred = False
+        self._deferred = None  # (reading, time, centre, hand) of an extend held back a reading
         self._center, self._hand = None, None
         return self.read(first=True)
 
@@ -412,8 +420,11 @@ class CameraObserver:
         seen = {}
         loc, center, parked, seen["base"] = self._locate(xyz[lab == self.BASE], prev.location)
         arm, grasp, seen["hand"] = self._arm(xyz[lab == self.HAND], center, parked, prev.arm)
-        # one skill at a time (the task's rules): a robot that drives holds on to what it holds
-        held = self._held(lab, xyz, grasp, loc, arm, prev) if seen["hand"] and parked is not False else prev.held
+        # one skill at a time (the task's rules): a robot that drives holds on to what it holds, and one turned away
+        # from its parking place's heading, its arm retracted, drives (turning in place as a drive starts or ends)
+        driving = parked is False or (arm == RETRACTED and seen["base"] and seen["hand"]
+                                      and not self._turned(loc, center, TURNING_TOL))
+        held = self._held(lab, xyz, grasp, loc, arm, prev) if seen["hand"] and not driving else prev.held
         k_table = next((k for k in range(len(self.cams)) if self._table_in_view(k)), None)
         seen["table"] = k_table is not None
         counted = self._left(*per[k_table], grasp) if seen["table"] else prev.counted
@@ -427,20 +438,23 @@ class CameraObserver:
     def _last_action(self, now, center, first: bool, last):
         """The skill the other robot was last seen to *finish* (what the physics' ``last_action`` is): the action
         whose intended effect turns the reading at its previous finish into this one, once this frame shows the
-        skill's end (a drive: parked at the destination; a drop: the hand empty and the arm back as it was; an
-        extend while holding, which a drop passes through, one reading later); ``noop`` when it has not moved
-        for a noop's duration since; else the one before."""
+        skill's end (a drive: parked and turned at the destination; a drop: the hand empty and the arm back as it
+        was, at a parking place it is turned to; an extend while holding away from the table, which a drop passes
+        through, is held back a reading: :meth:`_deferred_extend`); ``noop`` when it has not moved for a noop's
+        duration since; else the one before."""
         t, time = self.task, float(self.sim.time)
         hand = self._hand
         if first or self._rest is None:
             self._rest = (now, time, center, hand)
             return None
         rest, t0, c0, h0 = self._rest
+        if self._deferred is not None:
+            kept = self._deferred_extend(now, center, time)
+            if kept is not None:
+                return kept
+            rest, t0, c0, h0 = self._rest
         if now == rest:
-            self._deferred = False
-            moved = (center is not None and c0 is not None and np.hypot(*(center[:2] - c0[:2])) > REST_TOL) or (
-                hand is not None and h0 is not None and np.linalg.norm(hand - h0) > 2 * REST_TOL)
-            if moved:  # busy with a skill whose effect has not shown yet: its start is not an end
+            if self._moved(center, c0, hand, h0):  # busy with a skill whose effect has not shown yet: no end
                 self._rest = (rest, t0, c0 if c0 is not None else center, h0 if h0 is not None else hand)
                 return last
             if time - t0 >= self.noop_time - 0.5 * self.sim.dt:
@@ -448,28 +462,72 @@ class CameraObserver:
                 return t.NOOP
             return last
         a = explain(t, rest, now)
-        (_, a0, _), (l1, a1, h1) = rest, now
-        done = True
-        if a == t.GOTO_TABLE or 1 <= a <= t.n_colors:
-            dest = t.TABLE if a == t.GOTO_TABLE else t.bin_location(a - 1)
-            done = (center is not None and l1 == dest and np.hypot(*(center[:2] - self.anchors[dest][:2])) <= ARRIVED_TOL
-                    and hand is not None and a1 == RETRACTED  # and turned as it parks (its retracted hand ahead)
-                    and abs(wrap(math.atan2(*(self._hand_xy - center[:2])[::-1]) - self.anchors[dest][2])) <= YAW_TOL)
-        elif a == t.DROP:  # done when the arm is back as it was (from the carrying pose: settled there)
-            done = a1 == a0 and (a1 == EXTENDED or self._off is not None and self._off <= SETTLED_TOL)
-        elif a == t.PICKUP:
-            done = self._off is not None and self._off <= SETTLED_TOL
-        elif a == t.EXTEND:  # done at a reach's end (:meth:`_reached`); a drop from the carrying pose swings out
-            done = self._reached(l1)  # to the same place at a bin first: there, while holding, one reading later
-            if done and h1 != t.NOTHING and l1 != t.TABLE:
-                done, self._deferred = self._deferred, True
-        elif a == t.NOOP:  # no action has this effect (home is no destination): a misreading, not an end
-            done = False
-        if not done:
+        if a == t.CLOSE and rest[1] == EXTENDED and now[1] == RETRACTED:
+            a = t.PICKUP  # a close, then a pickup, the close's end unseen (its fingers not yet seen shut)
+        if not self._shows_end(a, rest, now, center):
             return last
-        self._deferred = False
+        if a == t.EXTEND and now[2] != t.NOTHING and now[0] != t.TABLE:
+            self._deferred = (now, time, center, hand)  # an extend, or a drop swinging out: the next reading tells
+            return last
         self._rest = (now, time, center, hand)
         return a
+
+    def _moved(self, center, c0, hand, h0) -> bool:
+        """Whether the base (the hand: twice :data:`REST_TOL`) moved since the reading at rest."""
+        return bool((center is not None and c0 is not None and np.hypot(*(center[:2] - c0[:2])) > REST_TOL) or (
+            hand is not None and h0 is not None and np.linalg.norm(hand - h0) > 2 * REST_TOL))
+
+    def _deferred_extend(self, now, center, time: float):
+        """The reading after an extend held back (:meth:`_last_action`): the hand still holding out there, it was an
+        extend (ended then; ``noop`` if it has stood still a noop's duration since), back in the carrying pose still
+        holding, an extend then a pickup (``extend`` until the pickup has settled); let go with the arm still out,
+        an extend then a drop in place; what a drop from the carrying pose does, its own reading (``None``: read
+        on)."""
+        t = self.task
+        seen, ts, cs, hs = self._deferred
+        hand = self._hand
+        if now == seen:
+            self._deferred = None
+            self._rest = (seen, ts, cs, hs)
+            if not self._moved(center, cs, hand, hs) and time - ts >= self.noop_time - 0.5 * self.sim.dt:
+                self._rest = (now, time, center, hand)
+                return t.NOOP
+            return t.EXTEND
+        if now == (seen[0], RETRACTED, seen[2]):
+            self._deferred = None
+            self._rest = (seen, ts, cs, hs)
+            if self._off is not None and self._off <= SETTLED_TOL:
+                self._rest = (now, time, center, hand)
+                return t.PICKUP
+            return t.EXTEND
+        self._deferred = None
+        if now == (seen[0], EXTENDED, t.NOTHING):  # let go with the arm out: that was an extend, this a drop in place
+            self._rest = (seen, ts, cs, hs)
+        return None
+
+    def _shows_end(self, a: int, rest, now, center) -> bool:
+        """Whether this frame shows the end of ``a``, the skill that turns ``rest`` into ``now``."""
+        t = self.task
+        (_, a0, _), (l1, a1, _) = rest, now
+        if a == t.GOTO_TABLE or 1 <= a <= t.n_colors:
+            dest = t.TABLE if a == t.GOTO_TABLE else t.bin_location(a - 1)
+            return (l1 == dest and center is not None
+                    and np.hypot(*(center[:2] - self.anchors[dest][:2])) <= ARRIVED_TOL
+                    and a1 == RETRACTED and self._turned(l1, center))
+        if a == t.DROP:  # done when the arm is back as it was (from the carrying pose: settled there), turned
+            return (a1 == a0 and (a1 == EXTENDED or self._off is not None and self._off <= SETTLED_TOL)
+                    and (a1 == EXTENDED or l1 == t.HOME or self._turned(l1, center)))
+        if a == t.PICKUP:
+            return self._off is not None and self._off <= SETTLED_TOL
+        if a == t.EXTEND:  # done at a reach's end (:meth:`_reached`)
+            return self._reached(l1)
+        return a != t.NOOP  # no action has a noop's effect (home is no destination): a misreading, not an end
+
+    def _turned(self, loc: int, center, tol: float = YAW_TOL) -> bool:
+        """Whether the other robot, at parking place ``loc``, is turned as it parks, within ``tol`` radians (its
+        retracted hand ahead)."""
+        return (center is not None and self._hand is not None
+                and abs(wrap(math.atan2(*(self._hand_xy - center[:2])[::-1]) - self.anchors[loc][2])) <= tol)
 
     def _reached(self, loc: int) -> bool:
         """Whether the other's hand is where an ``extend`` from ``loc`` ends (:mod:`~sortenv.mujoco.skills`): over a
