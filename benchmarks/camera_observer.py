@@ -211,7 +211,8 @@ def main(argv=None) -> dict:
         episodes = [done[(name, seed)]["frames"] for seed in seeds]
         res["scenes"][name] = _scene_summary([f for e in episodes for f in e], Task(cfg), episodes)
     res["episodes_wall_s"] = time.perf_counter() - w
-    res["irl"] = [_irl(cfg, s, seed) for seed in range(s.seed, s.seed + s.irl_seeds)]
+    noise = res["scenes"]["default"]["noise_model"]  # the calibration's, what noise-aware IRL is given
+    res["irl"] = [_irl(cfg, s, seed, noise) for seed in range(s.seed, s.seed + s.irl_seeds)]
     text, goals = _report(res)
     res["goals"], res["wall_seconds"], res["loadavg"] = goals, time.perf_counter() - t0, {"start": load0,
                                                                                            "end": _loadavg()}
@@ -224,12 +225,15 @@ def main(argv=None) -> dict:
     return res
 
 
-def _irl(cfg, s: Settings, seed: int) -> dict:
-    """MaxEnt IRL from one camera-observed demonstration: the learned policy's divergence from the expert's."""
+def _irl(cfg, s: Settings, seed: int, noise: dict) -> dict:
+    """MaxEnt IRL from one camera-observed demonstration, naive and noise-aware (given ``noise``, the calibrated
+    :class:`~solvers.demos.DemoNoise` of the default scene's frames): each learned policy's divergence from the
+    expert's."""
     from solvers.agents import ExpertAgent
-    from solvers.demos import record_camera_demonstration
+    from solvers.demos import DemoNoise, record_camera_demonstration
     from solvers.irl import maxent_irl
     from solvers.metrics import policy_divergence
+    from solvers.noisy_irl import noise_aware_irl
     from sortenv import mujoco_team_v0
     from sortenv.mujoco.camera import CameraObserver
     from sortenv.tabular import SoloModel
@@ -241,8 +245,10 @@ def _irl(cfg, s: Settings, seed: int) -> dict:
     cam.close()
     env.close()
     div = policy_divergence(model, maxent_irl(model, demo).policy)
+    aware = noise_aware_irl(model, demo, DemoNoise(**noise), rng=np.random.default_rng(seed))
     return {"seed": seed, "steps": len(demo), "states_misread": float((demo.states != demo.true_states).mean()),
-            "actions_misread": float((demo.actions != demo.true_actions).mean()), "divergence": float(div)}
+            "actions_misread": float((demo.actions != demo.true_actions).mean()), "divergence": float(div),
+            "divergence_noise_aware": float(policy_divergence(model, aware.irl.policy))}
 
 
 def _report(res: dict) -> tuple[str, list[dict]]:
@@ -263,9 +269,10 @@ def _report(res: dict) -> tuple[str, list[dict]]:
     text = table(rows, ["field"] + names)
     if res["irl"]:
         irl = [[r["seed"], r["steps"], f"{100 * r['states_misread']:.1f} %", f"{100 * r['actions_misread']:.1f} %",
-                f"{100 * r['divergence']:.2f} %"] for r in res["irl"]]
+                f"{100 * r['divergence']:.2f} %", f"{100 * r['divergence_noise_aware']:.2f} %"] for r in res["irl"]]
         text += "\n\nMaxEnt IRL from one camera-observed demonstration per seed:\n" + table(
-            irl, ["seed", "steps seen", "states misread", "actions misread", "policy divergence"])
+            irl, ["seed", "steps seen", "states misread", "actions misread", "policy divergence",
+                  "noise-aware IRL's"])
         goals.append(goal("IRL from a camera demonstration: worst policy divergence",
                           max(r["divergence"] for r in res["irl"]), 0.0, higher_is_better=False))
     return text, goals
