@@ -209,8 +209,16 @@ def resume_records(path: str | os.PathLike, key: str, *, fresh: bool = False) ->
 
 
 def append_record(path: str | os.PathLike, record: dict) -> None:
-    """Append one JSON object as a line of ``path`` and flush it to disk (what :func:`read_records` reads back)."""
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(record, default=jsonable) + "\n")
+    """Append one JSON object as a line of ``path`` and flush it to disk (what :func:`read_records` reads back).
+    After a torn last line (an append interrupted mid-line) the record starts a line of its own: appended to the
+    torn one it would be lost with it, and a resumed run would do it again."""
+    p = Path(path)
+    torn = False
+    if p.exists() and p.stat().st_size:
+        with open(p, "rb") as fh:
+            fh.seek(-1, os.SEEK_END)
+            torn = fh.read(1) != b"\n"
+    with open(p, "a", encoding="utf-8") as fh:
+        fh.write(("\n" if torn else "") + json.dumps(record, default=jsonable) + "\n")
         fh.flush()
         os.fsync(fh.fileno())

@@ -76,7 +76,7 @@ def test_ad_hoc_benchmark_in_physics_runs_resumes_and_is_the_main_jobs_run(tmp_p
     for ln in (tmp_path / "trials.jsonl").read_text().splitlines():
         try:
             r = json.loads(ln)
-        except json.JSONDecodeError:  # the torn line (and the record appended to it, run again)
+        except json.JSONDecodeError:  # the torn line (its run is run again)
             continue
         recs.setdefault((r["teammate"], r["agent"], r["trial"]), r)
     assert len(recs) == 2 * 2 * 5 and len(lines) == 10

@@ -129,3 +129,17 @@ def test_mujoco_aec_refuses_an_invalid_expert_action_when_it_is_given(mode, bad)
     with pytest.raises(ValueError, match="'expert'"):
         env.step(bad)
     assert env.agent_selection == "expert"
+
+
+def test_a_record_appended_after_a_torn_line_is_kept(tmp_path):
+    """An interrupted append leaves a torn last line; the next record starts a line of its own, so a resumed
+    run loses only the torn one (appended to it, the next finished record was lost too)."""
+    from sortenv._io import append_record, read_records
+
+    path = tmp_path / "trials.jsonl"
+    append_record(path, {"key": "k", "trial": 0})
+    with open(path, "a", encoding="utf-8") as fh:
+        fh.write('{"key": "k", "tri')  # interrupted mid-line
+    append_record(path, {"key": "k", "trial": 1})
+    append_record(path, {"key": "k", "trial": 2})
+    assert [r["trial"] for r in read_records(path, "k")] == [0, 1, 2]
