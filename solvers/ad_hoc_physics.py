@@ -8,8 +8,8 @@ so that the discrete benchmark stays as it was.  Per teammate:
   table, ``hold_interactions`` on: a held arm is in the other's way) with the teammate's weights; the
   teammate's demonstration is physics, read by the observer, and the teammate there acts by the optimal
   policy of its own weights (:func:`solvers.method.watch`), as the main job's expert does;
-* the interaction learning runs at the physics table as the main job's does, its episodes split into
-  :data:`LEARNING_CHUNKS` chunks run one after the other in this process (:class:`SerialChunks`);
+* the interaction learning runs at the physics table as the main job's does (its episodes in
+  :data:`solvers.worlds.LEARNING_CHUNKS` chunks, as every plan), the chunks one after the other in this process;
 * in every run the teammate is :func:`solvers.ad_hoc.teammate_agent` over the calibrated model: the
   optimal policy of its weights, with its habit (``arm_out``, :func:`solvers.teammates.habit_policy`)
   acted out in physics;
@@ -25,7 +25,6 @@ slip, the long table) are refused by name, never run under another teammate's ph
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import time
@@ -42,42 +41,7 @@ from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
 
-__all__ = ["LEARNING_CHUNKS", "PhysicsRunner", "SerialChunks", "calibration_key", "physics_trials", "physics_world"]
-
-#: chunks of the interaction-learning episodes: the main job's split on this 2-core machine (``--workers 0``),
-#: so the paper's plan here is the main job's physics plan, and no plan depends on ``--workers``
-LEARNING_CHUNKS = 2
-
-
-class _InProcess:
-    """The ``map`` / ``imap_unordered`` of a pool, in this process."""
-
-    def map(self, fn, items) -> list:
-        return [fn(x) for x in items]
-
-    def imap_unordered(self, fn, items):
-        return (fn(x) for x in items)
-
-
-class SerialChunks:
-    """An executor for :class:`~solvers.worlds.MujocoWorld`'s learning: the episodes split into ``chunks``
-    as a pool of that many workers splits them (the same seeds, the same counts), run one after the other
-    in this process, so a plan neither depends on the machine nor takes more than one core of a shared one."""
-
-    ray = False
-
-    def __init__(self, chunks: int = LEARNING_CHUNKS):
-        self.chunks = chunks
-
-    def n_workers(self, tasks: int | None = None) -> int:
-        return max(1, min(self.chunks, tasks)) if tasks is not None else self.chunks
-
-    @contextlib.contextmanager
-    def pool(self, processes: int, initializer=None, initargs: tuple = ()):
-        if initializer is not None:
-            initializer(*initargs)
-        yield _InProcess()
-
+__all__ = ["PhysicsRunner", "calibration_key", "physics_trials", "physics_world"]
 
 def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
     """The MuJoCo world of ``mate`` (``cfg``: :class:`solvers.ad_hoc.Settings`); a ``ValueError`` names the
@@ -87,7 +51,7 @@ def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
         raise ValueError(f"--sim mujoco: {gap}")
     world = MujocoWorld(mate.config(TaskConfig(n_balls=cfg.n_balls)), calibration=cfg.calibration or None,
                         interaction_penalty=cfg.physics_interaction_penalty, seed=cfg.seed,
-                        executor=SerialChunks(), log=log)
+                        executor=Executor(workers=1), log=log)
     if mate.config().hold_interactions and not world.task_config().hold_interactions:
         raise ValueError(f"--sim mujoco: teammate {mate.name!r} holds its arm out in the other's way, and the physics "
                          f"calibration {world.calibration['path']} models no hold interactions (recalibrate)")

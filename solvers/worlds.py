@@ -72,6 +72,11 @@ class World(Protocol):
                    done: dict | None = None, on_done: Callable | None = None) -> dict[str, list[dict]]: ...
 
 
+#: chunks the MuJoCo world's interaction-learning episodes are split into, whatever the worker count (the split
+#: a 2-worker pool made before it was fixed: the plans of this 2-core machine are the same)
+LEARNING_CHUNKS = 2
+
+
 def trial_seeds(seed: int, trials: int, stream: int = 1) -> np.ndarray:
     """The seed of each evaluation run (``stream`` 1: the main job's runs; 3: the MuJoCo world's
     discrete prediction)."""
@@ -434,21 +439,22 @@ class MujocoWorld(_Trials):
         return np.asarray(self.calibration["interactions"]["freq"], dtype=float)
 
     def learn_interactions(self, team, counts, *, strategy: str, episodes: int, seeds) -> dict:
-        """The protocol at the physics table, ``episodes`` split over the workers (chunk seeds from
-        ``[seeds.master, 7]``); the counts are added episode by episode in chunk order."""
+        """The protocol at the physics table, ``episodes`` split into :data:`LEARNING_CHUNKS` chunks (chunk seeds
+        from ``[seeds.master, 7]``) run over the workers; the counts are added episode by episode in chunk order.
+        The split is fixed, not the worker count, so a plan is the same on any machine with the same seed."""
         if strategy != "random":
             raise ValueError("the MuJoCo world learns interactions by random play only (the paper's protocol)")
         ref = self.reference_prob(team)
         ok = ~np.isnan(ref).any(axis=1)
-        workers = self.executor.n_workers(episodes)
-        chunks = [len(c) for c in np.array_split(np.arange(episodes), workers) if len(c)]
+        chunks = [len(c) for c in np.array_split(np.arange(episodes), LEARNING_CHUNKS) if len(c)]
         chunk_seeds = np.random.SeedSequence([seeds.master, 7]).generate_state(len(chunks))
         t0 = time.perf_counter()
         args = [(self.task_config().to_dict(), int(n), int(s), self.stagger) for n, s in zip(chunks, chunk_seeds)]
-        if len(args) <= 1:  # none at all for 0 episodes
+        workers = self.executor.n_workers(len(args)) if args else 1
+        if workers <= 1:  # in this process (none at all for 0 episodes)
             results = [_learning_chunk(a) for a in args]
         else:
-            with self.executor.pool(len(args)) as pool:
+            with self.executor.pool(workers) as pool:
                 results = pool.map(_learning_chunk, args)
         curve = []
         for r in results:

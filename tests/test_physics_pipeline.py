@@ -201,3 +201,23 @@ def test_noise_aware_irl_from_a_physics_demonstration():
     p = plan(world, seed=0, episodes=0, demo_noise=0.1, noise_aware=True, log=lambda *a: None)
     assert p.irl_policy.shape == (SoloModel(world.task_config()).n_states,)
     assert p.info["divergence"] == 0.0 and p.info["irl_history"]["objective_kind"] == "likelihood"
+
+
+def test_physics_interaction_learning_is_the_same_with_one_worker_or_two():
+    """The episodes are split into a fixed number of chunks, not one per worker (a plan depended on the
+    machine's cores, while the resume key ignores --workers): one worker runs the chunks in turn."""
+    from solvers import ba_dec_mdp as bdm
+    from solvers.method import PhaseSeeds
+    from solvers.parallel import Executor
+    from solvers.worlds import MujocoWorld
+    from sortenv.task import TaskConfig
+    from sortenv.team import TeamModel
+
+    out = []
+    for workers in (1, 2):
+        world = MujocoWorld(TaskConfig(n_balls=3), executor=Executor(workers=workers))
+        team = TeamModel(world.task_config())
+        counts = bdm.InteractionCounts.empty(team.n_contexts)
+        learned = world.learn_interactions(team, counts, strategy="random", episodes=6, seeds=PhaseSeeds.of(0))
+        out.append((counts.counts.copy(), learned["linf"], learned["steps"]))
+    assert np.array_equal(out[0][0], out[1][0]) and out[0][1:] == out[1][1:] and out[0][2] > 0
