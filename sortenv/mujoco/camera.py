@@ -457,7 +457,7 @@ class CameraObserver:
             if self._moved(center, c0, hand, h0):  # busy with a skill whose effect has not shown yet: no end
                 self._rest = (rest, t0, c0 if c0 is not None else center, h0 if h0 is not None else hand)
                 return last
-            if time - t0 >= self.noop_time - 0.5 * self.sim.dt:
+            if self._waited_a_noop(t0, time):
                 self._rest = (now, time, center, hand)
                 return t.NOOP
             return last
@@ -471,6 +471,10 @@ class CameraObserver:
             return last
         self._rest = (now, time, center, hand)
         return a
+
+    def _waited_a_noop(self, t0: float, time: float) -> bool:
+        """Whether a noop's duration has passed from ``t0`` to ``time`` (to half a control step)."""
+        return time - t0 >= self.noop_time - 0.5 * self.sim.dt
 
     def _moved(self, center, c0, hand, h0) -> bool:
         """Whether the base (the hand: twice :data:`REST_TOL`) moved since the reading at rest."""
@@ -489,7 +493,7 @@ class CameraObserver:
         if now == seen:
             self._deferred = None
             self._rest = (seen, ts, cs, hs)
-            if not self._moved(center, cs, hand, hs) and time - ts >= self.noop_time - 0.5 * self.sim.dt:
+            if not self._moved(center, cs, hand, hs) and self._waited_a_noop(ts, time):
                 self._rest = (now, time, center, hand)
                 return t.NOOP
             return t.EXTEND
