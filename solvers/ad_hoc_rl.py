@@ -183,17 +183,17 @@ def trained_model(cfg, algo: str, out: Path, log=print) -> tuple[object, dict]:
     ``out/rl/<algo>_seed<seed>.zip`` when its record has this key (unless ``cfg.fresh``), else trained and saved
     now; either way the model is loaded from the file (``Algo.load``), so what is evaluated is what was saved."""
     from solvers.baselines import load
-    from sortenv._io import write_json_atomic
+    from sortenv._io import ArtifactError, read_json, write_json_atomic
 
     stem = out / "rl" / f"{algo}_seed{cfg.rl_seed}"
     zip_, rec_path, key = stem.with_suffix(".zip"), stem.with_suffix(".json"), rl_key(cfg, algo)
     rec = None
     if rec_path.is_file() and zip_.is_file() and not cfg.fresh:
         try:
-            rec = json.loads(rec_path.read_text())
-        except (OSError, json.JSONDecodeError):
-            rec = None
-        rec = rec if isinstance(rec, dict) and rec.get("key") == key else None
+            rec = read_json(rec_path, what="RL baseline's training record")
+        except ArtifactError as exc:
+            log(f"  {algo}: {exc}: training again")
+        rec = rec if rec is not None and rec.get("key") == key else None
     if rec is None:
         names = [m.name for m in teammates("train")]
         log(f"  {algo}: training {cfg.rl_budget:,} env steps beside the training teammates {names}")
