@@ -159,6 +159,9 @@ def _default_collision_prob() -> tuple[tuple[float, ...], ...]:
             (0.30, 0.30, 0.05, 0.00))  # hold: an arm left out over the table is in the other's way
 
 
+#: The most robots a team configuration may have (:attr:`TaskConfig.n_robots`).
+MAX_ROBOTS = 6
+
 #: The arm actions that can collide when both robots perform them at the table at once.
 REACH_KINDS: tuple[str, ...] = ("extend", "close", "pickup")
 #: What a robot at the table does in an interaction: one of the reaching actions, or ``hold``
@@ -177,6 +180,10 @@ class TaskConfig:
 
     n_balls: int = 12
     """Balls on the table at the start."""
+    n_robots: int = 2
+    """Robots sharing the table in the team envs: 2 (an expert and a learner, the paper's team) or
+    more (:mod:`sortenv.crowd`: interactions between every pair at the table).  The solo envs
+    have one robot whatever this says."""
     colors: tuple[str, ...] = ("red", "green")
     """Ball colors; there is one bin per color, in the same order."""
     mix: tuple[float, ...] | None = None
@@ -253,6 +260,9 @@ class TaskConfig:
         if not _is_int(self.n_balls) or not 1 <= self.n_balls <= 1000:
             raise _fail("n_balls", self.n_balls, "an integer from 1 to 1000")
         object.__setattr__(self, "n_balls", int(self.n_balls))
+        if not _is_int(self.n_robots) or not 2 <= self.n_robots <= MAX_ROBOTS:
+            raise _fail("n_robots", self.n_robots, f"an integer from 2 to {MAX_ROBOTS} (robots sharing the table)")
+        object.__setattr__(self, "n_robots", int(self.n_robots))
         if self.mix is not None:
             mix = tuple(float(m) for m in self.mix) if isinstance(self.mix, Sequence) else None
             if mix is None or len(mix) != len(colors) or not all(math.isfinite(m) and m >= 0 for m in mix) or sum(mix) <= 0:
@@ -353,6 +363,8 @@ class TaskConfig:
         d["collision_prob"] = [list(r) for r in self.collision_prob]
         if not isinstance(self.success_prob, float):
             d["success_prob"] = dict(self.success_prob)
+        if self.n_robots == 2:  # the two-robot default's dict (and the keys made from it) as before robots were counted
+            d.pop("n_robots")
         return d
 
     @classmethod
