@@ -39,7 +39,8 @@ from sortenv.codec import StateCodec
 from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
-__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "SEVERITY", "context_pairs", "worse"]
+__all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "SEVERITY", "context_pairs", "interaction_kinds",
+           "interaction_model", "worse"]
 
 NONE, MINOR, MAJOR = 0, 1, 2
 OUTCOMES = ("none", "minor", "major")
@@ -52,6 +53,43 @@ def worse(a: str, b: str) -> str:
     return a if SEVERITY[a] >= SEVERITY[b] else b
 
 ROLES = ("expert", "learner")
+
+
+def interaction_model(task: Task, left_total: np.ndarray):
+    """The interaction contexts of a team at the table and their hidden true outcomes, from the
+    balls left of each joint state (``left_total``): ``(context_pairs, n_contexts, ctx_of_kinds,
+    ctx_offset, outcome_prob)``.
+
+    A context is a pair of kinds at a spread level (:meth:`sortenv.task.Task.spread_level`:
+    always 0 on the compact table): ``context = ctx_offset[s] + ctx_of_kinds[kind_1, kind_2]``, the
+    first robot's kind (the expert's in a pair) indexing the row.  ``ctx_of_kinds`` is ``-1`` where the
+    pair does not interact (row and column ``K``, also reached by index -1, stand for "no kind");
+    ``outcome_prob[context, outcome]`` over :data:`OUTCOMES`."""
+    K = len(INTERACTION_KINDS)
+    pairs = context_pairs(task.config.hold_interactions)
+    n_pairs, n_levels = len(pairs), task.n_spread_levels
+    ctx_of_kinds = np.full((K + 1, K + 1), -1, dtype=np.int64)
+    for i, (e, l) in enumerate(pairs):
+        ctx_of_kinds[e, l] = i
+    ctx_offset = (task.spread_level(left_total) * n_pairs).astype(np.int64)
+    pair_p = np.array([task.collision_prob[e, l] for e, l in pairs])
+    cp = (task.near(np.arange(n_levels))[:, None] * pair_p[None, :]).ravel()
+    m = task.config.major_fraction
+    outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
+    return pairs, n_pairs * n_levels, ctx_of_kinds, ctx_offset, outcome_prob
+
+
+def interaction_kinds(solo: SoloModel, local: np.ndarray, arm: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """``(S, A)`` int8: what one robot's action is in an interaction (index in
+    :data:`~sortenv.task.INTERACTION_KINDS`), or -1: a reaching action whose precondition holds at its
+    local state ``local``, ``hold`` for any other action with its arm extended (``arm``) when the
+    configuration has hold interactions; -1 everywhere the robot is not ``free`` to interact."""
+    ri = solo.task.reach_index
+    k = np.where(solo.valid[local] & (ri >= 0)[None, :], ri[None, :], -1)
+    if solo.config.hold_interactions:
+        k = np.where((k < 0) & (arm == EXTENDED)[:, None], HOLD, k)
+    k[~free] = -1
+    return k.astype(np.int8)
 
 
 def context_pairs(hold_interactions: bool) -> list[tuple[int, int]]:
@@ -73,6 +111,9 @@ class TeamModel:
     def __init__(self, config: TaskConfig | None = None, *, solo: SoloModel | None = None):
         self.task = Task(config)
         self.config = self.task.config
+        if self.config.n_robots != 2:
+            raise ValueError(f"TeamModel is the two-robot model; TaskConfig.n_robots={self.config.n_robots} "
+                             "is sortenv.crowd.CrowdModel's (any number of robots)")
         if solo is None:
             solo = SoloModel(self.config, absorbing=False)
         if solo.absorbing or solo.config != self.config:
@@ -143,41 +184,18 @@ class TeamModel:
         self.lock_next = np.where(self.locked, self.codec.encode_fields(cd), np.arange(S))
 
     def _interaction_model(self) -> None:
-        """The interacting pairs of kinds, their contexts and the hidden true outcome probabilities.
-
-        A context is a pair of kinds at a spread level (:meth:`sortenv.task.Task.spread_level`:
-        always 0 on the compact table): ``context = level * n_pairs + pair``."""
-        K, t = len(INTERACTION_KINDS), self.task
-        #: the interacting pairs (expert kind, learner kind), in context order (:func:`context_pairs`)
-        self.context_pairs = context_pairs(self.config.hold_interactions)
-        n_pairs, n_levels = len(self.context_pairs), t.n_spread_levels
-        self.n_contexts = n_pairs * n_levels
-        #: ctx_of_kinds[kind_E, kind_L]: the pair's index, -1 if it does not interact
-        #: (row and column K, also reached by index -1, stand for "no kind")
-        self.ctx_of_kinds = np.full((K + 1, K + 1), -1, dtype=np.int64)
-        for i, (e, l) in enumerate(self.context_pairs):
-            self.ctx_of_kinds[e, l] = i
-        #: first context of each joint state's spread level
-        self.ctx_offset = (t.spread_level(self.left.sum(axis=1)) * n_pairs).astype(np.int64)
-        #: the hidden true interaction model: outcome_prob[context, outcome]
-        pair_p = np.array([t.collision_prob[e, l] for e, l in self.context_pairs])
-        cp = (t.near(np.arange(n_levels))[:, None] * pair_p[None, :]).ravel()
-        m = self.config.major_fraction
-        self.outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
+        """The interacting pairs of kinds, their contexts and the hidden true outcome probabilities
+        (:func:`interaction_model`)."""
+        (self.context_pairs, self.n_contexts, self.ctx_of_kinds, self.ctx_offset,
+         self.outcome_prob) = interaction_model(self.task, self.left.sum(axis=1))
 
     def _kinds_and_masks(self, f: dict[str, np.ndarray]) -> None:
         """What each robot's action is in an interaction, and each robot's action mask."""
-        solo, ri = self.solo, self.task.reach_index
+        solo = self.solo
         free = self.interaction & ~self.locked & ~self.terminal  # the episode is over in terminal states
-        kinds = []
-        for r in range(2):
-            k = np.where(solo.valid[self.local[r]] & (ri >= 0)[None, :], ri[None, :], -1)
-            if self.config.hold_interactions:
-                k = np.where((k < 0) & (f[("arm_E", "arm_L")[r]] == EXTENDED)[:, None], HOLD, k)
-            k[~free] = -1
-            kinds.append(k)
         #: kind[r, s, a]: what robot r's action a is in an interaction (index in INTERACTION_KINDS), or -1
-        self.kind = np.stack(kinds).astype(np.int8)
+        self.kind = np.stack([interaction_kinds(solo, self.local[r], f[("arm_E", "arm_L")[r]], free)
+                              for r in range(2)])
         #: action_masks[r, s, a]: what robot r's action mask allows (the precondition; only noop
         #: while the arms are locked or en route)
         masks = np.stack([solo.valid[self.local[r]] for r in range(2)])
