@@ -576,6 +576,18 @@ class Task:
             ["location_E", "arm_E", "held_E", "location_L", "arm_L", "held_L", *left, "lock", "transit_E", "transit_L"],
             [self.n_locations, 2, self.n_held] * 2 + left_radices + [c.lock_steps + 1, self.drive_steps, self.drive_steps])
 
+    def crowd_fields(self, n_robots: int) -> Fields:
+        """The joint state of ``n_robots`` robots at one table (:mod:`sortenv.crowd`): each robot's
+        ``location_<i>, arm_<i>, held_<i>``, the balls left, ``lock`` (steps the locked arms stay locked)
+        and ``locked`` (which robots' arms are locked, bit ``i`` for robot ``i``), each robot's ``transit_<i>``."""
+        c, n = self.config, int(n_robots)
+        left = [f"left_{col}" for col in c.colors]
+        names = [f"{f}_{i}" for i in range(n) for f in ("location", "arm", "held")] + left + ["lock", "locked"] + [
+            f"transit_{i}" for i in range(n)]
+        radices = [self.n_locations, 2, self.n_held] * n + [k + 1 for k in self.counts] + [c.lock_steps + 1, 2 ** n] + [
+            self.drive_steps] * n
+        return Fields(names, radices)
+
     def team_view(self, role: int) -> np.ndarray:
         """Field order of robot ``role``'s team observation (0 expert, 1 learner) over the joint state's
         fields: its own fields take the ``_E`` places (an involution: the learner's view swaps roles)."""

@@ -40,7 +40,7 @@ from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
 __all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "SEVERITY", "context_pairs", "interaction_kinds",
-           "interaction_model", "worse"]
+           "interaction_model", "robot_step_matrix", "worse"]
 
 NONE, MINOR, MAJOR = 0, 1, 2
 OUTCOMES = ("none", "minor", "major")
@@ -90,6 +90,47 @@ def interaction_kinds(solo: SoloModel, local: np.ndarray, arm: np.ndarray, free:
         k = np.where((k < 0) & (arm == EXTENDED)[:, None], HOLD, k)
     k[~free] = -1
     return k.astype(np.int8)
+
+
+def robot_step_matrix(codec: StateCodec, solo: SoloModel, local: np.ndarray, stay: np.ndarray, suffix: str, *,
+                      who: str) -> sp.csr_matrix:
+    """CSR ``(A * S, S)``, row ``a * S + s``: the joint state after one robot alone executes intended
+    action ``a`` from ``s`` by its individual dynamics, the other robots fixed; rows where ``stay`` is
+    set keep the state (one entry each, every action).  The robot's fields are ``location<suffix>``,
+    ``arm<suffix>``, ``held<suffix>``, ``transit<suffix>`` of ``codec``, ``local`` its solo state in each
+    joint state.
+
+    A step moves the robot's own fields, the balls left and its transit, and keeps the others, so the
+    successor's full index is ``rest[s] + put[m]``: the joint state's full index without the moved
+    fields plus the place values of the solo successor ``m``'s.  Integer sums over the solo rows of
+    every action at once, written straight into the CSR arrays: no field table is copied and encoded
+    per transition, no COO triplets are sorted."""
+    S, A = codec.n_states, solo.n_actions
+    F, Fs = codec.fields, solo.task.solo_fields
+    left = [f"left_{c}" for c in solo.task.colors]
+    moved = F.index(f"location{suffix}", f"arm{suffix}", f"held{suffix}", *left, f"transit{suffix}")
+    place = codec.place[moved]
+    rest = codec.full_of_state - codec.table[:, moved] @ place
+    put = solo.codec.table[:, Fs.index("location", "arm", "held", *left, "transit")] @ place
+    active, locked = np.flatnonzero(~stay), np.flatnonzero(stay)
+    base = np.arange(A, dtype=np.int64)[:, None]
+    G = solo.P[(base * solo.n_states + local[active]).ravel()]  # row a * len(active) + i: active[i] under a
+    per_row = np.diff(G.indptr)
+    nxt = codec.state_of_full[rest[np.repeat(np.tile(active, A), per_row)] + put[G.indices]]
+    if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
+        raise AssertionError(f"{who}'s step leaves the joint state space")
+    n_row = np.ones(A * S, dtype=np.int64)
+    n_row[(base * S + active).ravel()] = per_row
+    indptr = np.r_[0, np.cumsum(n_row)]
+    own = np.ones(indptr[-1], dtype=bool)  # entries from the solo rows; the rest are the staying rows' own
+    own[indptr[(base * S + locked).ravel()]] = False
+    indices, data = np.empty(indptr[-1], dtype=G.indices.dtype), np.empty(indptr[-1])
+    indices[own], data[own] = nxt, G.data
+    indices[~own], data[~own] = np.tile(locked, A), 1.0
+    M = sp.csr_matrix((data, indices, indptr), shape=(A * S, S))
+    M.sum_duplicates()
+    M.sort_indices()
+    return M
 
 
 def context_pairs(hold_interactions: bool) -> list[tuple[int, int]]:
@@ -219,39 +260,10 @@ class TeamModel:
         return out
 
     def _step_matrix(self, r: int) -> sp.csr_matrix:
-        """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed).
-
-        A step moves robot ``r``'s own fields, the balls left and its transit, and keeps the others,
-        so the successor's full index is ``rest[s] + put[m]``: the joint state's full index without the
-        moved fields plus the place values of the solo successor ``m``'s.  Integer sums over the solo
-        rows of every action at once, written straight into the CSR arrays (locked states stay, one
-        entry each): no field table is copied and encoded per transition, no COO triplets are sorted."""
-        S, A = self.n_states, self.n_actions
-        solo, F, Fs = self.solo, self.task.team_fields, self.task.solo_fields
-        R, left = ("E", "L")[r], [f"left_{c}" for c in self.task.colors]
-        moved = F.index(f"location_{R}", f"arm_{R}", f"held_{R}", *left, f"transit_{R}")
-        place = self.codec.place[moved]
-        rest = self.codec.full_of_state - self.fields[:, moved] @ place
-        put = solo.codec.table[:, Fs.index("location", "arm", "held", *left, "transit")] @ place
-        active, locked = np.flatnonzero(~self.locked), np.flatnonzero(self.locked)
-        base = np.arange(A, dtype=np.int64)[:, None]
-        G = solo.P[(base * solo.n_states + self.local[r][active]).ravel()]  # row a * len(active) + i: active[i] under a
-        per_row = np.diff(G.indptr)
-        nxt = self.codec.state_of_full[rest[np.repeat(np.tile(active, A), per_row)] + put[G.indices]]
-        if np.any(nxt < 0):  # pragma: no cover - composition left the joint state space
-            raise AssertionError(f"{ROLES[r]}'s step leaves the joint state space")
-        n_row = np.ones(A * S, dtype=np.int64)
-        n_row[(base * S + active).ravel()] = per_row
-        indptr = np.r_[0, np.cumsum(n_row)]
-        own = np.ones(indptr[-1], dtype=bool)  # entries from the solo rows; the rest are the locked rows' own
-        own[indptr[(base * S + locked).ravel()]] = False
-        indices, data = np.empty(indptr[-1], dtype=G.indices.dtype), np.empty(indptr[-1])
-        indices[own], data[own] = nxt, G.data
-        indices[~own], data[~own] = np.tile(locked, A), 1.0
-        M = sp.csr_matrix((data, indices, indptr), shape=(A * S, S))
-        M.sum_duplicates()
-        M.sort_indices()
-        return M
+        """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed;
+        locked states stay): :func:`robot_step_matrix`."""
+        R = ("E", "L")[r]
+        return robot_step_matrix(self.codec, self.solo, self.local[r], self.locked, f"_{R}", who=ROLES[r])
 
     # ------------------------------------------------------------------ queries
     def contexts(self, s, aE, aL) -> np.ndarray:
