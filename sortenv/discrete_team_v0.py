@@ -273,10 +273,21 @@ class TeamEnv(ParallelEnv):
 
 
 def parallel_env(config: TaskConfig | None = None, *, timing: str = "sync", **kwargs) -> TeamEnv:
-    """The two-robot discrete env (PettingZoo Parallel API).  ``timing="sync"`` (the default, the
+    """The discrete team env (PettingZoo Parallel API); ``TaskConfig(n_robots=3)`` or more gives the env of a
+    crowd at the table (:class:`sortenv.crowd_env.CrowdEnv`, agents ``expert_0, ..., learner``, ``agents=``
+    to name them).  ``timing="sync"`` (the default, the
     paper's abstraction): both robots step at once; ``"async"``: each robot's action lasts its own
     duration and only the robots whose action ended choose again
     (:class:`sortenv.async_team_env.AsyncTeamEnv`, which takes ``tick=`` and an ``AsyncTeamModel`` as ``model=``)."""
+    model = kwargs.get("model")
+    n_robots = (config if config is not None else model.config if model is not None else TaskConfig()).n_robots
+    if n_robots > 2:
+        if timing != "sync":
+            raise ValueError(f"timing={timing!r} is for two robots; TaskConfig.n_robots={n_robots} steps all robots at "
+                             "once (timing='sync')")
+        from sortenv.crowd_env import CrowdEnv
+
+        return CrowdEnv(config, **kwargs)
     if timing == "sync":
         return TeamEnv(config, **kwargs)
     if timing == "async":

@@ -17,6 +17,8 @@ _NAMED = {
     "cyan": (40, 200, 210), "magenta": (210, 50, 160), "brown": (130, 80, 40), "pink": (250, 150, 190),
 }
 ROBOT_RGB = ((60, 60, 200), (230, 120, 0))  # expert, learner
+#: colors of the robots of a larger team (:mod:`sortenv.crowd`): the experts in blues, the learner orange
+CROWD_RGB = ((60, 60, 200), (40, 150, 190), (120, 60, 170), (20, 100, 90), (90, 90, 140), (230, 120, 0))
 W, H = 480, 320
 
 
@@ -68,11 +70,13 @@ def _balls_grid(img, task, counts, x0, y0, cols, r):
 
 
 def draw_scene(task: Task, robots: Sequence[tuple[int, int, int]], left: Sequence[int],
-               bins: np.ndarray, floor: Sequence[int], locked: bool = False) -> np.ndarray:
+               bins: np.ndarray, floor: Sequence[int], locked: bool | Sequence[bool] = False) -> np.ndarray:
     """RGB ``(H, W, 3)`` uint8 drawing: the table with its balls (top), one bin per color
     (bottom, outlined in its color, holding the balls sorted into it), the robots as discs
     (blue: expert, orange: learner) with the arm as a bar when extended and the held ball
-    in the middle, and lost balls on the floor at the left edge."""
+    in the middle, and lost balls on the floor at the left edge.  ``locked``: whether the arms are locked
+    (one flag for every robot, or one per robot); more than two robots stand side by side, the
+    experts in blues and the learner, the last, orange."""
     img = np.full((H, W, 3), 225, dtype=np.uint8)
     # table
     _rect(img, W // 2 - 90, 10, W // 2 + 90, 80, (150, 105, 60))
@@ -86,30 +90,34 @@ def draw_scene(task: Task, robots: Sequence[tuple[int, int, int]], left: Sequenc
     # floor
     _balls_grid(img, task, floor, 4, H - 60, 2, 4)
     # robots
-    offsets = ((-28, 0), (28, 0)) if len(robots) == 2 else ((0, 0),)
+    n = len(robots)
+    offsets = ((-28, 0), (28, 0)) if n == 2 else tuple((round(36 * (i - (n - 1) / 2)), 0) for i in range(n))
+    palette = ROBOT_RGB if n <= 2 else CROWD_RGB[: n - 1] + CROWD_RGB[-1:]
+    flags = [bool(locked)] * n if isinstance(locked, (bool, np.bool_)) else [bool(x) for x in locked]
     for i, (loc, arm, held) in enumerate(robots):
         ax, ay = _anchor(task, int(loc))
         cx, cy = ax + offsets[i][0], ay + offsets[i][1]
-        rgb = ROBOT_RGB[i]
+        rgb = palette[i]
         if arm == EXTENDED:
             up = -1 if loc == task.TABLE else 1
             _rect(img, cx - 3, min(cy, cy + up * 32), cx + 3, max(cy, cy + up * 32), (90, 90, 90))
         _disc(img, cx, cy, 16, rgb)
         if held:
             _disc(img, cx, cy, 7, color_rgb(task.colors[int(held) - 1]))
-        if locked:
+        if flags[i]:
             _ring(img, cx, cy, 20, 3, (0, 0, 0))
     return img
 
 
 def text_scene(task: Task, robots: Sequence[tuple[int, int, int]], left: Sequence[int],
-               bins: np.ndarray, floor: Sequence[int], locked: bool = False,
+               bins: np.ndarray, floor: Sequence[int], locked: bool | Sequence[bool] = False,
                names: Sequence[str] = ("robot",)) -> str:
-    """Plain-text view of the same scene."""
+    """Plain-text view of the same scene (``locked`` as :func:`draw_scene`'s)."""
+    flags = [bool(locked)] * len(robots) if isinstance(locked, (bool, np.bool_)) else [bool(x) for x in locked]
     lines = ["table: " + ", ".join(f"{n} {c}" for c, n in zip(task.colors, left))]
-    for name, (loc, arm, held) in zip(names, robots):
+    for name, (loc, arm, held), lock in zip(names, robots, flags):
         lines.append(f"{name}: at {task.locations[loc]}, arm {task.arm_positions[arm]}, "
-                     f"holding {task.held_items[held]}" + (" (arms locked)" if locked else ""))
+                     f"holding {task.held_items[held]}" + (" (arms locked)" if lock else ""))
     for b, col in enumerate(task.colors):
         lines.append(f"bin_{col}: " + ", ".join(f"{int(n)} {c}" for c, n in zip(task.colors, bins[:, b])))
     if any(floor):
