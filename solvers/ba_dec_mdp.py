@@ -58,6 +58,8 @@ __all__ = [
     "ReplanningLearner",
     "best_response",
     "expert_joint_policy",
+    "joint_of_solo",
+    "planning_weights",
     "learn_interactions",
     "oracle",
     "oracle_agents",
@@ -131,14 +133,39 @@ def expert_joint_policy(team: TeamModel, solo_policy: np.ndarray) -> np.ndarray:
     """The expert's policy over joint states: its solo policy on its local view of the
     state, noop where its own task is done (table and hand empty), the arms are locked or it is
     en route (where every action lets the drive go on)."""
-    solo = team.solo
+    return joint_of_solo(team.solo, team.local[0], team.locked | (team.transit[0] > 0), solo_policy)
+
+
+def joint_of_solo(solo, local: np.ndarray, idle: np.ndarray, solo_policy: np.ndarray) -> np.ndarray:
+    """A robot's policy over joint states from its solo policy read at its local states ``local``:
+    noop where its own task is done (table and hand empty) and where ``idle`` (its arm locked, or en
+    route: every action lets the drive go on)."""
     solo_policy = np.asarray(solo_policy)
     if solo_policy.shape != (solo.n_states,):
         raise ValueError(f"solo_policy has shape {solo_policy.shape}, expected ({solo.n_states},) over solo states")
-    local = team.local[0]
     pi = solo_policy[local].astype(np.int64)
-    pi[solo.terminal[local] | team.locked | (team.transit[0] > 0)] = team.task.NOOP
+    pi[solo.terminal[local] | idle] = solo.task.NOOP
     return pi
+
+
+def planning_weights(task, weights, *, normalise: bool = True, collision_cost: float | None = None) -> tuple[np.ndarray, float]:
+    """``(weights, collision_cost)`` a learner plans with: the learned ``weights`` (divided by the magnitude of
+    their ``ActionPenalty`` weight when ``normalise``) and the expected collision cost (``None``: the largest
+    weight, one well-sorted ball's value; see :class:`JointModel`)."""
+    w = np.asarray(weights, dtype=float)
+    if w.shape != (task.n_features,):
+        raise ValueError(f"weights have shape {w.shape}, expected ({task.n_features},) for {task.features}")
+    if normalise:
+        scale = abs(w[task.ACTION_PENALTY])
+        if not scale > 1e-9:
+            raise ValueError(f"cannot normalise weights {w.tolist()} by their ActionPenalty weight (zero); "
+                             "pass normalise=False")
+        w = w / scale
+    if collision_cost is None:
+        collision_cost = max(float(w.max()), 0.0)
+    if not np.isfinite(collision_cost) or collision_cost < 0:
+        raise ValueError(f"collision_cost={collision_cost!r} is invalid: expected a finite number >= 0")
+    return w, float(collision_cost)
 
 
 class JointModel:
@@ -165,23 +192,11 @@ class JointModel:
                  collision_cost: float | None = None, normalise: bool = True):
         self.team = team
         self.task = team.task
-        w = np.asarray(weights, dtype=float)
-        if w.shape != (self.task.n_features,):
-            raise ValueError(f"weights have shape {w.shape}, expected ({self.task.n_features},) for {self.task.features}")
-        if normalise:
-            scale = abs(w[self.task.ACTION_PENALTY])
-            if not scale > 1e-9:
-                raise ValueError(f"cannot normalise weights {w.tolist()} by their ActionPenalty weight (zero); "
-                                 "pass normalise=False")
-            w = w / scale
-        self.weights = w
+        self.weights, self.collision_cost = planning_weights(self.task, weights, normalise=normalise,
+                                                             collision_cost=collision_cost)
+        w = self.weights
         self.penalty = float(team.config.interaction_penalty if penalty is None else penalty)
         self.discount = float(team.config.discount if discount is None else discount)
-        if collision_cost is None:
-            collision_cost = max(float(w.max()), 0.0)
-        if not np.isfinite(collision_cost) or collision_cost < 0:
-            raise ValueError(f"collision_cost={collision_cost!r} is invalid: expected a finite number >= 0")
-        self.collision_cost = float(collision_cost)
         #: R_local[r, s, a]: robot r's reward under the given weights
         self.R_local = team.phi_local @ w
         S = team.n_states
