@@ -1,0 +1,317 @@
+"""More robots at one table: the learner joins two experts, or two learners join one (resumable).
+
+``python -m benchmarks.crowd`` (and ``ballsort crowd``) runs :func:`run` with :class:`Settings`.  The
+learner watches the expert once and learns its reward and the interactions at the table exactly as in
+the main job (:func:`solvers.method.plan` in a :class:`~solvers.worlds.DiscreteWorld`, the same plan
+and seeds), then plans in the crowd's model (:func:`solvers.crowd.respond_in_crowd`).  Runs, each in the
+discrete env of its team (:mod:`sortenv.crowd_env`, ``TaskConfig.n_robots`` robots):
+
+* ``expert`` and ``pair``: the expert alone and the two-robot team (the main job's ``solo`` and
+  ``team`` runs, the same seeds);
+* ``experts``: the ``n_robots - 1`` true experts without the learner, each by its own solo policy;
+* ``experts+learner``: the true experts and the learner's best response to their learned policies;
+* ``experts+naive``: the true experts and a copy of the learned expert (the naive teammate);
+* ``experts+informed``: the true experts and the best response to their *true* policies under the
+  true interaction model, the best a learner of this kind can do;
+* ``expert+learners``: the true experts but one, and two learners planned together (with 3 robots:
+  one expert and two learners).
+
+Goal (issue 15): with 3 robots and 12 balls of 2 colors the learner's team saves at least 25 % of the
+time of the two experts alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from solvers.agents import ExpertAgent
+from solvers.crowd import crowd_best_response, crowd_policy, respond_in_crowd, run_crowd, summarise
+from solvers.method import Plan, plan
+from solvers.settings import table, versions
+from solvers.worlds import DiscreteWorld, trial_seeds
+from sortenv._io import ArtifactError, append_record, atomic_write, resume_records, write_json_atomic
+from sortenv.crowd import CrowdModel
+from sortenv.crowd_env import CrowdEnv
+from sortenv.tabular import SoloModel
+from sortenv.task import MAX_ROBOTS, TaskConfig
+
+__all__ = ["CROWD_TEAMS", "Settings", "run"]
+
+#: the crowd's teams, in the table's order (module docstring)
+CROWD_TEAMS = ("experts", "experts+learner", "experts+naive", "experts+informed", "expert+learners")
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """The learner in a crowd: joining two experts, or two learners joining one."""
+
+    n_robots: int = 3
+    """Robots at the table with the learner (the experts and the learner; 3: two experts and a learner)."""
+    n_balls: int = 12
+    """Balls on the table (two colors)."""
+    trials: int = 100
+    """Evaluation runs of each team."""
+    learning_episodes: int = 1000
+    """Interaction-learning episodes (horizon 3, random play: the main job's)."""
+    seed: int = 0
+    """Master seed (the main job's plan and trial seeds)."""
+    out: str = ""
+    """Output folder (default results/crowd, results/crowd_mujoco with --sim mujoco)."""
+    fresh: bool = False
+    """Discard finished runs and the plan in --out and start over."""
+    quick: bool = False
+    """Tiny settings for a smoke run (4 balls, 5 runs, 100 learning episodes; in MuJoCo 3 runs, 40 episodes)."""
+    sim: str = "discrete"
+    """World: 'discrete' (the tabular envs) or 'mujoco' (physics: the demonstration, the interaction learning and
+    every run in MuJoCo, planned over the physics calibration with a drive as one step)."""
+    workers: int = 0
+    """MuJoCo: processes for the interaction learning and the two-robot runs (0: every core)."""
+
+    def __post_init__(self):
+        if not 3 <= self.n_robots <= MAX_ROBOTS:
+            raise ValueError(f"--n-robots={self.n_robots} is invalid: from 3 to {MAX_ROBOTS} (two robots are the main job)")
+        if self.trials < 1 or self.n_balls < 1 or self.learning_episodes < 0:
+            raise ValueError(f"--trials={self.trials} and --n-balls={self.n_balls} must be >= 1, "
+                             f"--learning-episodes={self.learning_episodes} >= 0")
+        if self.sim not in ("discrete", "mujoco"):
+            raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if self.sim == "mujoco":
+            from sortenv.mujoco.world import MAX_WORLD_ROBOTS
+
+            if self.n_robots > MAX_WORLD_ROBOTS:
+                raise ValueError(f"--n-robots={self.n_robots} with --sim mujoco: the MuJoCo scene has room for "
+                                 f"{MAX_WORLD_ROBOTS} robots")
+
+    def resolved(self) -> Settings:
+        out = self.out or ("results/crowd_mujoco" if self.sim == "mujoco" else "results/crowd")
+        if not self.quick:
+            return dataclasses.replace(self, out=out)
+        if self.sim == "mujoco":
+            return dataclasses.replace(self, quick=False, out=out, n_balls=4, trials=min(self.trials, 3),
+                                       learning_episodes=min(self.learning_episodes, 40))
+        return dataclasses.replace(self, quick=False, out=out, n_balls=4, trials=min(self.trials, 5),
+                                   learning_episodes=min(self.learning_episodes, 100))
+
+
+def _key(cfg: Settings) -> str:
+    keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "fresh", "quick", "workers")}
+    if cfg.sim == "discrete":  # the discrete keys are those of before physics
+        keep.pop("sim")
+    return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _pair_plan(cfg: Settings, out: Path, key: str, log) -> Plan:
+    """The main job's two-robot plan, read back from ``plan.npz`` when made with these settings."""
+    path = out / "plan.npz"
+    if path.is_file() and not cfg.fresh:
+        try:
+            p = Plan.load(path)
+            if p.key == key:
+                log(f"resuming: the plan read back from {path}")
+                return p
+        except ArtifactError as exc:
+            log(f"{path} is unreadable ({exc}): planning again")
+    p = dataclasses.replace(plan(_world(cfg), seed=cfg.seed, episodes=cfg.learning_episodes, log=lambda *a: None), key=key)
+    p.save(path)
+    return p
+
+
+def _world(cfg: Settings):
+    """The two-robot world the learner watches and learns in: the tabular envs, or MuJoCo over the physics
+    calibration with a drive as one step (the crowd's joint states grow with the cube of a robot's)."""
+    if cfg.sim == "mujoco":
+        from solvers.worlds import MujocoWorld
+
+        return MujocoWorld(TaskConfig(n_balls=cfg.n_balls), drive_steps=1, workers=cfg.workers, seed=cfg.seed)
+    return DiscreteWorld(TaskConfig(n_balls=cfg.n_balls))
+
+
+def _teams(cfg: Settings, p: Plan, log) -> tuple[dict, dict]:
+    """``({team: (n robots, policies)}, model figures)``: every crowd team's policies over its joint states."""
+    N, solo = cfg.n_robots, SoloModel(p.config)
+    expert, naive = ExpertAgent(solo), ExpertAgent(solo, weights=p.weights)
+    t0 = time.perf_counter()
+    crowd = CrowdModel(p.config.replace(n_robots=N))
+    build = time.perf_counter() - t0
+    log(f"crowd model: {crowd.n_robots} robots, {crowd.n_states:,} joint states, "
+        f"{sum(P.nnz for P in crowd.steps):,} non-zeros, built in {build:.1f} s")
+    true = [crowd_policy(crowd, r, expert.policy) for r in range(N)]
+    one = respond_in_crowd(p, N, model=crowd)
+    log(f"the learner's best response: {one.solution.summary()}")
+    two = respond_in_crowd(p, N, learners=2, model=crowd)
+    log(f"two learners planned together: {two.solution.summary()}")
+    informed = crowd_best_response(crowd, p.config.weights, true[:N - 1], crowd.outcome_prob,
+                                   collision_cost=p.collision_cost)
+    log(f"informed (true policies, true interactions): {informed.summary()}")
+    fewer = CrowdModel(p.config.replace(n_robots=N - 1))
+    teams = {"experts": (fewer, [crowd_policy(fewer, r, expert.policy) for r in range(N - 1)]),
+             "experts+learner": (crowd, true[:N - 1] + [one.policies[0]]),
+             "experts+naive": (crowd, true[:N - 1] + [crowd_policy(crowd, N - 1, naive.policy)]),
+             "experts+informed": (crowd, true[:N - 1] + [informed.policy]),
+             "expert+learners": (crowd, true[:N - 2] + list(two.policies))}
+    figures = {"joint_states": crowd.n_states, "non_zeros": int(sum(P.nnz for P in crowd.steps)),
+               "model_seconds": build, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+               **{name: {"seconds": s.build_seconds + s.solve_seconds, "backups": s.iterations, "non_zeros": s.nonzeros}
+                  for name, s in (("best_response", one.solution), ("two_learners", two.solution),
+                                  ("informed", informed))}}
+    return teams, figures
+
+
+def run(cfg: Settings, *, command: str = "ballsort crowd", log=print) -> dict:
+    """Plan, the runs of every team (resumed from ``trials.jsonl``), the summary, ``results.json``,
+    ``summary.md`` and ``crowd.png`` under ``cfg.out``."""
+    cfg = cfg.resolved()
+    out, t0, key = Path(cfg.out), time.perf_counter(), _key(cfg)
+    path = out / "trials.jsonl"
+    done = {(r["team"], r["trial"]): r for r in resume_records(path, key, fresh=cfg.fresh)}
+    if done:
+        log(f"resuming: {len(done)} finished runs read back from {path}")
+    p = _pair_plan(cfg, out, key, log)
+    log(f"IRL divergence {100 * p.info['divergence']:.2f} %, {cfg.learning_episodes} learning episodes")
+    world = _world(cfg)
+    named = {"solo": "expert", "team": "pair"}  # the world's agents of the two references
+    mine = {(a, i): done[(t, i)] for a, t in named.items() for i in range(cfg.trials) if (t, i) in done}
+
+    def on_done(agent, i, rec):
+        name = named[agent]
+        rec = rec | {"team": name, "trial": i, "key": key}
+        append_record(path, rec)
+        done[(name, i)] = rec
+
+    world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("solo", "team"), done=mine, on_done=on_done)
+    teams, figures = _teams(cfg, p, log)
+    seeds = trial_seeds(cfg.seed, cfg.trials)
+    for name in CROWD_TEAMS:
+        run_one = _runner(cfg, p, name, *teams[name])
+        for i in range(cfg.trials):
+            if (name, i) not in done:
+                rec = run_one(int(seeds[i])) | {"team": name, "trial": i, "key": key}
+                append_record(path, rec)
+                done[(name, i)] = rec
+    runs = {name: [done[(name, i)] for i in range(cfg.trials)] for name in ("expert", "pair") + CROWD_TEAMS}
+    summ = summarise_runs(cfg, runs, p) | {"model": figures}
+    text = markdown(cfg, summ, command)
+    log(text)
+    write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
+                                             "command": command, "summary": summ,
+                                             "wall_seconds": time.perf_counter() - t0})
+    atomic_write(out / "summary.md", lambda fh: fh.write(text))
+    plot(out, summ)
+    log(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'crowd.png'}")
+    return summ
+
+
+def _runner(cfg: Settings, p: Plan, name: str, model: CrowdModel, pols):
+    """``run(seed) -> record`` of team ``name`` in its world: the discrete crowd env, or MuJoCo's team env
+    (the experts alone in the two-robot env, each robot an expert acting on its own reading)."""
+    if cfg.sim == "discrete":
+        env = CrowdEnv(model.config, model=model, observation="index", agents=_names(model.n_robots, name))
+        return lambda seed: run_crowd(env, pols, seed=seed)
+    from solvers.crowd import run_physics_crowd
+    from sortenv.mujoco_team_v0 import MujocoTeamEnv
+
+    env = MujocoTeamEnv(model.config)
+    if model.n_robots > 2:
+        return lambda seed: run_physics_crowd(env, model, pols, seed=seed)
+    from solvers.evaluate import run_physics_team
+    from sortenv.team import TeamModel
+
+    team, solo = TeamModel(model.config), SoloModel(model.config)
+    return lambda seed: run_physics_team(env, team, ExpertAgent(solo), ExpertAgent(solo), seed=seed)
+
+
+def _names(n: int, team: str) -> tuple[str, ...]:
+    """The agents of ``team``'s env: experts then learners (``expert+learners``: one expert)."""
+    if team == "experts":
+        return tuple(f"expert_{i}" for i in range(n))
+    if team == "expert+learners":
+        return tuple(f"expert_{i}" for i in range(n - 2)) + ("learner_0", "learner_1")
+    return tuple(f"expert_{i}" for i in range(n - 1)) + ("learner",)
+
+
+def _stats(rs: list[dict], n_balls: int) -> dict:
+    s = summarise(rs, n_balls)
+    learner_major = sum(sum(v["major"] for k, v in r.get("by_pair", {}).items() if "learner" in k) for r in rs)
+    return s | {"minor": int(sum(r["collisions_minor"] for r in rs)), "major": int(sum(r["collisions_major"] for r in rs)),
+                "learner_major": int(learner_major)}
+
+
+def summarise_runs(cfg: Settings, runs: dict, p: Plan) -> dict:
+    """Each team's statistics, the savings against the experts alone and the pair, the goal."""
+    per = {name: _stats(rs, p.config.n_balls) for name, rs in runs.items()}
+    t = {name: np.array([r["time"] for r in rs]) for name, rs in runs.items()}
+
+    def saving(a: str, b: str) -> dict:
+        p_val = float(stats.ttest_ind(t[b], t[a], equal_var=False).pvalue) if len(t[a]) > 1 else float("nan")
+        return {"saving": 1.0 - per[a]["time_mean"] / per[b]["time_mean"], "welch_p": p_val}
+
+    savings = {"experts+learner vs experts": saving("experts+learner", "experts"),
+               "experts+informed vs experts": saving("experts+informed", "experts"),
+               "experts+naive vs experts": saving("experts+naive", "experts"),
+               "experts+learner vs expert": saving("experts+learner", "expert"),
+               "expert+learners vs pair": saving("expert+learners", "pair"),
+               "pair vs expert": saving("pair", "expert")}
+    goal = savings["experts+learner vs experts"]["saving"]
+    return {"teams": per, "savings": savings, "divergence": p.info["divergence"],
+            "goals": {"learner_saves_25_percent": {"value": goal, "target": 0.25, "met": bool(goal >= 0.25)}}}
+
+
+_LABELS = {"expert": "the expert alone", "pair": "expert + learner (the main job's team)",
+           "experts": "the experts alone", "experts+learner": "experts + the learner's best response",
+           "experts+naive": "experts + the naive teammate", "experts+informed": "experts + the informed best response",
+           "expert+learners": "one expert + two learners planned together"}
+
+
+_COLORS = {"expert": "#999999", "pair": "#777777", "experts": "#555555", "experts+learner": "#e78000",
+           "experts+naive": "#c0392b", "experts+informed": "#4a6fc1", "expert+learners": "#2a9d8f"}
+
+
+def markdown(cfg: Settings, summ: dict, command: str = "ballsort crowd") -> str:
+    N = cfg.n_robots
+    head = ["team", "robots", "time (s)", "all sorted", "minor / major", "majors with a learner"]
+    robots = {"expert": 1, "pair": 2, "experts": N - 1}
+    rows = [[_LABELS[n], robots.get(n, N), f"{s['time_mean']:.1f} +- {s['time_std']:.1f}",
+             f"{s['all_correct']}/{s['episodes']}", f"{s['minor']} / {s['major']}",
+             "-" if n in ("expert", "pair", "experts") else s["learner_major"]] for n, s in summ["teams"].items()]
+    sv = [[k, f"{100 * v['saving']:.1f} %", f"{v['welch_p']:.2g}"] for k, v in summ["savings"].items()]
+    m = summ["model"]
+    g = summ["goals"]["learner_saves_25_percent"]
+    lines = [f"# {N} robots at one table: {cfg.n_balls} balls, {cfg.trials} runs per team, "
+             f"{cfg.learning_episodes} learning episodes, seed {cfg.seed}", "",
+             f"`{' '.join([command, *sys.argv[1:]])}`", "", table(rows, head), "", table(sv, ["saving", "time saved", "Welch p"]),
+             "", f"Crowd model: {m['joint_states']:,} joint states, {m['non_zeros']:,} non-zeros in the robots' step "
+             f"matrices, built in {m['model_seconds']:.1f} s; best response {m['best_response']['seconds']:.1f} s "
+             f"({m['best_response']['backups']} backups), two learners {m['two_learners']['seconds']:.1f} s, "
+             f"informed {m['informed']['seconds']:.1f} s; peak resident memory {m['peak_rss_mb']:.0f} MB.", "",
+             f"[{'MET' if g['met'] else 'MISSED'}] the learner's team saves {100 * g['value']:.1f} % of the experts' "
+             f"time alone (goal >= 25 %)"]
+    return "\n".join(lines) + "\n"
+
+
+def plot(out: Path, summ: dict) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(summ["teams"])
+    means = [summ["teams"][n]["time_mean"] for n in names]
+    sds = [summ["teams"][n]["time_std"] for n in names]
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    ax.barh(range(len(names)), means, xerr=sds, color=[_COLORS[n] for n in names])
+    ax.set_yticks(range(len(names)), [_LABELS[n] for n in names])
+    ax.invert_yaxis()
+    ax.set_xlabel("time to sort the table (s, mean +- sd)")
+    path = out / "crowd.png"
+    atomic_write(path, lambda fh: fig.savefig(fh, dpi=110, bbox_inches="tight", format="png"), binary=True, suffix=".tmp.png")
+    plt.close(fig)
+    return path
