@@ -1,7 +1,10 @@
 """Two mobile manipulators, one table of balls, two bins: the MuJoCo team env (PettingZoo Parallel).
 
 Agents ``"expert"`` and ``"learner"`` (robots attached from ``assets/robot.xml`` with those
-prefixes).  ``action_mode`` is chosen at construction:
+prefixes); with ``config.n_robots`` of 3 (the most the MuJoCo scene has room for,
+:data:`sortenv.mujoco.world.MAX_WORLD_ROBOTS`) ``"expert_0"``, ``"expert_1"``, ``"learner"``
+(:func:`sortenv.crowd.robot_names`: the last robot is the learner), see "More robots" below.
+``action_mode`` is chosen at construction:
 
 * ``"low_level"``: ``Box(7)`` per agent, ``[wheel_left, wheel_right, shoulder_yaw,
   shoulder_pitch, elbow, wrist, gripper]`` (rad/s, rad, 0 open .. 1 closed); one env step is
@@ -36,6 +39,16 @@ the agent and what is allowed, and the world is left exactly as it was.  ``step`
 ``reset`` is a ``RuntimeError``.  ``state()`` is the joint discrete state (the expert's
 noise-free task vector) in ``state_space``, a ``MultiDiscrete`` over the discrete team model's
 fields.
+
+More robots (``config.n_robots > 2``): every robot's skills run at once and every pair of robots can
+collide at the table (each pair's contact is minor or major as for two; a major one stops that pair).
+``task`` is the crowd model's joint state (:meth:`sortenv.task.Task.crowd_fields`) seen from the agent:
+its own ``location, arm, held``, then each other robot's (``other_<k>_location``..., robot order
+skipping itself), the balls left, the lock fields (a bit set of robots renumbered from its view), its
+own ``transit`` then the others'; ``state()`` is the joint state itself, in the crowd model's order.
+Sensor noise misreads the other robots' location, arm and held.  The Box vector ends with each other
+robot's pose (``other_<k>_x``...).  Two-robot only (a ``ValueError`` otherwise): ``timing="async"``,
+``observer="camera"``, ``info["other_last_action"]``.
 
 The observation vector is, per agent: own base pose and velocity, arm joint positions and
 velocities, finger positions, each ball's position and color (one-hot), and the other robot's
@@ -73,6 +86,7 @@ from sortenv.task import TaskConfig
 __all__ = ["MujocoTeamEnv", "env", "parallel_env", "raw_env"]
 
 AGENTS = ("expert", "learner")
+"""The two-robot team's agents (``config.n_robots == 2``; :attr:`MujocoTeamEnv.possible_agents` in general)."""
 
 
 class MujocoTeamEnv(ParallelEnv):
@@ -87,19 +101,23 @@ class MujocoTeamEnv(ParallelEnv):
                  timing: str = "sync", tick: float = DEFAULT_TICK):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is invalid: one of {self.metadata['render_modes']} or None")
-        self.sim = BallSortSim(config, roles=AGENTS, mode=action_mode, frame_skip=frame_skip, noise=noise,
+        from sortenv.crowd import robot_names
+
+        agents = robot_names((config or TaskConfig()).n_robots)
+        self.sim = BallSortSim(config, roles=agents, mode=action_mode, frame_skip=frame_skip, noise=noise,
                                render_mode=render_mode, width=width, height=height, camera=camera, scene=scene,
                                observer=observer, timing=timing, tick=tick)
         self.timing = timing
         self.task, self.config = self.sim.task, self.sim.config
         self.action_mode, self.render_mode = action_mode, render_mode
-        self.possible_agents = list(AGENTS)
+        self.possible_agents = list(agents)
         self.agents: list[str] = []
         # one space object per agent, built once (returned as the same objects)
-        self.observation_spaces = {a: copy.deepcopy(self.sim.observation_space) for a in AGENTS}
-        self.action_spaces = {a: copy.deepcopy(self.sim.action_space) for a in AGENTS}
+        self.observation_spaces = {a: copy.deepcopy(self.sim.observation_space) for a in agents}
+        self.action_spaces = {a: copy.deepcopy(self.sim.action_space) for a in agents}
         self.dt = self.sim.dt
-        self._state_space = spaces.MultiDiscrete(self.sim.task_radices)
+        crowd = self.sim.obs.crowd
+        self._state_space = spaces.MultiDiscrete(self.sim.task_radices if crowd is None else crowd.joint_radices)
         self.np_random, _ = seeding.np_random(None)
         self._noise_rng = np.random.default_rng(0)
 
@@ -119,10 +137,10 @@ class MujocoTeamEnv(ParallelEnv):
             self._noise_rng = np.random.default_rng(self.np_random.integers(2**63))
             self._seeded = True
         self.sim.reset(self.np_random)
-        self.agents = list(AGENTS)
-        zero = np.zeros((len(AGENTS), self.task.n_features))
+        self.agents = list(self.possible_agents)
+        zero = np.zeros((len(self.possible_agents), self.task.n_features))
         obs = {a: self.sim.observation(a, self._noise_rng) for a in self.agents}
-        infos = {a: self.sim.info(a, k, zero, "none", self._noise_rng) for k, a in enumerate(AGENTS)}
+        infos = {a: self.sim.info(a, k, zero, "none", self._noise_rng) for k, a in enumerate(self.possible_agents)}
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
@@ -138,7 +156,7 @@ class MujocoTeamEnv(ParallelEnv):
         truncated_all = sim.unstable is not None or sim.steps >= self.config.max_steps
         terminated_all = sim.done() and sim.unstable is None
         obs, rew, term, trunc, infos = {}, {}, {}, {}, {}
-        for k, a in enumerate(AGENTS):
+        for k, a in enumerate(self.possible_agents):
             obs[a] = sim.observation(a, self._noise_rng)
             rew[a], terms = sim.reward(phi[k])
             term[a] = terminated_all
@@ -156,8 +174,8 @@ class MujocoTeamEnv(ParallelEnv):
     def check_action(self, agent: str, action):
         """``action`` of ``agent`` checked as :meth:`step` checks it (the AEC version asks at once);
         ``ValueError`` names the agent and what is allowed."""
-        if agent not in AGENTS:
-            raise ValueError(f"unknown agent {agent!r}; the agents are {list(AGENTS)}")
+        if agent not in self.possible_agents:
+            raise ValueError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
         if self.action_mode == "skills":
             return self.task.check_action(action, who=f"robot {agent!r}")
         return self.sim.check_low_level(agent, action)[0]
@@ -168,7 +186,10 @@ class MujocoTeamEnv(ParallelEnv):
         return self._state_space
 
     def state(self) -> np.ndarray:
-        """Joint discrete state as the discrete team env orders it (the expert's noise-free task vector)."""
+        """Joint discrete state as the discrete team env orders it (the expert's noise-free task vector);
+        more than two robots: the crowd model's joint state (:meth:`sortenv.task.Task.crowd_fields`)."""
+        if self.sim.obs.crowd is not None:
+            return self.sim.joint_state()
         return self.sim.task_vector("expert")
 
     def render(self):

@@ -26,7 +26,7 @@ import numpy as np
 from sortenv.task import RETRACTED, Task, TaskConfig
 from sortenv.team import worse
 
-__all__ = ["TableEnvs", "blink", "drive_to_table", "joint_state", "joint_step", "project_async_vector",
+__all__ = ["TableEnvs", "blink", "drive_to_table", "joint_state", "joint_step", "project_async_vector", "project_crowd_state",
            "project_team_vector"]
 
 
@@ -109,6 +109,46 @@ def project_team_vector(team, task_vector) -> np.ndarray:
         if _valid(team, v):
             return v
     raise ValueError(f"task vector {np.asarray(task_vector).tolist()} has no valid joint state near it")
+
+
+def project_crowd_state(crowd, fields) -> int:
+    """The joint state index of ``crowd`` (:class:`sortenv.crowd.CrowdModel`) nearest to a joint state read
+    from physics (``MujocoTeamEnv.state()`` with three robots), by :func:`project_team_vector`'s rules for
+    every robot: a robot read locked but not in the locked configuration (at the table, arm extended, hand
+    empty) is read free, and the lock cleared when fewer than two stay; a driving robot's arm is read
+    retracted; the balls left are lowered to what the hands leave; then hands are read empty, the last
+    robot's first."""
+    v = np.asarray(fields, dtype=np.int64).copy()
+    s = crowd.codec.state_of_full[crowd.codec.full_index(*v.tolist())]
+    if s >= 0:
+        return int(s)
+    t, F, N = crowd.task, crowd.fields_layout, crowd.n_robots
+    at = {n: F[n] for n in F.names}
+    mask = int(v[at["locked"]])
+    for r in range(N):
+        cfg_ok = v[at[f"location_{r}"]] == t.TABLE and v[at[f"arm_{r}"]] != RETRACTED and v[at[f"held_{r}"]] == t.NOTHING
+        if not cfg_ok or v[at[f"transit_{r}"]] > 0:
+            mask &= ~(1 << r)
+    if bin(mask).count("1") < 2:
+        mask, v[at["lock"]] = 0, 0
+    v[at["locked"]] = mask
+    if mask == 0:
+        v[at["lock"]] = 0
+    for r in range(N):
+        if v[at[f"transit_{r}"]] > 0:
+            if v[at[f"location_{r}"]] == t.HOME:
+                v[at[f"transit_{r}"]] = 0
+            v[at[f"arm_{r}"]] = RETRACTED
+    for c, col in enumerate(t.colors):
+        held = sum(int(v[at[f"held_{r}"]] == 1 + c) for r in range(N))
+        v[at[f"left_{col}"]] = max(0, min(v[at[f"left_{col}"]], t.counts[c] - held))
+    for fix in [None] + [at[f"held_{r}"] for r in reversed(range(N))]:
+        if fix is not None:
+            v[fix] = t.NOTHING
+        s = crowd.codec.state_of_full[crowd.codec.full_index(*v.tolist())]
+        if s >= 0:
+            return int(s)
+    raise ValueError(f"joint state {np.asarray(fields).tolist()} has no valid crowd state near it")
 
 
 def project_async_vector(model, task_vector, role: int) -> np.ndarray:

@@ -373,8 +373,11 @@ class BallSortSim:
             if ended or self.unstable is not None:
                 break
             tick_label = self._advance(phi)
-            if tick_label == "major":  # protective stop: both robots let go and retract
-                for r, run in zip(self.roles, runners):
+            if tick_label == "major":  # protective stop: the robots of each pair that collided let go and retract
+                stopped = {k for pair in self.events.major_pairs for k in pair}
+                for k, (r, run) in enumerate(zip(self.roles, runners)):
+                    if k not in stopped:
+                        continue
                     if not run.busy:
                         self._started[r] = (t.PICKUP, True, self.time, self._location(r))
                     run.release()
@@ -444,9 +447,12 @@ class BallSortSim:
         return self.obs.vector(role)
 
     def task_vector(self, role: str, rng: np.random.Generator | None = None) -> np.ndarray:
-        """The discrete team (or solo) observation of ``role`` (:attr:`task_fields`)."""
+        """The discrete team (or solo) observation of ``role`` (:attr:`task_fields`); more than two robots:
+        the joint state seen from ``role`` (:class:`~sortenv.mujoco.observation.CrowdView`)."""
         if len(self.roles) == 1:
             return self.obs.task_vector(self._states[role], None, 0, rng)
+        if self.obs.crowd is not None:
+            return self.obs.crowd.view(self.joint_state(), self.roles.index(role), rng)
         o = self.roles[1 - self.roles.index(role)]
         own, other = self._states[role], self._states[o]
         lock = min(self.config.lock_steps, 1 if self.events.locked else 0)
@@ -461,6 +467,30 @@ class BallSortSim:
             own[3:3 + self.task.n_colors] = seen.left
             other[:3] = seen.location, seen.arm, seen.held
         return self.obs.task_vector(own, other, lock, rng)
+
+    def joint_state(self) -> np.ndarray:
+        """More than two robots: the joint state, noise-free, in the crowd model's field order
+        (:attr:`~sortenv.mujoco.observation.CrowdView.joint_fields`), read by the observer: each robot's local
+        state, the balls left, and the robots whose arms a major contact under way has locked."""
+        if self.obs.crowd is None:
+            raise ValueError(f"joint_state() is the crowd model's state, for more than two robots; this world has "
+                             f"{len(self.roles)} (two robots: task_vector(roles[0]) is the joint state)")
+        locked = self.events.locked_robots()
+        return self.obs.crowd.joint([self._states[r] for r in self.roles], locked)
+
+    def abstract_state(self, role: str) -> dict[str, int]:
+        """``role``'s own abstract state as the observer reads it, by name: ``location``, ``arm``, ``held``,
+        ``transit`` and ``lock`` (1 while a major contact under way involving ``role`` locks its arm)."""
+        st = self._states[role]
+        f = self.observer.fields
+        out = {n: int(st[f.index(n)]) for n in ("location", "arm", "held", "transit")}
+        out["lock"] = int(self.roles.index(role) in self.events.locked_robots())
+        return out
+
+    def balls_left(self) -> dict[str, int]:
+        """Balls left on the table per color, as the observer reads them."""
+        st = self._states[self.roles[0]]
+        return dict(zip(self.task.colors, st[self.observer.left_slice].tolist()))
 
     def running(self, role: str) -> tuple[int, int]:
         """``(run, rem)`` of ``role`` on :attr:`grid`: 0 and 0 when free, else ``1 + a`` for its running
@@ -558,6 +588,11 @@ class BallSortSim:
             if self.watch is not None and role == self.watch.watcher:
                 info["other_last_action"] = self.camera_reading().last_action
         info.update(self.events.counts)
+        if len(self.roles) > 2:  # as the discrete crowd env's (sortenv.crowd_env)
+            by, n = self.events.by_pair, len(self.roles)
+            info["collisions_by_pair"] = {
+                f"{self.roles[i]}/{self.roles[j]}": dict(zip(("minor", "major"), by.get((i, j), (0, 0))))
+                for i in range(n) for j in range(i + 1, n)}
         if self.unstable is not None:
             info["truncated_reason"] = self.unstable
         return info

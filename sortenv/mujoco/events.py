@@ -9,10 +9,11 @@ MuJoCo itself, so it can be driven by synthetic summaries (``tests/test_mujoco_e
 * A ball that comes to rest in a bin for the first time fires ``<Color>In<Bin>`` for the robot
   that last held it (none if no robot ever did) and counts as sorted correctly or wrongly.
 * A ball touching the floor outside every bin footprint counts as fallen, once.
-* Robot-robot contact: a contact that ends within :data:`LOCK_TIME` seconds with no held ball
-  lost is a **minor** collision (labelled when it ends); one lasting longer (the arms are locked),
-  or during which a ball held when it began is let go (and not into a bin), is **major**
-  (labelled at once).  The severity order is :data:`sortenv.team.OUTCOMES`.
+* Robot-robot contact, per pair of robots (with two robots the one pair): a contact that ends within
+  :data:`LOCK_TIME` seconds with no held ball lost is a **minor** collision (labelled when it ends);
+  one lasting longer (the arms are locked), or during which a ball one of the pair held when it began
+  is let go (and not into a bin), is **major** (labelled at once).  A tick's label is the worst of its
+  pairs'.  The severity order is :data:`sortenv.team.OUTCOMES`.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import dataclasses
 import numpy as np
 
 from sortenv.mujoco.physics import ContactSummary
+from sortenv.team import SEVERITY
 
 __all__ = ["COUNTS", "LOCK_TIME", "Events"]
 
@@ -58,13 +60,28 @@ class Events:
         self.in_bin = np.full(n, -1, dtype=np.int64)
         self.fell = np.zeros(n, dtype=bool)
         self.last_holder = np.full(n, -1, dtype=np.int64)
-        self.contact = Contact()
+        #: the contact under way between each pair ``(i, j)``, ``i < j``, of robots that touch
+        self.pair_contacts: dict[tuple[int, int], Contact] = {}
+        #: the pairs whose contact became major on the latest tick
+        self.major_pairs: tuple[tuple[int, int], ...] = ()
         self.counts = dict.fromkeys(COUNTS, 0)
+        #: ``by_pair[(i, j)] = [minor, major]``: the collisions of each pair of robots that collided
+        self.by_pair: dict[tuple[int, int], list[int]] = {}
+
+    @property
+    def contact(self) -> Contact:
+        """The contact under way between the first two robots (with two robots, the robot-robot contact)."""
+        c = self.pair_contacts.get((0, 1))
+        return c if c is not None else Contact()
 
     @property
     def locked(self) -> bool:
         """A major contact is under way (the discrete model's locked arms)."""
-        return self.contact.on and self.contact.major
+        return any(c.major for c in self.pair_contacts.values())
+
+    def locked_robots(self) -> tuple[int, ...]:
+        """The robots (indices) of every pair whose major contact is under way, sorted."""
+        return tuple(sorted({k for pair, c in self.pair_contacts.items() if c.major for k in pair}))
 
     def update(self, s: ContactSummary, reclassified, phi: np.ndarray) -> str:
         """Read one tick: ``reclassified`` yields ``(ball, footprint, rest)`` for the balls whose place
@@ -92,30 +109,46 @@ class Events:
             self.counts["balls_fell"] += 1
 
     def _contact(self, s: ContactSummary, held) -> str:
-        """The contact state machine: minor when it ends in time with nothing lost, major when locked or a ball is lost."""
-        c = self.contact
-        label = "none"
-        if s.robots_touch:
-            if not c.on:
-                self.contact = c = Contact(on=True, held0=tuple(np.flatnonzero(held)) if held is not None else ())
+        """The contact state machine of every pair of robots; the tick's label is the worst of theirs."""
+        touching = s.pairs()
+        label, majors = "none", []
+        pairs = touching if not self.pair_contacts else sorted(set(touching) | set(self.pair_contacts))
+        for pair in pairs:
+            lab = self._pair(pair, pair in touching, s, held)
+            if lab == "major":
+                majors.append(pair)
+            if SEVERITY[lab] > SEVERITY[label]:
+                label = lab
+        self.major_pairs = tuple(majors)
+        return label
+
+    def _pair(self, pair: tuple[int, int], on: bool, s: ContactSummary, held) -> str:
+        """One pair's contact: minor when it ends in time with nothing lost, major when locked or a ball is lost."""
+        c = self.pair_contacts.get(pair)
+        if on:
+            if c is None:
+                mine = None if held is None else held & ((s.held_by == pair[0]) | (s.held_by == pair[1]))
+                c = self.pair_contacts[pair] = Contact(on=True, held0=tuple(np.flatnonzero(mine)) if mine is not None else ())
                 self.counts["robot_contacts"] += 1
             c.duration += self.dt
             if not c.major and (c.duration > LOCK_TIME or self._lost(c, s)):
-                label = self._major(c)
-        elif c.on:
-            if not c.major and self._lost(c, s):
-                label = self._major(c)
-            elif not c.major:
-                self.counts["collisions_minor"] += 1
-                label = "minor"
-            self.contact = Contact()
-        return label
+                return self._major(c, pair)
+            return "none"
+        del self.pair_contacts[pair]
+        if not c.major and self._lost(c, s):
+            return self._major(c, pair)
+        if not c.major:
+            self.counts["collisions_minor"] += 1
+            self.by_pair.setdefault(pair, [0, 0])[0] += 1
+            return "minor"
+        return "none"
 
     def _lost(self, c: Contact, s: ContactSummary) -> bool:
         return any(s.held_by[i] < 0 and self.in_bin[i] < 0 for i in c.held0)
 
-    def _major(self, c: Contact) -> str:
+    def _major(self, c: Contact, pair: tuple[int, int]) -> str:
         c.major = True
         self.counts["collisions_major"] += 1
+        self.by_pair.setdefault(pair, [0, 0])[1] += 1
         return "major"
 

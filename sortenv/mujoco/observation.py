@@ -10,6 +10,13 @@
   ``other_``.  Their radices come from the same codec.
 * Sensor noise (:class:`~sortenv.mujoco.observer.SensorNoise`) misreads the other robot's
   location, arm and held fields (a robot reads its own state reliably); alone, every field.
+
+More than two robots (:class:`CrowdView`): the joint state is the crowd model's
+(:meth:`sortenv.task.Task.crowd_fields`: each robot's ``location_<i>, arm_<i>, held_<i>``, the balls left,
+the lock fields, each robot's ``transit_<i>``), and each robot's task vector is that joint state with the
+robots renumbered from its own view (itself first, then the others in robot order): its fields are named
+without a suffix, the ``k``-th other robot's prefixed ``other_<k>_``, and a bit set of robots (``locked``)
+has its bits renumbered the same way.  The ``Box`` vector ends with each other robot's pose, ``other_<k>_x``...
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from sortenv.mujoco.physics import Physics
 from sortenv.mujoco.world import ARM_JOINTS, FINGER_JOINTS
 from sortenv.task import TaskConfig
 
-__all__ = ["Observation", "observation_names", "observation_table", "task_fields"]
+__all__ = ["CrowdView", "Observation", "observation_names", "observation_table", "task_fields"]
 
 _POSE = ("x", "y", "cos_yaw", "sin_yaw")
 #: fields of the other robot that sensor noise misreads (its transit is read from its drive, not seen)
@@ -38,7 +45,10 @@ def observation_names(config: TaskConfig, n_robots: int) -> list[str]:
     balls = []
     for i in range(config.n_balls):
         balls += [f"ball_{i}_x", f"ball_{i}_y", f"ball_{i}_z"] + [f"ball_{i}_is_{c}" for c in config.colors]
-    other = [f"other_{f}" for f in _POSE] if n_robots == 2 else []
+    if n_robots == 2:
+        other = [f"other_{f}" for f in _POSE]
+    else:  # alone: none; more than two: each other robot's, in robot order skipping the observer
+        other = [f"other_{k}_{f}" for k in range(n_robots - 1) for f in _POSE]
     return own + balls + other
 
 
@@ -79,8 +89,14 @@ class Observation:
         C, nb = len(config.colors), physics.n_balls
         self._balls = _span(n, "ball_0_x", nb * (3 + C)) if nb else slice(0, 0)
         self._other = (_span(n, "other_x", 2), _span(n, "other_cos_yaw", 2)) if R == 2 else None
+        self._others = [(_span(n, f"other_{k}_x", 2), _span(n, f"other_{k}_cos_yaw", 2)) for k in range(R - 1)] \
+            if R > 2 else []
         self._template = np.zeros(len(n))
         self._template[self._balls].reshape(nb, 3 + C)[:, 3:] = np.eye(C)[physics.ball_color]
+        self.crowd = CrowdView(observer, config, noise, R) if R > 2 else None
+        if self.crowd is not None:
+            self.fields, self.radices = self.crowd.fields, self.crowd.radices
+            return
         # the task vector: names, radices and where each entry comes from in [own local, other local, lock]
         local = observer.fields
         self.fields = task_fields(local, R)
@@ -112,6 +128,13 @@ class Observation:
             oyaw = float(o[2])
             out[self._other[0]] = o[:2]
             out[self._other[1]] = math.cos(oyaw), math.sin(oyaw)
+        if self._others:
+            others = [r for r in self.roles if r != role]
+            for (xy, trig), r in zip(self._others, others):
+                o = p.base_pose(r)
+                oyaw = float(o[2])
+                out[xy] = o[:2]
+                out[trig] = math.cos(oyaw), math.sin(oyaw)
         return out
 
     def task_vector(self, own: np.ndarray, other: np.ndarray | None, lock: int,
@@ -128,3 +151,92 @@ class Observation:
         if noisy:
             v[self._noisy] = self.observer.misread_state(v[self._noisy], self.radices[self._noisy], self.noise, rng)
         return np.minimum(v, top).astype(np.int64)
+
+
+class CrowdView:
+    """More than two robots: the joint state (:meth:`sortenv.task.Task.crowd_fields`) from the robots'
+    local states, and each robot's task vector, the joint state seen from it (module docstring)."""
+
+    def __init__(self, observer: Observer, config: TaskConfig, noise: SensorNoise | None, n_robots: int):
+        self.observer, self.noise, self.n = observer, noise, int(n_robots)
+        F = observer.task.crowd_fields(self.n)
+        #: the joint state's fields and radices (the crowd model's), robot ``i``'s fields suffixed ``_<i>``
+        self.joint_fields, self.joint_radices = F, np.asarray(F.radices, dtype=np.int64)
+        local = {f: k for k, f in enumerate(observer.fields)}
+        self._plan = []  # per joint field: (what, robot, local index)
+        for name in F.names:
+            base, robot = _robot_suffix(name, self.n)
+            if robot is not None and base in local:
+                self._plan.append(("local", robot, local[base]))
+            elif robot is None and name in local:
+                self._plan.append(("left", -1, local[name]))
+            elif robot is not None and base == "lock":
+                self._plan.append(("lock_i", robot, -1))
+            elif name == "lock":
+                self._plan.append(("lock", -1, -1))
+            elif name == "locked":
+                self._plan.append(("locked", -1, -1))
+            else:  # pragma: no cover - a field of the crowd model the physics does not read
+                raise ValueError(f"the crowd model's field {name!r} has no reading in the MuJoCo observer "
+                                 f"(fields: {list(F.names)})")
+        self._lock_top = config.lock_steps
+        #: a robot's task vector: the joint fields renamed from its view (same names and radices for every robot)
+        self.fields = tuple(_view_name(n, self.n) for n in F.names)
+        self.radices = self.joint_radices.copy()
+        self._top = self.radices - 1
+        self._gather, self._bits = [], []
+        for k in range(self.n):
+            order = [k] + [j for j in range(self.n) if j != k]  # view index v -> robot order[v]
+            g = []
+            for name in F.names:
+                base, v = _robot_suffix(name, self.n)
+                g.append(F[f"{base}_{order[v]}"] if v is not None else F[name])
+            self._gather.append(np.array(g, dtype=np.int64))
+            self._bits.append(order)
+        self._locked_at = [i for i, n in enumerate(F.names) if n == "locked"]
+        self._noisy = np.array([i for i, f in enumerate(self.fields) if f.startswith("other_")
+                                and f.split("_", 2)[2] in ("location", "arm", "held")], dtype=np.int64)
+
+    def joint(self, states: list[np.ndarray], locked: tuple[int, ...]) -> np.ndarray:
+        """The joint state from each robot's local state (robot order) and the robots whose arms are locked."""
+        lock = min(self._lock_top, 1 if locked else 0)
+        mask = sum(1 << r for r in locked)
+        out = np.empty(len(self._plan), dtype=np.int64)
+        for i, (what, r, j) in enumerate(self._plan):
+            if what == "local":
+                out[i] = states[r][j]
+            elif what == "left":
+                out[i] = states[0][j]
+            elif what == "lock_i":
+                out[i] = min(self._lock_top, 1 if r in locked else 0)
+            elif what == "lock":
+                out[i] = lock
+            else:
+                out[i] = mask
+        return np.minimum(out, self.joint_radices - 1)
+
+    def view(self, joint: np.ndarray, k: int, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Robot ``k``'s task vector (:attr:`fields`) from the joint state; with noise and ``rng``, misread."""
+        v = np.asarray(joint, dtype=np.int64)[self._gather[k]]
+        for i in self._locked_at:  # bit ``order[v]`` of the joint mask is bit ``v`` of the view's
+            m = int(joint[i])
+            v[i] = sum(((m >> r) & 1) << b for b, r in enumerate(self._bits[k]))
+        if self.noise is not None and rng is not None and len(self._noisy):
+            v[self._noisy] = self.observer.misread_state(v[self._noisy], self.radices[self._noisy], self.noise, rng)
+        return np.minimum(v, self._top).astype(np.int64)
+
+
+def _robot_suffix(name: str, n: int) -> tuple[str, int | None]:
+    """``("location", 2)`` for ``"location_2"``; ``(name, None)`` for a field of no robot."""
+    base, _, tail = name.rpartition("_")
+    if base and tail.isdigit() and int(tail) < n:
+        return base, int(tail)
+    return name, None
+
+
+def _view_name(name: str, n: int) -> str:
+    """A joint field's name in a robot's view: its own fields unsuffixed, the ``k``-th other's ``other_<k>_``."""
+    base, v = _robot_suffix(name, n)
+    if v is None:
+        return name
+    return base if v == 0 else f"other_{v - 1}_{base}"

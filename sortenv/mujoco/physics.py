@@ -95,9 +95,18 @@ class ContactSummary:
     table_contact: np.ndarray
     """``table_contact[i]``: ball ``i`` touches the table top."""
     robots_touch: bool
-    """A geom of one robot touches a geom of the other."""
+    """A geom of one robot touches a geom of another."""
     n_held: int = 0
     """How many balls are held."""
+    touch_pairs: tuple[tuple[int, int], ...] = ()
+    """Which pairs of robots touch, ``(i, j)`` with ``i < j`` in robot order, sorted (empty when none do; a
+    summary made by hand with ``robots_touch`` and no pairs means the first two robots)."""
+
+    def pairs(self) -> tuple[tuple[int, int], ...]:
+        """:attr:`touch_pairs`, or ``((0, 1),)`` for a summary that says only that robots touch."""
+        if self.touch_pairs or not self.robots_touch:
+            return self.touch_pairs
+        return ((0, 1),)
 
 
 class Physics:
@@ -265,6 +274,7 @@ class Physics:
         floor_contact = [False] * n
         table_contact = [False] * n
         robots_touch = False
+        pairs = None
         if d.ncon:
             gball, grobot, gbin, gfinger = self._gball, self._grobot, self._gbin, self._gfinger
             floor, table = self.floor_geom, self.table_geom
@@ -282,6 +292,9 @@ class Physics:
                         r1, r2 = grobot[g1], grobot[g2]
                         if r1 >= 0 and r2 >= 0 and r1 != r2:
                             robots_touch = True
+                            if pairs is None:
+                                pairs = set()
+                            pairs.add((r1, r2) if r1 < r2 else (r2, r1))
                         continue
                 if other == floor:
                     floor_contact[b] = True
@@ -300,7 +313,7 @@ class Physics:
                         held_by[b] = f // 2
                         n_held += 1
             return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
-                                  np.array(table_contact), robots_touch, n_held)
+                                  np.array(table_contact), robots_touch, n_held, tuple(sorted(pairs)) if pairs else ())
         return ContactSummary(np.array(held_by), np.array(bin_contact), np.array(floor_contact),
                               np.array(table_contact), robots_touch, 0)
 
@@ -370,6 +383,11 @@ class Physics:
     def robots_in_contact(self, summary: ContactSummary | None = None) -> bool:
         s = self.contacts() if summary is None else summary
         return s.robots_touch
+
+    def robot_pairs_in_contact(self, summary: ContactSummary | None = None) -> tuple[tuple[int, int], ...]:
+        """The pairs ``(i, j)``, ``i < j``, of robots (by index in :attr:`roles`) whose geoms touch."""
+        s = self.contacts() if summary is None else summary
+        return s.pairs()
 
     def warned(self) -> bool:
         """Whether MuJoCo raised any warning since the last reset (cheap: one view of the counters, kept)."""

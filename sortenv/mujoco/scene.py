@@ -29,8 +29,8 @@ import numpy as np
 
 __all__ = ["MARKER_RGB", "PRETTY", "SceneConfig", "apply_robot", "apply_scene", "ball_rgb", "rgba"]
 
-#: per robot (in role order: expert, learner) the (base marker, hand marker) colors
-MARKER_RGB = (((50, 90, 220), (210, 50, 160)), ((245, 140, 20), (40, 200, 210)))
+#: per robot (in role order: expert, learner, then a third robot) the (base marker, hand marker) colors
+MARKER_RGB = (((50, 90, 220), (210, 50, 160)), ((245, 140, 20), (40, 200, 210)), ((130, 60, 190), (230, 210, 40)))
 #: the robot's materials each marker colors (``assets/robot.xml``)
 MARKER_MATERIALS = ("marker_base", "marker_hand")
 

@@ -25,7 +25,7 @@ def _fields(config: TaskConfig) -> tuple[dict[str, int], dict[str, int], list[in
     left = [f for f in solo if f.startswith("left_")]
     return s, t, [s[f] for f in left], [t[f] for f in left]
 
-__all__ = ["sort_policy", "team_sort_policy"]
+__all__ = ["crowd_sort_policy", "sort_policy", "team_sort_policy"]
 
 
 def sort_policy(task: Task, local_state) -> int:
@@ -63,4 +63,24 @@ def team_sort_policy(task: Task, team_obs, *, yield_to_other: bool) -> int:
     left = int(np.sum(obs[team_left]))
     if o_loc == task.TABLE and (o_arm == EXTENDED or (left <= 1 and o_held == task.NOTHING)):
         return task.NOOP
+    return a
+
+
+def crowd_sort_policy(task: Task, fields, obs, *, yield_to_others: bool = False) -> int:
+    """:func:`sort_policy` on the own fields of a robot's task vector in a team of any size, read by
+    name from ``fields`` (the env's ``sim.task_fields``: its own ``location``, ``arm``, ``held``, the
+    ``left_<color>`` and ``transit`` fields, the others' prefixed ``other_``); a robot that yields waits
+    (noop) instead of reaching out over the table (``extend``) while another robot at the table has its arm
+    out (only the reach waits: robots whose arms are out all carry on, so none waits for ever)."""
+    sf, _, _, _ = _fields(task.config)
+    at = {f: k for k, f in enumerate(fields)}
+    v = np.asarray(obs)
+    own = np.array([v[at[name]] for name in sorted(sf, key=sf.get)], dtype=np.int64)
+    a = sort_policy(task, own)
+    if not yield_to_others or a != task.EXTEND or own[sf["location"]] != task.TABLE:
+        return a
+    for f, k in at.items():
+        if f.startswith("other_") and f.endswith("_location") and v[k] == task.TABLE:
+            if v[at[f[: -len("location")] + "arm"]] == EXTENDED:
+                return task.NOOP
     return a

@@ -5,7 +5,9 @@ robot's actuator controls once per control step (``frame_skip`` physics steps) f
 current physics state and yields; the skill ends when the generator returns.  The skills:
 
 * ``goto_table`` / ``goto_bin_<color>``: unicycle path following (turn, drive, align) to the
-  robot's parking pose at that location (:class:`~sortenv.mujoco.world.Layout`);
+  robot's parking pose at that location (:class:`~sortenv.mujoco.world.Layout`); a robot with a lane
+  (:attr:`~sortenv.mujoco.world.Layout.lanes`: the third robot) turns and drives through the lane's points
+  between its location and the destination first (:meth:`~sortenv.mujoco.world.Layout.via`);
 * ``extend``: Cartesian move of the fingertips (analytic inverse kinematics, hand pointing
   down) to just above the nearest free ball on the table (on the long table: the free ball
   nearest the robot's own end of it; either way preferring one the other robot has not
@@ -160,9 +162,9 @@ class SkillRunner:
         if not valid:
             gen = self._wait(self.dt)
         elif action == t.GOTO_TABLE:
-            gen = self._drive(self.anchors[t.TABLE])
+            gen = self._goto(location, t.TABLE)
         elif 1 <= action <= t.n_colors:
-            gen = self._drive(self.anchors[t.bin_location(action - 1)])
+            gen = self._goto(location, t.bin_location(action - 1))
         elif action == t.EXTEND:
             gen = self._extend(location)
         elif action == t.CLOSE:
@@ -219,7 +221,21 @@ class SkillRunner:
             t += self.dt
             yield
 
+    def _goto(self, origin: int, dest: int):
+        """Drive from location ``origin`` to ``dest``'s parking pose, through the lane points between them."""
+        via = self.phys.layout.via(self.role, origin, dest)
+        if not via:
+            return self._drive(self.anchors[dest])
+        return self._route(via, self.anchors[dest])
+
+    def _route(self, via, goal):
+        for x, y in via:
+            yield from self._drive((x, y, None))
+        yield from self._drive(goal)
+
     def _drive(self, goal, timeout: float = 30.0):
+        """Turn towards ``goal`` ``(x, y, yaw)``, drive there, turn to its yaw; a yaw of None: a lane point,
+        passed through without stopping to turn."""
         gx, gy, gyaw = goal
         phys, role = self.phys, self.role
         t, phase = 0.0, "turn"
@@ -246,6 +262,8 @@ class SkillRunner:
                     v = min(2.5 * along, V_MAX)
                     w = _clip(4.0 * err, W_MAX) if dist > 0.03 else 0.0
             if phase == "align":
+                if gyaw is None:
+                    return
                 err = wrap(gyaw - yaw)
                 if abs(err) < 0.01:
                     self._set_base(0.0, 0.0)

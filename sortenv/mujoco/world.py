@@ -8,6 +8,14 @@ bin per color and the configured balls (colors from ``config.counts``), and a ``
 keyframe.  Where things stand is described by a :class:`Layout`, the one place the geometry
 of the world (table, bins, parking poses) is written down for the controllers and the observer.
 
+More robots (``TaskConfig.n_robots``, up to :data:`MAX_WORLD_ROBOTS`): the third robot stands at the
+table's -y end facing it (:func:`make_layout`); every robot has its own collision bit
+(:data:`ROBOT_BITS`), so every pair of robots touches.  It reaches each bin from the bin's outer side
+(:data:`BIN_Y` is along y, so its bins lie straight ahead of or behind the table's ends) and drives
+between them along its own lane (:attr:`Layout.lanes`) around the -x robot's parking poses; with
+three robots the compact table's balls lie on a 4 x 3 grid (:func:`_crowd_slots`) that every arm
+reaches.  A two-robot world is built exactly as before.
+
 With ``TaskConfig.long_table`` the scene's table is lengthened in the spec (:func:`lengthen_table`:
 its top :data:`LONG_TABLE_HALF`, the legs moved with its corners) and the balls lie at random places
 along it, a new layout every episode (:meth:`Layout.draw_balls`): the table's length runs along
@@ -33,19 +41,30 @@ import numpy as np
 from sortenv.mujoco.scene import SceneConfig, apply_robot, apply_scene, ball_rgb, rgba
 from sortenv.task import TaskConfig
 
-__all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "LONG_TABLE_HALF", "ROBOT_JOINTS", "ROLES", "Layout", "asset_dir",
-           "build_model", "build_spec", "lengthen_table", "robot_home"]
+__all__ = ["ARM_JOINTS", "BASE_JOINTS", "FINGER_JOINTS", "LONG_TABLE_HALF", "MAX_WORLD_ROBOTS", "ROBOT_JOINTS", "ROLES",
+           "Layout", "asset_dir", "ball_conaffinity", "build_model", "build_spec", "check_roles", "lengthen_table",
+           "robot_home"]
 
 ROLES = ("expert", "learner")
+#: the most robots the MuJoCo scene has room for: two beside the table (-x, +x), one at its -y end
+MAX_WORLD_ROBOTS = 3
 
 BALL_RADIUS = 0.025
 BALL_MASS = 0.05
 BALL_SPACING = 0.09
+#: compact table: each ball lies up to this far (each way, in x and y) from its slot (:meth:`Layout.draw_balls`)
+SLOT_JITTER = 0.01
 BIN_HALF = (0.30, 0.10)
 BIN_WALL_HEIGHT = 0.12
 BIN_WALL = 0.01
 BIN_Y = (-0.8, 0.8, -1.3, 1.3)
 ARENA = 2.85
+#: the side robots' home (``x = -+HOME_X, y = 0``) and bin parking poses (``x = -+BIN_PARK_X`` beside each bin)
+HOME_X = 1.0
+BIN_PARK_X = 0.55
+#: three robots: the end robot's lane keeps this much clearance from everywhere the -x robot parks (its home
+#: at :data:`HOME_X`, plus both bases' radii)
+LANE_GAP = 0.06
 #: clearance between the table's edge and a robot's base parked at it (the parking pose's x is the
 #: table's half width plus the base's radius, ``robot.xml``'s ``base_collision``, plus this)
 PARK_GAP = 0.01
@@ -66,10 +85,11 @@ TABLE_MARGIN = 0.05
 MIN_BALL_GAP = 0.075
 #: long table: the most balls a layout holds (random places at :data:`MIN_BALL_GAP` fill up near there)
 LONG_TABLE_MAX_BALLS = 12
-#: robot collision bits (contype of the robot's links; conaffinity is the other robot's bit)
-ROBOT_BITS = (8, 16)
+#: robot collision bits, one per robot (contype of the robot's links; conaffinity is every other robot's bit)
+ROBOT_BITS = tuple(8 << k for k in range(MAX_WORLD_ROBOTS))
 FINGER_BIT = 4
 BALL_CONTYPE = 2
+#: balls touch the world, each other, the fingers and the first two robots' links (every robot's: :func:`ball_conaffinity`)
 BALL_CONAFFINITY = 1 | 2 | 4 | 8 | 16
 #: the robot's joints by part, as ``assets/robot.xml`` names them (prefixed ``"<role>/"`` once attached)
 BASE_JOINTS = ("base_x", "base_y", "base_yaw")
@@ -120,6 +140,21 @@ class Layout:
     """Long table: half extents (x, y) of where ball centres lie (the top less :data:`TABLE_MARGIN`)."""
     ends: tuple[float, ...] = ()
     """Long table: per role, the end of the table it works from (-1: the -y end, +1: the +y end)."""
+    lanes: dict[str, tuple[tuple[float, float], ...]] = dataclasses.field(default_factory=dict)
+    """Per role that has one (three robots: the end robot), the points ``(x, y)`` of the lane it drives along
+    between its parking poses; a role without one drives straight to each pose."""
+    lane_stops: dict[str, tuple[int, ...]] = dataclasses.field(default_factory=dict)
+    """Per role with a lane, the index on its lane of each task location's parking pose."""
+
+    def via(self, role: str, origin: int, dest: int) -> tuple[tuple[float, float], ...]:
+        """The lane points ``role`` drives through from location ``origin`` to location ``dest``, before the
+        destination's parking pose itself (none for a role without a lane)."""
+        lane = self.lanes.get(role)
+        if not lane:
+            return ()
+        a, b = self.lane_stops[role][origin], self.lane_stops[role][dest]
+        step = 1 if b >= a else -1
+        return tuple(lane[k] for k in range(a + step, b, step))
 
     @property
     def n_balls(self) -> int:
@@ -145,7 +180,7 @@ class Layout:
         if not self.long_table:
             slots = np.asarray(self.slots, dtype=float)
             order = rng.permutation(n)
-            return slots[order] + rng.uniform(-0.01, 0.01, size=(n, 2))
+            return slots[order] + rng.uniform(-SLOT_JITTER, SLOT_JITTER, size=(n, 2))
         bx, by = self.ball_region
         gap2 = MIN_BALL_GAP * MIN_BALL_GAP
         for _ in range(100):
@@ -172,6 +207,36 @@ def _slots(n: int) -> list[tuple[float, float]]:
         raise ValueError(f"the MuJoCo table holds at most {len(slots)} balls, TaskConfig.n_balls={n}; "
                          f"use a smaller n_balls for the physics envs")
     return slots
+
+
+def _crowd_slots(n: int, shift: float) -> list[tuple[float, float]]:
+    """Three robots, compact table: a 4 x 3 grid (4 across x, between the side robots; 3 along y, towards
+    the end robot) at :data:`BALL_SPACING`, moved ``shift`` along y towards the end robot."""
+    xs = [BALL_SPACING * (k - 1.5) for k in range(4)]
+    ys = [BALL_SPACING * (k - 1) + shift for k in range(3)]
+    slots = [(x, y) for y in ys for x in xs]
+    if n > len(slots):
+        raise ValueError(f"with three robots the MuJoCo table holds at most {len(slots)} balls, TaskConfig.n_balls={n}; "
+                         f"use a smaller n_balls (or two robots) for the physics envs")
+    return slots
+
+
+def check_roles(roles) -> tuple[str, ...]:
+    """``roles`` as a tuple of distinct robot names, at most :data:`MAX_WORLD_ROBOTS` of them."""
+    roles = tuple(roles)
+    if not 1 <= len(roles) <= MAX_WORLD_ROBOTS or len(set(roles)) != len(roles):
+        raise ValueError(f"roles={roles!r}: one to {MAX_WORLD_ROBOTS} distinct robot names (the MuJoCo scene has "
+                         f"room for {MAX_WORLD_ROBOTS} robots at its table: two beside it, one at its -y end)")
+    return roles
+
+
+def ball_conaffinity(n_robots: int) -> int:
+    """The balls' conaffinity: the world, balls, fingers and every robot's links (:data:`BALL_CONAFFINITY` for up
+    to two robots)."""
+    out = BALL_CONAFFINITY
+    for bit in ROBOT_BITS[:n_robots]:
+        out |= bit
+    return out
 
 
 def table_of(scene: mujoco.MjSpec) -> tuple[float, tuple[float, float]]:
@@ -214,6 +279,7 @@ def lengthen_table(scene: mujoco.MjSpec) -> None:
 def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES, scene: mujoco.MjSpec | None = None) -> Layout:
     """Where everything stands for ``config``; the table as ``scene`` has it (default ``assets/scene.xml``,
     lengthened by :func:`lengthen_table` on the long table)."""
+    roles = check_roles(roles)
     if scene is None:
         scene = mujoco.MjSpec.from_file(str(asset_dir() / "scene.xml"))
         if config.long_table:
@@ -222,22 +288,65 @@ def make_layout(config: TaskConfig, roles: tuple[str, ...] = ROLES, scene: mujoc
     C = len(config.colors)
     if C > len(BIN_Y):
         raise ValueError(f"the MuJoCo world has room for {len(BIN_Y)} bins, TaskConfig.colors has {C}")
+    crowd = len(roles) > 2
+    if crowd and config.long_table:
+        raise ValueError(f"the long MuJoCo table has room for two robots (one beside it on each side), got "
+                         f"{len(roles)}; use the compact table (long_table=False) for three robots")
+    if crowd and C > 2:
+        raise ValueError(f"with three robots the MuJoCo world has room for 2 bins (the end robot parks beyond each "
+                         f"bin at y = -+0.8, where the bins of a third and fourth color would stand); "
+                         f"TaskConfig.colors has {C}")
     ball_color = tuple(c for c, n in enumerate(config.counts) for _ in range(n))
     park = half[0] + base_radius() + PARK_GAP
     along = LONG_PARK_OFFSET if config.long_table else 0.0
     anchors = {}
-    for k, role in enumerate(roles):
+    for k, role in enumerate(roles[:2]):
         side = -1.0 if k == 0 else 1.0
         yaw = 0.0 if k == 0 else float(np.pi)
-        anchors[role] = ((side * 1.0, 0.0, yaw), (side * park, side * along, yaw)) + tuple(
-            (side * 0.55, BIN_Y[b], yaw) for b in range(C))
+        anchors[role] = ((side * HOME_X, 0.0, yaw), (side * park, side * along, yaw)) + tuple(
+            (side * BIN_PARK_X, BIN_Y[b], yaw) for b in range(C))
+    lanes, stops = {}, {}
+    if crowd:
+        anchors[roles[2]], lanes[roles[2]], stops[roles[2]] = _end_robot(half, C)
     common = dict(roles=tuple(roles), colors=config.colors, ball_color=ball_color, anchors=anchors,
-                  bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)), table_top=top, table_half=half)
+                  bin_center=tuple((0.0, BIN_Y[b]) for b in range(C)), table_top=top, table_half=half,
+                  lanes=lanes, lane_stops=stops)
     if not config.long_table:
-        return Layout(slots=tuple(_slots(len(ball_color))[: len(ball_color)]), **common)
+        n = len(ball_color)
+        if crowd:  # the grid moved towards the end robot by half the extra distance it stands from the middle
+            end_park = -anchors[roles[2]][1][1]
+            slots = _crowd_slots(n, -0.5 * (end_park - park))
+        else:
+            slots = _slots(n)
+        return Layout(slots=tuple(slots[:n]), **common)
     region = (half[0] - TABLE_MARGIN, half[1] - TABLE_MARGIN)
     return Layout(slots=tuple(_long_slots(len(ball_color), region)), long_table=True, ball_region=region,
                   ends=tuple(-1.0 if k == 0 else 1.0 for k in range(len(roles))), **common)
+
+
+def _end_robot(half: tuple[float, float], n_bins: int):
+    """The third robot's parking poses (home, table, each bin), its lane and where each pose sits on it.
+
+    At the table it stands at the -y end facing +y (as far out as the side robots stand beside it); at each
+    bin beyond the bin's outer side facing it, its fingertips' drop point (``skills.REACH_AWAY`` ahead of the
+    shoulder) over the bin's centre.  Its lane runs from the table out through the -y bin's footprint
+    (a base clears the balls lying in a bin, as it clears balls on the floor) to the -y bin's pose, then
+    around the -x robot's parking poses (beyond its home, :data:`HOME_X`, by both bases and :data:`LANE_GAP`)
+    to the +y bin's pose; home is the lane's corner beyond the -y bin."""
+    from sortenv.mujoco.skills import REACH_AWAY, SHOULDER  # skills import this module
+
+    reach = SHOULDER[0] + REACH_AWAY[0]
+    park = half[1] + base_radius() + PARK_GAP
+    up = float(np.pi / 2)
+    table = (0.0, -park, up)
+    bins = tuple((0.0, BIN_Y[b] + float(np.sign(BIN_Y[b])) * reach, -float(np.sign(BIN_Y[b])) * up)
+                 for b in range(n_bins))
+    out = -(HOME_X + 2 * base_radius() + LANE_GAP)
+    lane = [table[:2], bins[0][:2], (out, bins[0][1])]
+    if n_bins > 1:
+        lane += [(out, bins[1][1]), bins[1][:2]]
+    anchors = ((out, bins[0][1], 0.0), table) + bins
+    return anchors, tuple(lane), tuple(lane.index(a[:2]) for a in anchors)
 
 
 def _add_bin(spec: mujoco.MjSpec, b: int, color: str, rgb: tuple[int, int, int]) -> None:
@@ -257,17 +366,26 @@ def _add_bin(spec: mujoco.MjSpec, b: int, color: str, rgb: tuple[int, int, int])
                       rgba=rgba_wall, contype=1, conaffinity=0)
 
 
-def _prepare_robot(role_index: int, scene: SceneConfig) -> mujoco.MjSpec:
+def _prepare_robot(role_index: int, scene: SceneConfig, n_robots: int = 2) -> mujoco.MjSpec:
+    """One robot to attach: ``robot.xml``'s links (contype :data:`ROBOT_BITS` ``[0]``, conaffinity ``[1]``) get
+    this robot's own bit as contype and every other robot's bits as conaffinity (for two robots: swapped for
+    the second, as written for the first)."""
     robot = mujoco.MjSpec.from_file(str(asset_dir() / "robot.xml"))
     for key in list(robot.keys):
         robot.delete(key)
     apply_robot(robot, scene, role_index)
-    if role_index == 1:
+    bits = ROBOT_BITS[:max(n_robots, 2)]
+    own = bits[role_index]
+    others = 0
+    for b in bits:
+        if b != own:
+            others |= b
+    if own != ROBOT_BITS[0] or others != ROBOT_BITS[1]:
         for g in robot.geoms:
             if g.contype & ROBOT_BITS[0]:
-                g.contype = (g.contype & ~ROBOT_BITS[0]) | ROBOT_BITS[1]
+                g.contype = (g.contype & ~ROBOT_BITS[0]) | own
             if g.conaffinity & ROBOT_BITS[1]:
-                g.conaffinity = (g.conaffinity & ~ROBOT_BITS[1]) | ROBOT_BITS[0]
+                g.conaffinity = (g.conaffinity & ~ROBOT_BITS[1]) | others
     return robot
 
 
@@ -275,8 +393,7 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES,
                scene: SceneConfig | None = None) -> tuple[mujoco.MjSpec, Layout]:
     """The composed world as an (uncompiled) MjSpec, and its :class:`Layout`; ``scene`` sets its look
     (:class:`~sortenv.mujoco.scene.SceneConfig`: lights, cameras, colors, render quality; never the physics)."""
-    if not 1 <= len(roles) <= 2 or len(set(roles)) != len(roles):
-        raise ValueError(f"roles={roles!r}: one or two distinct robot names")
+    roles = check_roles(roles)
     if scene is not None and not isinstance(scene, SceneConfig):
         raise ValueError(f"scene={scene!r} is invalid: a sortenv.mujoco.scene.SceneConfig or None")
     scene = scene if scene is not None else SceneConfig()
@@ -290,14 +407,14 @@ def build_spec(config: TaskConfig, roles: tuple[str, ...] = ROLES,
         _add_bin(spec, b, color, rgbs[b])
     for k, role in enumerate(roles):
         frame = spec.worldbody.add_frame()
-        spec.attach(_prepare_robot(k, scene), prefix=f"{role}/", frame=frame)
+        spec.attach(_prepare_robot(k, scene, len(roles)), prefix=f"{role}/", frame=frame)
     for i, c in enumerate(layout.ball_color):
         color = config.colors[c]
         x, y = layout.slots[i]
         body = spec.worldbody.add_body(name=f"ball_{i}", pos=[x, y, layout.table_top + BALL_RADIUS])
         body.add_freejoint(name=f"ball_{i}")
         body.add_geom(name=f"ball_{i}_{color}", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[BALL_RADIUS, 0, 0],
-                      mass=BALL_MASS, rgba=rgba(rgbs[c]), contype=BALL_CONTYPE, conaffinity=BALL_CONAFFINITY,
+                      mass=BALL_MASS, rgba=rgba(rgbs[c]), contype=BALL_CONTYPE, conaffinity=ball_conaffinity(len(roles)),
                       condim=3, friction=[1.0, 0.005, 0.0001])
     return spec, layout
 
