@@ -35,8 +35,9 @@ COLORS = ("red", "green", "blue", "yellow")
 class Settings:
     """The whole pipeline at bigger tables: joint states, non-zeros, time and peak memory."""
 
-    sizes: tuple[str, ...] = ("12x2", "24x2", "12x3", "18x3", "24x3")
-    """Table sizes, each BALLSxCOLORS."""
+    sizes: tuple[str, ...] = ("12x2", "24x2", "12x3", "18x3", "24x3", "3r12x2")
+    """Table sizes, each BALLSxCOLORS, or ROBOTSrBALLSxCOLORS for more robots (3r12x2: three robots, the learner's
+    best response to two experts planned in the crowd model after the two-robot pipeline, solvers.crowd)."""
     learning_episodes: int = 1000
     """Interaction-learning episodes (the main job's)."""
     trials: int = 5
@@ -50,14 +51,16 @@ class Settings:
     fresh: bool = False
     """Discard finished sizes in --out and start over."""
     quick: bool = False
-    """Tiny settings for a smoke run (4x2 and 3x3, 50 learning episodes, 2 runs)."""
+    """Tiny settings for a smoke run (4x2, 3x3 and 3r3x2, 50 learning episodes, 2 runs)."""
 
     def __post_init__(self):
         for s in self.sizes:
-            n, _, c = s.partition("x")
-            if not (n.isdigit() and c.isdigit() and 2 <= int(c) <= len(COLORS) and int(n) >= 1):
+            robots, _, rest = s.rpartition("r")
+            n, _, c = rest.partition("x")
+            if not (n.isdigit() and c.isdigit() and 2 <= int(c) <= len(COLORS) and int(n) >= 1
+                    and (not robots or robots.isdigit() and 3 <= int(robots) <= 4)):
                 raise ValueError(f"--sizes entry {s!r} is invalid: expected BALLSxCOLORS with 2..{len(COLORS)} colors, "
-                                 "e.g. 18x3")
+                                 "e.g. 18x3, or ROBOTSrBALLSxCOLORS with 3 or 4 robots, e.g. 3r12x2")
 
 
 def _rss_mb() -> float:
@@ -76,7 +79,8 @@ def measure(args: tuple[str, dict]) -> dict:
     from sortenv.task import TaskConfig
     from sortenv.team import TeamModel
 
-    n, c = (int(x) for x in size.split("x"))
+    robots, _, rest = size.rpartition("r")
+    n, c = (int(x) for x in rest.split("x"))
     cfg = TaskConfig(n_balls=n, colors=COLORS[:c])
     base = _rss_mb()
     t0, c0 = time.perf_counter(), time.process_time()
@@ -92,7 +96,9 @@ def measure(args: tuple[str, dict]) -> dict:
            "solo_time": float(np.mean([r["time"] for r in runs["solo"]])),
            "team_time": float(np.mean([r["time"] for r in runs["team"]])),
            "team_major": int(sum(r["collisions_major"] for r in runs["team"]))}
-    if rec["joint_states"] <= d["reference_max_states"]:
+    if robots:
+        rec |= _crowd(p, int(robots), time.perf_counter() - t0, time.process_time() - c0)
+    elif rec["joint_states"] <= d["reference_max_states"]:
         team = TeamModel(cfg)
         jm = bdm.JointModel(team, team.task.weights)
         t1 = time.perf_counter()
@@ -102,6 +108,25 @@ def measure(args: tuple[str, dict]) -> dict:
                             "same_policy": bool(np.array_equal(ref.policy, p.oracle_policy))}
     rec["peak_mb"] = _rss_mb()
     return rec
+
+
+def _crowd(p, robots: int, t_pair: float, cpu_pair: float) -> dict:
+    """More robots: the crowd model and the learner's best response to the experts after the two-robot
+    pipeline (the whole pipeline's time is both); no oracle (it would plan every robot at once)."""
+    from solvers.crowd import respond_in_crowd
+    from sortenv.crowd import CrowdModel
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    crowd = CrowdModel(p.config.replace(n_robots=robots))
+    built = time.perf_counter() - t0
+    r = respond_in_crowd(p, robots, model=crowd)
+    s = r.solution
+    return {"n_robots": robots, "joint_states": crowd.n_states, "nonzeros": None, "crowd_model_seconds": built,
+            "br": {"states": crowd.n_states, "nonzeros": s.nonzeros, "build_seconds": s.build_seconds,
+                   "solve_seconds": s.solve_seconds, "iterations": s.iterations},
+            "step_nonzeros": int(sum(P.nnz for P in crowd.steps)),
+            "pipeline_seconds": t_pair + time.perf_counter() - t0, "pipeline_cpu_seconds": cpu_pair + time.process_time() - c0,
+            "peak_mb_plan": _rss_mb()}
 
 
 def run(cfg: Settings, out: Path, log=print) -> list[dict]:
@@ -146,26 +171,30 @@ def markdown(cfg: Settings, summ: dict) -> str:
     rows = []
     for r in summ["sizes"]:
         t = r["timings"]
-        ref = r.get("reference")
-        rows.append([r["size"], f"{r['joint_states']:,}", f"{r['nonzeros']:,}", f"{r['br']['nonzeros']:,}",
+        ref, crowd = r.get("reference"), "n_robots" in r
+        rows.append([r["size"], f"{r['joint_states']:,}", "-" if crowd else f"{r['nonzeros']:,}", f"{r['br']['nonzeros']:,}",
                      f"{ref['nonzeros']:,} ({ref['seconds']:.1f} s, same policy: {ref['same_policy']})" if ref else "not built",
-                     f"{t['models']:.1f}", f"{t['learning_random'] + t.get('learning_active', 0.0):.1f}",
+                     f"{t['models'] + r.get('crowd_model_seconds', 0.0):.1f}",
+                     f"{t['learning_random'] + t.get('learning_active', 0.0):.1f}",
                      f"{r['br']['build_seconds'] + r['br']['solve_seconds']:.1f}",
-                     f"{r['oracle']['build_seconds'] + r['oracle']['solve_seconds']:.1f}",
+                     "-" if crowd else f"{r['oracle']['build_seconds'] + r['oracle']['solve_seconds']:.1f}",
                      f"{r['pipeline_seconds']:.0f} ({r['pipeline_cpu_seconds']:.0f} CPU)" if "pipeline_cpu_seconds" in r
                      else f"{r['pipeline_seconds']:.0f}",
                      f"{r['peak_mb_plan']:,.0f}", f"{r['solo_time']:.0f} / {r['team_time']:.0f}"])
     head = ["size", "joint states", "non-zeros read (oracle)", "non-zeros read (best response)",
             "oracle joint-action matrix (reference)", "models (s)", "interaction learning (s)", "best response (s)",
             "oracle (s)", "whole pipeline (wall s)", "peak memory (MB)", f"alone / team time ({cfg.trials} runs, s)"]
+    note = ("\n\nROBOTSrBALLSxCOLORS: the two-robot pipeline, then the crowd model and the learner's best response to "
+            "the experts (its joint states; models: both models; best response: the crowd's; alone / team: the two-robot "
+            "runs; no oracle of the crowd is built)." if any("n_robots" in r for r in summ["sizes"]) else "")
     return (f"# Scale: the whole pipeline ({cfg.learning_episodes} learning episodes, seed {cfg.seed})\n\n"
-            + table(rows, head) + "\n\n" + goal_lines(summ["goals"]) + "\n")
+            + table(rows, head) + note + "\n\n" + goal_lines(summ["goals"]) + "\n")
 
 
 def main(argv=None) -> dict:
     cfg = parse_settings(Settings, argv, description=__doc__.split("\n\n")[0])
     if cfg.quick:
-        cfg = dataclasses.replace(cfg, sizes=("4x2", "3x3"), learning_episodes=50, trials=2)
+        cfg = dataclasses.replace(cfg, sizes=("4x2", "3x3", "3r3x2"), learning_episodes=50, trials=2)
     out = Path(cfg.out)
     t0 = time.perf_counter()
     summ = summarise(run(cfg, out))

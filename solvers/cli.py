@@ -4,11 +4,13 @@
     ballsort calibrate [--install] ...                                   # calibrate the abstraction from physics
     ballsort demo-video ...                                              # GIFs of the MuJoCo world
     ballsort ad-hoc [--teammates paper,red_only] ...                     # the learner with a population of teammates
+    ballsort crowd [--sim mujoco] ...                                    # three robots: joining two experts, or two learners
     ballsort datasets [--out datasets] ...                               # demonstrations and team runs as Minari datasets
 
 Each subcommand's options are the fields of its settings dataclass
 (:class:`solvers.experiments.Settings`, :class:`solvers.physics_jobs.CalibrateSettings`,
-:class:`solvers.physics_jobs.DemoVideoSettings`, :class:`solvers.ad_hoc.Settings`, :class:`solvers.datasets.Settings`);
+:class:`solvers.physics_jobs.DemoVideoSettings`, :class:`solvers.ad_hoc.Settings`, :class:`solvers.crowd_runs.Settings`,
+:class:`solvers.datasets.Settings`);
 ``ballsort SUBCOMMAND --help`` explains each.
 """
 
@@ -46,6 +48,12 @@ def _ad_hoc(s):
     run(s, command="ballsort ad-hoc")
 
 
+def _crowd(s):
+    from solvers.crowd_runs import run
+
+    run(s, command="ballsort crowd")
+
+
 def _datasets(s):
     from solvers.datasets import write_all
 
@@ -59,6 +67,10 @@ def _settings(name: str):
         return Settings
     if name == "ad-hoc":
         from solvers.ad_hoc import Settings
+
+        return Settings
+    if name == "crowd":
+        from solvers.crowd_runs import Settings
 
         return Settings
     if name == "solo-vs-team":
@@ -78,6 +90,8 @@ SUBCOMMANDS = {
     "demo-video": ("render GIFs of a scripted solo and team sort in the MuJoCo world", _demo_video),
     "ad-hoc": ("ad hoc teamwork: watch each teammate of a population once, team up; against alone and the oracle",
                _ad_hoc),
+    "crowd": ("more robots at one table: the learner joins two experts, two learners join one; against the experts alone",
+              _crowd),
     "datasets": ("write the expert's demonstration and the team's trajectories as Minari datasets (ballsort[datasets])",
                  _datasets),
 }

@@ -181,3 +181,21 @@ def test_crowd_benchmark_runs_and_resumes(tmp_path):
     assert rows == [ln for ln in again.stdout.splitlines() if ln.startswith("| ")]
     bad = subprocess.run(args[:3] + ["--n-robots", "2"], capture_output=True, text=True)
     assert bad.returncode != 0 and "from 3 to" in bad.stderr
+
+
+def test_a_physics_reading_is_projected_on_the_nearest_crowd_state():
+    from sortenv.mujoco.abstraction import project_crowd_state
+
+    cfg = TaskConfig(n_balls=2, n_robots=3)
+    m = CrowdModel(cfg)
+    names = m.codec.names
+    for s in (m.start, int(np.flatnonzero(m.locked)[0])):  # a state of the model reads as itself
+        assert project_crowd_state(m, m.fields[s]) == s
+    # read in physics: robots 0 and 2 locked, but robot 2's arm already retracting (not the locked configuration)
+    v = dict(zip(names, [0] * len(names)))
+    v |= {"location_0": 1, "arm_0": 1, "location_1": 1, "location_2": 1, "left_red": 1, "lock": 1, "locked": 5}
+    f = m.codec.decode(project_crowd_state(m, [v[n] for n in names]))
+    assert f["lock"] == 0 and f["locked"] == 0 and f["arm_0"] == 1 and f["left_red"] == 1
+    v |= {"arm_2": 1, "held_1": 1, "left_red": 1}  # the lock holds; a hand and the table count one ball twice
+    f = m.codec.decode(project_crowd_state(m, [v[n] for n in names]))
+    assert f["locked"] == 5 and f["lock"] == 1 and f["held_1"] == 1 and f["left_red"] == 0

@@ -65,11 +65,12 @@ def test_scale_benchmark_runs_and_resumes(tmp_path):
     import subprocess
     import sys
 
-    args = [sys.executable, "-m", "benchmarks.scale", "--sizes", "3x2,2x3", "--learning-episodes", "10", "--trials", "1",
-            "--out", str(tmp_path)]
+    args = [sys.executable, "-m", "benchmarks.scale", "--sizes", "3x2,2x3,3r3x2", "--learning-episodes", "10",
+            "--trials", "1", "--out", str(tmp_path)]
     first = subprocess.run(args, capture_output=True, text=True, check=True, timeout=600)
     assert "same policy: True" in first.stdout and "[MET] factored oracle's policy" in first.stdout
+    assert "| 3r3x2" in first.stdout and "ROBOTSrBALLSxCOLORS: the two-robot pipeline" in first.stdout
     again = subprocess.run(args, capture_output=True, text=True, check=True, timeout=600)
-    assert again.stdout.startswith("resuming: 2 finished sizes")
+    assert again.stdout.startswith("resuming: 3 finished sizes")
     bad = subprocess.run(args[:3] + ["--sizes", "12"], capture_output=True, text=True)
     assert bad.returncode != 0 and "expected BALLSxCOLORS" in bad.stderr
