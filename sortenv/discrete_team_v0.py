@@ -280,7 +280,8 @@ def parallel_env(config: TaskConfig | None = None, *, timing: str = "sync", **kw
     duration and only the robots whose action ended choose again
     (:class:`sortenv.async_team_env.AsyncTeamEnv`, which takes ``tick=`` and an ``AsyncTeamModel`` as ``model=``)."""
     model = kwargs.get("model")
-    n_robots = (config if config is not None else model.config if model is not None else TaskConfig()).n_robots
+    source = config if config is not None else getattr(model, "config", None)
+    n_robots = source.n_robots if isinstance(source, TaskConfig) else 2  # a bad config: the env says what is wrong
     if n_robots > 2:
         if timing != "sync":
             raise ValueError(f"timing={timing!r} is for two robots; TaskConfig.n_robots={n_robots} steps all robots at "
