@@ -32,7 +32,7 @@ import scipy.sparse as sp
 
 from solvers.ba_dec_mdp import BestResponse, joint_of_solo, planning_weights
 from solvers.evaluate import summarise_team_runs
-from solvers.factored import row_view
+from solvers.factored import BlockBackups, row_view
 from solvers.factored import solve as solve_factored
 from sortenv.crowd import CrowdModel
 
@@ -56,7 +56,7 @@ def _shift(M: sp.csr_matrix, a: np.ndarray, A: int) -> sp.csr_matrix:
     return sp.csr_matrix((M.data, M.indices.astype(np.int64) + a[rows] * S, M.indptr), shape=(S, A * S))
 
 
-class FactoredCrowd:
+class FactoredCrowd(BlockBackups):
     """Bellman backups of the crowd's planning problem: robots ``0 .. k-1`` fixed to ``fixed[r]``
     (``(S,)`` actions over joint states), the rest (one or two) planned.
 
@@ -159,28 +159,6 @@ class FactoredCrowd:
         cont[I] = c
         cont[self.terminal] = V[self.terminal][:, None]
         return self._reward(k) + self.jm.discount * cont
-
-    def backup(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        LV = self.learner_values(V)
-        best, arg = np.full(self.S, -np.inf), np.zeros(self.S, dtype=np.int64)
-        for k in self.blocks:
-            Q = self.q_block(k, V, LV)
-            a = np.argmax(Q, axis=1)
-            v = Q[self.ar, a]
-            better = v > best
-            np.copyto(best, v, where=better)
-            np.copyto(arg, a + k * self.A, where=better)
-        return best, arg
-
-    def greedy(self, V: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-        best, _ = self.backup(V)
-        LV = self.learner_values(V)
-        pick = np.full(self.S, -1, dtype=np.int64)
-        for k in self.blocks:
-            ok = self.q_block(k, V, LV) >= best[:, None] - tol
-            new = (pick < 0) & ok.any(axis=1)
-            pick[new] = k * self.A + np.argmax(ok[new], axis=1)
-        return pick
 
     def policy_mdp(self, pi: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
         """``(P_pi, r_pi)`` of joint-index policy ``pi`` (``block * A + learner action``)."""

@@ -8,7 +8,8 @@ discrete env of its team (:mod:`sortenv.crowd_env`, ``TaskConfig.n_robots`` robo
 
 * ``expert`` and ``pair``: the expert alone and the two-robot team (the main job's ``solo`` and
   ``team`` runs, the same seeds);
-* ``experts``: the ``n_robots - 1`` true experts without the learner, each by its own solo policy;
+* ``experts``: the ``n_robots - 1`` true experts, each by its own solo policy, the learner parked at home
+  (the same table, balls and places as every other team's; in physics the layout of three robots);
 * ``experts+learner``: the true experts and the learner's best response to their learned policies;
 * ``experts+naive``: the true experts and a copy of the learned expert (the naive teammate);
 * ``experts+informed``: the true experts and the best response to their *true* policies under the
@@ -62,6 +63,9 @@ class Settings:
     """Evaluation runs of each team."""
     learning_episodes: int = 1000
     """Interaction-learning episodes (horizon 3, random play: the main job's)."""
+    prior: float = 1.0
+    """Dirichlet pseudo-counts on every outcome of every interaction context (1: the paper's uniform counts;
+    the main job's --prior)."""
     seed: int = 0
     """Master seed (the main job's plan and trial seeds)."""
     out: str = ""
@@ -79,6 +83,8 @@ class Settings:
     def __post_init__(self):
         if not 3 <= self.n_robots <= MAX_ROBOTS:
             raise ValueError(f"--n-robots={self.n_robots} is invalid: from 3 to {MAX_ROBOTS} (two robots are the main job)")
+        if not self.prior > 0:
+            raise ValueError(f"--prior={self.prior} is invalid: pseudo-counts > 0")
         if self.trials < 1 or self.n_balls < 1 or self.learning_episodes < 0:
             raise ValueError(f"--trials={self.trials} and --n-balls={self.n_balls} must be >= 1, "
                              f"--learning-episodes={self.learning_episodes} >= 0")
@@ -106,6 +112,8 @@ def _key(cfg: Settings) -> str:
     keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "fresh", "quick", "workers")}
     if cfg.sim == "discrete":  # the discrete keys are those of before physics
         keep.pop("sim")
+    if cfg.prior == 1.0:  # the default's keys are those of before the prior was a setting
+        keep.pop("prior")
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -120,7 +128,8 @@ def _pair_plan(cfg: Settings, out: Path, key: str, log) -> Plan:
                 return p
         except ArtifactError as exc:
             log(f"{path} is unreadable ({exc}): planning again")
-    p = dataclasses.replace(plan(_world(cfg), seed=cfg.seed, episodes=cfg.learning_episodes, log=lambda *a: None), key=key)
+    p = dataclasses.replace(plan(_world(cfg), seed=cfg.seed, episodes=cfg.learning_episodes, prior=cfg.prior,
+                                 log=lambda *a: None), key=key)
     p.save(path)
     return p
 
@@ -152,8 +161,8 @@ def _teams(cfg: Settings, p: Plan, log) -> tuple[dict, dict]:
     informed = crowd_best_response(crowd, p.config.weights, true[:N - 1], crowd.outcome_prob,
                                    collision_cost=p.collision_cost)
     log(f"informed (true policies, true interactions): {informed.summary()}")
-    fewer = CrowdModel(p.config.replace(n_robots=N - 1))
-    teams = {"experts": (fewer, [crowd_policy(fewer, r, expert.policy) for r in range(N - 1)]),
+    idle = np.full(crowd.n_states, crowd.task.NOOP, dtype=np.int64)  # the learner parked at home
+    teams = {"experts": (crowd, true[:N - 1] + [idle]),
              "experts+learner": (crowd, true[:N - 1] + [one.policies[0]]),
              "experts+naive": (crowd, true[:N - 1] + [crowd_policy(crowd, N - 1, naive.policy)]),
              "experts+informed": (crowd, true[:N - 1] + [informed.policy]),
@@ -191,7 +200,7 @@ def run(cfg: Settings, *, command: str = "ballsort crowd", log=print) -> dict:
     teams, figures = _teams(cfg, p, log)
     seeds = trial_seeds(cfg.seed, cfg.trials)
     for name in CROWD_TEAMS:
-        run_one = _runner(cfg, p, name, *teams[name])
+        run_one = _runner(cfg, name, *teams[name])
         for i in range(cfg.trials):
             if (name, i) not in done:
                 rec = run_one(int(seeds[i])) | {"team": name, "trial": i, "key": key}
@@ -210,9 +219,9 @@ def run(cfg: Settings, *, command: str = "ballsort crowd", log=print) -> dict:
     return summ
 
 
-def _runner(cfg: Settings, p: Plan, name: str, model: CrowdModel, pols):
-    """``run(seed) -> record`` of team ``name`` in its world: the discrete crowd env, or MuJoCo's team env
-    (the experts alone in the two-robot env, each robot an expert acting on its own reading)."""
+def _runner(cfg: Settings, name: str, model: CrowdModel, pols):
+    """``run(seed) -> record`` of team ``name`` in its world: the discrete crowd env, or MuJoCo's team env of
+    as many robots (the same table, balls and parking poses for every team)."""
     if cfg.sim == "discrete":
         env = CrowdEnv(model.config, model=model, observation="index", agents=_names(model.n_robots, name))
         return lambda seed: run_crowd(env, pols, seed=seed)
@@ -220,19 +229,11 @@ def _runner(cfg: Settings, p: Plan, name: str, model: CrowdModel, pols):
     from sortenv.mujoco_team_v0 import MujocoTeamEnv
 
     env = MujocoTeamEnv(model.config)
-    if model.n_robots > 2:
-        return lambda seed: run_physics_crowd(env, model, pols, seed=seed)
-    from solvers.evaluate import run_physics_team
-    from sortenv.team import TeamModel
-
-    team, solo = TeamModel(model.config), SoloModel(model.config)
-    return lambda seed: run_physics_team(env, team, ExpertAgent(solo), ExpertAgent(solo), seed=seed)
+    return lambda seed: run_physics_crowd(env, model, pols, seed=seed)
 
 
 def _names(n: int, team: str) -> tuple[str, ...]:
     """The agents of ``team``'s env: experts then learners (``expert+learners``: one expert)."""
-    if team == "experts":
-        return tuple(f"expert_{i}" for i in range(n))
     if team == "expert+learners":
         return tuple(f"expert_{i}" for i in range(n - 2)) + ("learner_0", "learner_1")
     return tuple(f"expert_{i}" for i in range(n - 1)) + ("learner",)
@@ -250,9 +251,13 @@ def summarise_runs(cfg: Settings, runs: dict, p: Plan) -> dict:
     per = {name: _stats(rs, p.config.n_balls) for name, rs in runs.items()}
     t = {name: np.array([r["time"] for r in rs]) for name, rs in runs.items()}
 
+    rng = np.random.default_rng(0)
+
     def saving(a: str, b: str) -> dict:
         p_val = float(stats.ttest_ind(t[b], t[a], equal_var=False).pvalue) if len(t[a]) > 1 else float("nan")
-        return {"saving": 1.0 - per[a]["time_mean"] / per[b]["time_mean"], "welch_p": p_val}
+        boot = [1.0 - rng.choice(t[a], t[a].size).mean() / rng.choice(t[b], t[b].size).mean() for _ in range(2000)]
+        return {"saving": 1.0 - per[a]["time_mean"] / per[b]["time_mean"], "welch_p": p_val,
+                "ci95": [float(np.quantile(boot, 0.025)), float(np.quantile(boot, 0.975))]}
 
     savings = {"experts+learner vs experts": saving("experts+learner", "experts"),
                "experts+informed vs experts": saving("experts+informed", "experts"),
@@ -282,12 +287,16 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort crowd") -> str:
     rows = [[_LABELS[n], robots.get(n, N), f"{s['time_mean']:.1f} +- {s['time_std']:.1f}",
              f"{s['all_correct']}/{s['episodes']}", f"{s['minor']} / {s['major']}",
              "-" if n in ("expert", "pair", "experts") else s["learner_major"]] for n, s in summ["teams"].items()]
-    sv = [[k, f"{100 * v['saving']:.1f} %", f"{v['welch_p']:.2g}"] for k, v in summ["savings"].items()]
+    sv = [[k, f"{100 * v['saving']:.1f} %", f"{100 * v['ci95'][0]:.1f} .. {100 * v['ci95'][1]:.1f} %", f"{v['welch_p']:.2g}"]
+          for k, v in summ["savings"].items()]
     m = summ["model"]
     g = summ["goals"]["learner_saves_25_percent"]
-    lines = [f"# {N} robots at one table: {cfg.n_balls} balls, {cfg.trials} runs per team, "
-             f"{cfg.learning_episodes} learning episodes, seed {cfg.seed}", "",
-             f"`{' '.join([command, *sys.argv[1:]])}`", "", table(rows, head), "", table(sv, ["saving", "time saved", "Welch p"]),
+    world = " in physics (MuJoCo)" if cfg.sim == "mujoco" else ""
+    prior = f", prior {cfg.prior:g}" if cfg.prior != 1.0 else ""
+    lines = [f"# {N} robots at one table{world}: {cfg.n_balls} balls, {cfg.trials} runs per team, "
+             f"{cfg.learning_episodes} learning episodes{prior}, seed {cfg.seed}", "",
+             f"`{' '.join([command, *sys.argv[1:]])}`", "", table(rows, head), "",
+             table(sv, ["saving", "time saved", "95 % bootstrap interval", "Welch p"]),
              "", f"Crowd model: {m['joint_states']:,} joint states, {m['non_zeros']:,} non-zeros in the robots' step "
              f"matrices, built in {m['model_seconds']:.1f} s; best response {m['best_response']['seconds']:.1f} s "
              f"({m['best_response']['backups']} backups), two learners {m['two_learners']['seconds']:.1f} s, "

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from sortenv.team import MAJOR, MINOR, NONE
 
-__all__ = ["FactoredJoint", "row_view", "solve"]
+__all__ = ["BlockBackups", "FactoredJoint", "row_view", "solve"]
 
 
 def row_view(M: sp.csr_matrix, r0: int, r1: int) -> sp.csr_matrix:
@@ -42,7 +42,37 @@ def row_view(M: sp.csr_matrix, r0: int, r1: int) -> sp.csr_matrix:
     return view
 
 
-class FactoredJoint:
+class BlockBackups:
+    """The greedy backups over *blocks* that :func:`solve` runs: a subclass has ``S``, ``A``, ``ar``,
+    ``blocks``, ``learner_values(V)`` and ``q_block(k, V, LV)`` (``(S, A)`` values of block ``k``) and
+    ``policy_mdp(pi)``; the joint index is ``block * A + a``."""
+
+    def backup(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(max Q, first argmax)`` over the joint index ``block * A + aL``."""
+        LV = self.learner_values(V)
+        best, arg = np.full(self.S, -np.inf), np.zeros(self.S, dtype=np.int64)
+        for k in range(len(self.blocks)):
+            Q = self.q_block(k, V, LV)
+            a = np.argmax(Q, axis=1)
+            v = Q[self.ar, a]
+            better = v > best  # masked copies: no gathered temporaries per block
+            np.copyto(best, v, where=better)
+            np.copyto(arg, a + k * self.A, where=better)
+        return best, arg
+
+    def greedy(self, V: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """The lowest joint index within ``tol`` of the best (:func:`solvers.mdp.greedy_policy`'s rule)."""
+        best, _ = self.backup(V)
+        LV = self.learner_values(V)
+        pick = np.full(self.S, -1, dtype=np.int64)
+        for k in range(len(self.blocks)):
+            ok = self.q_block(k, V, LV) >= best[:, None] - tol
+            new = (pick < 0) & ok.any(axis=1)
+            pick[new] = k * self.A + np.argmax(ok[new], axis=1)
+        return pick
+
+
+class FactoredJoint(BlockBackups):
     """Bellman backups of the joint model ``jm`` (a :class:`~solvers.ba_dec_mdp.JointModel`: weights,
     penalty, collision cost, discount) under ``outcome_prob``, over expert blocks: ``expert_policy``
     ``(S,)`` fixed (the best response) or ``None`` (every expert action: the oracle)."""
@@ -122,30 +152,6 @@ class FactoredJoint:
         """``LV[m, aL] = (L_step[aL] V)(m)``, C-contiguous: each block's product ``E @ LV`` would
         otherwise copy the transposed view first."""
         return np.ascontiguousarray((self.team.L_step @ V).reshape(self.A, self.S).T)
-
-    def backup(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(max Q, first argmax)`` over the joint index ``block * A + aL``."""
-        LV = self.learner_values(V)
-        best, arg = np.full(self.S, -np.inf), np.zeros(self.S, dtype=np.int64)
-        for k in range(len(self.blocks)):
-            Q = self.q_block(k, V, LV)
-            a = np.argmax(Q, axis=1)
-            v = Q[self.ar, a]
-            better = v > best  # masked copies: no gathered temporaries per block
-            np.copyto(best, v, where=better)
-            np.copyto(arg, a + k * self.A, where=better)
-        return best, arg
-
-    def greedy(self, V: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-        """The lowest joint index within ``tol`` of the best (:func:`solvers.mdp.greedy_policy`'s rule)."""
-        best, _ = self.backup(V)
-        LV = self.learner_values(V)
-        pick = np.full(self.S, -1, dtype=np.int64)
-        for k in range(len(self.blocks)):
-            ok = self.q_block(k, V, LV) >= best[:, None] - tol
-            new = (pick < 0) & ok.any(axis=1)
-            pick[new] = k * self.A + np.argmax(ok[new], axis=1)
-        return pick
 
     def policy_mdp(self, pi: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
         """``(P_pi, r_pi)``: the ``(S, S)`` transitions and the rewards of joint-index policy ``pi``.

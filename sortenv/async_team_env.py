@@ -87,10 +87,7 @@ class AsyncTeamEnv(TeamEnv):
         return self._observe(self._s), self._infos(self._s, "none")
 
     def step(self, actions: dict[str, Any]):
-        if not self._was_reset:
-            raise RuntimeError("step() called before reset(); call reset() first")
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+        self._check_live()
         a = list(self._check_actions(actions))
         b, rand = self._s, self.np_random.random
         r = self._reward(b, a)

@@ -33,6 +33,7 @@ from pettingzoo import ParallelEnv
 
 from sortenv.crowd import CrowdModel, robot_names
 from sortenv.discrete_solo import LazyRows, SamplingTable, start_state
+from sortenv.discrete_team_v0 import Tally, checked_actions
 from sortenv.render import draw_scene, text_scene
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, OUTCOMES
@@ -40,7 +41,7 @@ from sortenv.team import MAJOR, MINOR, OUTCOMES
 __all__ = ["CrowdEnv"]
 
 
-class CrowdEnv(ParallelEnv):
+class CrowdEnv(ParallelEnv, Tally):
     """The discrete sorting env of ``config.n_robots`` robots (see the module docstring)."""
 
     metadata = {"name": "ballsort_discrete_team_v0", "render_modes": ["human", "ansi", "rgb_array"],
@@ -137,10 +138,7 @@ class CrowdEnv(ParallelEnv):
         return self._observe(self._s), self._infos(self._s, "none")
 
     def step(self, actions: dict[str, Any]):
-        if not self._was_reset:
-            raise RuntimeError("step() called before reset(); call reset() first")
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+        self._check_live()
         acts = self._check_actions(actions)
         s, rand, N = self._s, self.np_random.random, self._N
         kinds = [self._kind[r][s][acts[r]] for r in range(N)]
@@ -226,33 +224,11 @@ class CrowdEnv(ParallelEnv):
         return self.task.check_action(action, f"agent {agent!r}")
 
     def _check_actions(self, actions) -> list[int]:
-        if not isinstance(actions, dict):
-            raise ValueError(f"step() takes a dict {{agent: action}} for agents {self.agents}, got {type(actions).__name__}")
-        extra = sorted(set(actions) - set(self.names), key=str)
-        if extra:
-            raise ValueError(f"unknown agents {extra} in step(); the agents are {list(self.names)}")
-        missing = [a for a in self.names if a not in actions]
-        if missing:
-            raise ValueError(f"no action for agent {missing[0]!r}: step() needs one action for each of "
-                             f"{self.agents}; allowed actions: " + ", ".join(f"{i}={n}" for i, n in enumerate(self.task.actions)))
-        return [self.check_action(a, actions[a]) for a in self.names]
-
-    def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
-        if held_before and not held_after and loc >= 2:
-            self._bins[held_before - 1][loc - 2] += 1
-            if held_before - 1 == loc - 2:
-                self._correct += 1
-            else:
-                self._wrong += 1
+        return checked_actions(actions, self.names, self.agents, self.check_action, self.task)
 
     def _reset_counters(self) -> None:
-        C = self.task.n_colors
-        self._steps, self._time = 0, 0.0
-        self._minor = self._major = 0
+        super()._reset_counters()
         self._by_pair = {p: [0, 0] for p in self._pairs}
-        self._correct = self._wrong = 0
-        self._bins = [[0] * C for _ in range(C)]
-        self._floor = [0] * C
 
     def _observe(self, s: int):
         if self.observation_mode == "index":

@@ -37,12 +37,56 @@ from sortenv.render import draw_scene, text_scene
 from sortenv.task import TaskConfig
 from sortenv.team import MAJOR, MINOR, TeamModel
 
-__all__ = ["env", "parallel_env", "raw_env", "TeamEnv"]
+__all__ = ["env", "parallel_env", "raw_env", "TeamEnv", "Tally", "checked_actions"]
 
 AGENTS = ("expert", "learner")
 
 
-class TeamEnv(ParallelEnv):
+def checked_actions(actions, names, live, check, task) -> list[int]:
+    """The actions of ``step(actions)`` in ``names`` order, each checked by ``check(agent, action)``; a
+    ``ValueError`` for a non-dict, an unknown agent or a missing one (``live``: the agents still acting)."""
+    if not isinstance(actions, dict):
+        raise ValueError(f"step() takes a dict {{agent: action}} for agents {live}, got {type(actions).__name__}")
+    extra = sorted(set(actions) - set(names), key=str)
+    if extra:
+        raise ValueError(f"unknown agents {extra} in step(); the agents are {list(names)}")
+    missing = [a for a in names if a not in actions]
+    if missing:
+        raise ValueError(f"no action for agent {missing[0]!r}: step() needs one action for each of {live}; allowed "
+                         "actions: " + ", ".join(f"{i}={n}" for i, n in enumerate(task.actions)))
+    return [check(a, actions[a]) for a in names]
+
+
+class Tally:
+    """What a discrete team env counts in an episode: steps, time, collisions, balls sorted into each bin."""
+
+    def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
+        """A robot that held ``held_before`` holds ``held_after`` at ``loc``: a ball dropped into a bin counts."""
+        if held_before and not held_after and loc >= 2:
+            self._bins[held_before - 1][loc - 2] += 1
+            if held_before - 1 == loc - 2:
+                self._correct += 1
+            else:
+                self._wrong += 1
+
+    def _reset_counters(self) -> None:
+        C = self.task.n_colors
+        self._steps = 0
+        self._time = 0.0
+        self._minor = self._major = 0
+        self._correct = self._wrong = 0
+        self._bins = [[0] * C for _ in range(C)]
+        self._floor = [0] * C
+
+    def _check_live(self) -> None:
+        """``step()`` before ``reset()`` or after the episode ended is a ``RuntimeError``."""
+        if not self._was_reset:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+
+
+class TeamEnv(ParallelEnv, Tally):
     """The two-robot discrete sorting env (see module docstring)."""
 
     metadata = {"name": "ballsort_discrete_team_v0", "render_modes": ["human", "ansi", "rgb_array"],
@@ -128,10 +172,7 @@ class TeamEnv(ParallelEnv):
         return self._observe(s), self._infos(s, "none")
 
     def step(self, actions: dict[str, Any]):
-        if not self._was_reset:
-            raise RuntimeError("step() called before reset(); call reset() first")
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+        self._check_live()
         aE, aL = self._check_actions(actions)
         s = self._s
         rand = self.np_random.random
@@ -217,35 +258,8 @@ class TeamEnv(ParallelEnv):
         return self.task.check_action(action, f"agent {agent!r}")
 
     def _check_actions(self, actions) -> tuple[int, int]:
-        if not isinstance(actions, dict):
-            raise ValueError(f"step() takes a dict {{agent: action}} for agents {self.agents}, "
-                             f"got {type(actions).__name__}")
-        extra = sorted(set(actions) - set(AGENTS), key=str)
-        if extra:
-            raise ValueError(f"unknown agents {extra} in step(); the agents are {list(AGENTS)}")
-        missing = [a for a in AGENTS if a not in actions]
-        if missing:
-            raise ValueError(f"no action for agent {missing[0]!r}: step() needs one action for each of "
-                             f"{self.agents}; allowed actions: " + ", ".join(
-                                 f"{i}={n}" for i, n in enumerate(self.task.actions)))
-        return self.check_action("expert", actions["expert"]), self.check_action("learner", actions["learner"])
-
-    def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
-        if held_before and not held_after and loc >= 2:
-            self._bins[held_before - 1][loc - 2] += 1
-            if held_before - 1 == loc - 2:
-                self._correct += 1
-            else:
-                self._wrong += 1
-
-    def _reset_counters(self) -> None:
-        C = self.task.n_colors
-        self._steps = 0
-        self._time = 0.0
-        self._minor = self._major = 0
-        self._correct = self._wrong = 0
-        self._bins = [[0] * C for _ in range(C)]
-        self._floor = [0] * C
+        aE, aL = checked_actions(actions, AGENTS, self.agents, self.check_action, self.task)
+        return aE, aL
 
     def _observe(self, s: int):
         if self.observation_mode == "index":
