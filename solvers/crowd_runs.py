@@ -6,8 +6,9 @@ the main job (:func:`solvers.method.plan` in a :class:`~solvers.worlds.DiscreteW
 and seeds), then plans in the crowd's model (:func:`solvers.crowd.respond_in_crowd`).  Runs, each in the
 discrete env of its team (:mod:`sortenv.crowd_env`, ``TaskConfig.n_robots`` robots):
 
-* ``expert`` and ``pair``: the expert alone and the two-robot team (the main job's ``solo`` and
-  ``team`` runs, the same seeds);
+* ``expert`` and ``pair``: the expert alone and the two-robot team of the same plan (in the discrete
+  world the main job's ``solo`` and ``team`` runs, the same seeds; in MuJoCo planned with a drive as one
+  step, as the crowd is, where the main job splits a drive into the calibration's steps);
 * ``experts``: the ``n_robots - 1`` true experts, each by its own solo policy, the learner parked at home
   (the same table, balls and places as every other team's; in physics the layout of three robots);
 * ``experts+learner``: the true experts and the learner's best response to their learned policies;
@@ -270,7 +271,7 @@ def summarise_runs(cfg: Settings, runs: dict, p: Plan) -> dict:
             "goals": {"learner_saves_25_percent": {"value": goal, "target": 0.25, "met": bool(goal >= 0.25)}}}
 
 
-_LABELS = {"expert": "the expert alone", "pair": "expert + learner (the main job's team)",
+_LABELS = {"expert": "the expert alone", "pair": "expert + learner (two robots)",
            "experts": "the experts alone", "experts+learner": "experts + the learner's best response",
            "experts+naive": "experts + the naive teammate", "experts+informed": "experts + the informed best response",
            "expert+learners": "one expert + two learners planned together"}

@@ -313,3 +313,23 @@ def test_the_two_robot_team_is_unchanged():
     env = mujoco_team_v0.parallel_env()
     assert env.possible_agents == ["expert", "learner"] and env.sim.obs.crowd is None
     assert Task(TaskConfig()).team_fields.names[:3] == ("location_E", "arm_E", "held_E")
+
+
+def test_the_crowd_benchmark_runs_in_physics(tmp_path):
+    """The learner watches and learns in MuJoCo and plans for three robots; every team runs in the physics of
+    three robots (the experts alone with the learner parked), each run's collisions counted by pair."""
+    import json
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "benchmarks.crowd", "--sim", "mujoco", "--quick", "--out", str(tmp_path)]
+    out = subprocess.run(args, capture_output=True, text=True, check=True, timeout=900)
+    assert "in physics (MuJoCo)" in out.stdout and (tmp_path / "crowd.png").is_file()
+    res = json.loads((tmp_path / "results.json").read_text())
+    teams = res["summary"]["teams"]
+    assert teams["expert"]["all_correct"] == 3 and all(t["episodes"] == 3 for t in teams.values())
+    runs = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
+    crowd = [r for r in runs if r["team"] not in ("expert", "pair")]
+    assert len(crowd) == 5 * 3 and all(set(r["by_pair"]) == {"expert_0/expert_1", "expert_0/learner", "expert_1/learner"}
+                                       for r in crowd)
+    assert all(r["sorted_correctly"] + r["sorted_wrongly"] + r["floor"] <= 4 for r in crowd)
