@@ -80,6 +80,9 @@ class Settings:
     every run in MuJoCo, planned over the physics calibration with a drive as one step)."""
     workers: int = 0
     """MuJoCo: processes for the interaction learning and the two-robot runs (0: every core)."""
+    drive_steps: int = 1
+    """MuJoCo: steps a drive takes in the planning model (1 or 2; the calibration's 5 would give three robots
+    4 billion field tuples to enumerate, 2 gives 1.3 M joint states at 12 balls)."""
 
     def __post_init__(self):
         if not 3 <= self.n_robots <= MAX_ROBOTS:
@@ -91,6 +94,9 @@ class Settings:
                              f"--learning-episodes={self.learning_episodes} >= 0")
         if self.sim not in ("discrete", "mujoco"):
             raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if self.drive_steps not in (1, 2) or (self.drive_steps != 1 and self.sim != "mujoco"):
+            raise ValueError(f"--drive-steps={self.drive_steps} is invalid: 1 or 2, with --sim mujoco (the discrete task "
+                             "has drives of one step)")
         if self.sim == "mujoco":
             from sortenv.mujoco.world import MAX_WORLD_ROBOTS
 
@@ -113,8 +119,9 @@ def _key(cfg: Settings) -> str:
     keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "fresh", "quick", "workers")}
     if cfg.sim == "discrete":  # the discrete keys are those of before physics
         keep.pop("sim")
-    if cfg.prior == 1.0:  # the default's keys are those of before the prior was a setting
-        keep.pop("prior")
+    for name, default in (("prior", 1.0), ("drive_steps", 1)):  # the default's keys are those of before these settings
+        if keep[name] == default:
+            keep.pop(name)
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -137,11 +144,11 @@ def _pair_plan(cfg: Settings, out: Path, key: str, log) -> Plan:
 
 def _world(cfg: Settings):
     """The two-robot world the learner watches and learns in: the tabular envs, or MuJoCo over the physics
-    calibration with a drive as one step (the crowd's joint states grow with the cube of a robot's)."""
+    calibration with a drive in ``drive_steps`` steps (the crowd's joint states grow with the cube of a robot's)."""
     if cfg.sim == "mujoco":
         from solvers.worlds import MujocoWorld
 
-        return MujocoWorld(TaskConfig(n_balls=cfg.n_balls), drive_steps=1, workers=cfg.workers, seed=cfg.seed)
+        return MujocoWorld(TaskConfig(n_balls=cfg.n_balls), drive_steps=cfg.drive_steps, workers=cfg.workers, seed=cfg.seed)
     return DiscreteWorld(TaskConfig(n_balls=cfg.n_balls))
 
 
