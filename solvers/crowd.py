@@ -11,8 +11,8 @@ oracle's expert actions are in :mod:`solvers.factored`.  ``V' = V[countdown]`` (
 after the robots' steps).  Where robots interact, each interacting pair's outcome is drawn from the
 planning model's ``outcome_prob`` (:meth:`~sortenv.crowd.CrowdModel.outcome_sets`: nobody collides,
 only minor collisions, or which robots lock), and the reward is the model's
-(:meth:`~sortenv.crowd.CrowdModel.team_reward`: the flat penalty for the robots at an interaction's
-table, every other robot's own reward) minus ``collision_cost`` times the probability that something
+(the flat penalty for the robots at an interaction's table, every other robot's own reward:
+:attr:`~sortenv.crowd.CrowdModel.own_reward`) minus ``collision_cost`` times the probability that something
 collides.
 
 The problem is solved by :func:`solvers.factored.solve` (the modified policy iteration of
@@ -103,6 +103,7 @@ class FactoredCrowd(BlockBackups):
         self.I = np.flatnonzero(model.free.any(axis=0))
         self.terminal = np.flatnonzero(model.terminal)
         self._mixes: dict[int, tuple] = {}
+        self._rewards: dict[int, np.ndarray] = {}
         self.nonzeros = int(self.L.nnz) + (int(self.pre.nnz) if self.pre is not None else 0) + (
             int(model.steps[self.planned[0]].nnz) if n_blocks > 1 else 0)
 
@@ -135,13 +136,17 @@ class FactoredCrowd(BlockBackups):
         return self._mixes[k]
 
     def _reward(self, k: int) -> np.ndarray:
-        R = self._fixed_reward[:, None] + self._R_learner
-        if self._R_block is not None:
-            R = R + self._R_block[:, k][:, None]
-        if self.collision_cost:
-            R[self.I] -= self.collision_cost * (1.0 - self._mix(k)[0])
-        R[self.terminal] = 0.0
-        return R
+        """``(S, A)`` team reward of block ``k`` and every learner action (the expected collision cost on
+        interacting rows, 0 in terminal states); cached: it does not change between backups."""
+        if k not in self._rewards:
+            R = self._fixed_reward[:, None] + self._R_learner
+            if self._R_block is not None:
+                R = R + self._R_block[:, k][:, None]
+            if self.collision_cost:
+                R[self.I] -= self.collision_cost * (1.0 - self._mix(k)[0])
+            R[self.terminal] = 0.0
+            self._rewards[k] = R
+        return self._rewards[k]
 
     def learner_values(self, V: np.ndarray) -> np.ndarray:
         """``LV[m, a] = (L_step[a] V[countdown])(m)``."""
@@ -150,7 +155,8 @@ class FactoredCrowd(BlockBackups):
     def q_block(self, k: int, V: np.ndarray, LV: np.ndarray) -> np.ndarray:
         X = LV if self._B is None else self._B[k] @ LV
         cont = X if self.pre is None else self.pre @ X
-        cont = np.array(cont, copy=True)
+        if cont is LV:  # rows are written below: LV serves every block
+            cont = LV.copy()
         I = self.I
         none, minor, majors = self._mix(k)
         c = none * cont[I] + minor * V[self.model.countdown[I]][:, None]
@@ -175,7 +181,6 @@ class FactoredCrowd(BlockBackups):
         scale[I] = none
         scale[self.terminal] = 0.0
         rows, cols, vals = [I, self.terminal], [m.countdown[I], self.terminal], [minor, np.ones(self.terminal.size)]
-        cc = np.zeros(S)
         for b, pr in majors.items():
             rows.append(I)
             cols.append(np.maximum(m.major_next(b)[I], 0))
@@ -185,12 +190,10 @@ class FactoredCrowd(BlockBackups):
         P = P.tocsr()
         P.sum_duplicates()
         P.eliminate_zeros()
-        r = self._fixed_reward + self._R_learner[self.ar, aL]
-        if self._R_block is not None:
-            r = r + self._R_block[self.ar, k]
-        cc[I] = 1.0 - none
-        r = r - self.collision_cost * cc
-        r[self.terminal] = 0.0
+        r = np.empty(S)
+        for b in self.blocks:  # each state's reward under its block and learner action, as the backups read it
+            at = np.flatnonzero(k == b)
+            r[at] = self._reward(b)[at, aL[at]]
         return P, r
 
 

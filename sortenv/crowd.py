@@ -41,12 +41,11 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-import scipy.sparse as sp
 
 from sortenv.codec import StateCodec
 from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, RETRACTED, Task, TaskConfig
-from sortenv.team import interaction_kinds, interaction_model, robot_step_matrix
+from sortenv.team import gather_per_robot, interaction_kinds, interaction_model, robot_step_matrix, solo_states
 
 __all__ = ["CrowdModel", "robot_names"]
 
@@ -102,7 +101,7 @@ class CrowdModel:
         #: action_masks[r, s, a]: the precondition (only noop while robot r's arm is locked or it is en route)
         self.action_masks = masks
         #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longest)
-        self.step_seconds = self._per_robot(solo.step_seconds)
+        self.step_seconds = gather_per_robot(self.local, solo.step_seconds)
         #: own_reward[r, s]: robot r's own reward counts in the team reward (it is not at the table of an
         #: interaction state, whose robots share the flat penalty instead)
         self.own_reward = ~(self.interaction[None, :] & self.at_table)
@@ -138,8 +137,8 @@ class CrowdModel:
         #: is_locked[r, s]: robot r's arm is locked
         self.is_locked = np.stack([((self.locked_mask >> r) & 1).astype(bool) for r in range(N)])
         #: solo state index of each robot's local view of the joint state
-        self.local = np.stack([self._solo_index(f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.transit[r])
-                               for r in range(N)])
+        self.local = np.stack([solo_states(self.solo, f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.left,
+                                           self.transit[r]) for r in range(N)])
         #: at_table[r, s]: robot r is at the table (not en route)
         self.at_table = (self.location == t.TABLE) & (self.transit == 0)
         #: interaction states: two or more robots at the table (locked ones included)
@@ -170,31 +169,10 @@ class CrowdModel:
         able = self.at_table & ~self.is_locked & ~self.terminal[None, :]
         return able & (able.sum(axis=0) >= 2)[None, :]
 
-    def _solo_index(self, loc, arm, held, transit):
-        fields = {"location": loc, "arm": arm, "held": held, "transit": transit}
-        fields.update({f"left_{c}": self.left[:, i] for i, c in enumerate(self.task.colors)})
-        return self.solo.codec.encode_fields(fields)
-
-    def _per_robot(self, table: np.ndarray) -> np.ndarray:
-        out = np.empty((self.n_robots, self.n_states, *table.shape[1:]), dtype=table.dtype)
-        for r in range(self.n_robots):
-            np.take(table, self.local[r], axis=0, out=out[r])
-        return out
-
     # ------------------------------------------------------------------ queries
     def local_rewards(self, weights) -> np.ndarray:
         """``(N, S, A)``: each robot's reward under ``weights`` at its local view."""
-        return self._per_robot(self.solo.reward(weights))
-
-    def team_reward(self, s, actions, *, R_local: np.ndarray | None = None, penalty: float | None = None):
-        """Team reward at states ``s`` under the robots' ``actions`` (``N`` arrays broadcasting with ``s``):
-        the flat penalty in interaction states plus the rewards of the robots away from that table."""
-        R = self.R_local if R_local is None else R_local
-        pen = self.config.interaction_penalty if penalty is None else penalty
-        out = np.where(self.interaction[s], pen, 0.0)
-        for r in range(self.n_robots):
-            out = out + np.where(self.own_reward[r, s], R[r, s, actions[r]], 0.0)
-        return out
+        return gather_per_robot(self.local, self.solo.reward(weights))
 
     def pair_contexts(self, s, actions) -> np.ndarray:
         """``(n_pairs, ...)`` interaction contexts of each robot pair (:attr:`pairs`) at states ``s``
@@ -265,8 +243,3 @@ class CrowdModel:
             parts.append(f"{name}: {where}, {t.arm_positions[f[f'arm_{r}']]}, holding {t.held_items[f[f'held_{r}']]}{lock}")
         lock = f", locks for {f['lock']} steps" if f["lock"] else ""
         return "; ".join(parts) + f"; left {left}{lock}"
-
-    def as_pairs_matrix(self, r: int, a: np.ndarray) -> sp.csr_matrix:
-        """``(S, S)``: robot ``r``'s step rows under action ``a[s]`` at each state ``s``."""
-        S = self.n_states
-        return self.steps[r][np.asarray(a, dtype=np.int64) * S + np.arange(S)]

@@ -12,8 +12,8 @@ Per-agent observation (``observation="fields"``): ``MultiDiscrete`` ``[own locat
 held, then each other robot's location, arm, held in robot order, left_<color>..., lock, own arm
 locked, each other's arm locked, own transit, each other's transit]``; ``observation="index"``: the
 joint state index.  ``state()`` is the joint state's fields in the model's order.  Every agent
-receives the team reward (:meth:`sortenv.crowd.CrowdModel.team_reward`: the flat penalty for the
-robots at an interaction's table, every other robot's own reward).  ``info[agent]`` has what the
+receives the team reward (the flat penalty for the robots at an interaction's table, every other
+robot's own reward: :attr:`sortenv.crowd.CrowdModel.own_reward`).  ``info[agent]`` has what the
 two-robot env's has: ``action_mask``, ``collision`` (the worst outcome this step), counts
 ``collisions_minor`` and ``collisions_major`` of colliding pairs, ``collisions_by_pair``
 (``{"<agent>/<agent>": {"minor": n, "major": n}}`` for every pair), ``sorted_correctly``,
@@ -49,14 +49,7 @@ class CrowdEnv(ParallelEnv, Tally):
 
     def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
                  render_mode: str | None = None, model: CrowdModel | None = None, agents=None):
-        if config is not None and not isinstance(config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        if model is not None and config is not None and model.config != config:
-            raise ValueError("model was built for another configuration than config")
-        if observation not in ("fields", "index"):
-            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
+        self._check_arguments(config, model, observation, render_mode)
         self.model = m = model if model is not None else CrowdModel(config)
         self.task, self.config, N = m.task, m.config, m.n_robots
         names = robot_names(N) if agents is None else tuple(agents)
@@ -68,6 +61,8 @@ class CrowdEnv(ParallelEnv, Tally):
         self.render_mode, self.observation_mode = render_mode, observation
         S, A = m.n_states, m.n_actions
         self._S, self._A, self._N = S, A, N
+        #: a view's fields before the locked bits: every robot's location, arm, held, the balls left, lock
+        self._n_lead = 3 * N + self.task.n_colors + 1
         self._views = [self._view(r) for r in range(N)]
         if observation == "fields":
             self.observation_spaces = {a: spaces.MultiDiscrete(self._view_radices(r)) for r, a in enumerate(names)}
@@ -106,15 +101,13 @@ class CrowdEnv(ParallelEnv, Tally):
         return np.array(cols + [F[f"transit_{q}"] for q in order]), order
 
     def _view_radices(self, r: int) -> list[int]:
-        cols, order = self._views[r]
-        rad = self.model.codec.radices
-        n_lead = 3 * self._N + self.task.n_colors + 1
+        cols, _ = self._views[r]
+        rad, n_lead = self.model.codec.radices, self._n_lead
         return [int(x) for x in rad[cols[:n_lead]]] + [2] * self._N + [int(x) for x in rad[cols[n_lead:]]]
 
     def _observe_one(self, r: int, s: int) -> np.ndarray:
         cols, order = self._views[r]
-        row = self.model.fields[s]
-        n_lead = 3 * self._N + self.task.n_colors + 1
+        row, n_lead = self.model.fields[s], self._n_lead
         mask = int(row[self.model.fields_layout["locked"]])
         bits = [(mask >> q) & 1 for q in order]
         return np.array(list(row[cols[:n_lead]]) + bits + list(row[cols[n_lead:]]), dtype=np.int64)

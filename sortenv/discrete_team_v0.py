@@ -58,7 +58,8 @@ def checked_actions(actions, names, live, check, task) -> list[int]:
 
 
 class Tally:
-    """What a discrete team env counts in an episode: steps, time, collisions, balls sorted into each bin."""
+    """What a discrete team env counts in an episode (steps, time, collisions, balls sorted into each bin) and
+    the checks every one of them makes (its constructor's arguments, a step on a live episode)."""
 
     def _sorted(self, held_before: int, held_after: int, loc: int) -> None:
         """A robot that held ``held_before`` holds ``held_after`` at ``loc``: a ball dropped into a bin counts."""
@@ -78,6 +79,17 @@ class Tally:
         self._bins = [[0] * C for _ in range(C)]
         self._floor = [0] * C
 
+    def _check_arguments(self, config, model, observation: str, render_mode: str | None) -> None:
+        """The constructor's arguments: a ``ValueError`` naming what is wrong and what is allowed."""
+        if config is not None and not isinstance(config, TaskConfig):
+            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
+        if model is not None and config is not None and model.config != config:
+            raise ValueError("model was built for another configuration than config")
+        if observation not in ("fields", "index"):
+            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
+
     def _check_live(self) -> None:
         """``step()`` before ``reset()`` or after the episode ended is a ``RuntimeError``."""
         if not self._was_reset:
@@ -94,14 +106,7 @@ class TeamEnv(ParallelEnv, Tally):
 
     def __init__(self, config: TaskConfig | None = None, *, observation: str = "fields",
                  render_mode: str | None = None, model: TeamModel | None = None):
-        if config is not None and not isinstance(config, TaskConfig):
-            raise ValueError(f"config must be a TaskConfig, got {type(config).__name__}")
-        if model is not None and config is not None and model.config != config:
-            raise ValueError("model was built for another configuration than config")
-        if observation not in ("fields", "index"):
-            raise ValueError(f"observation={observation!r} is invalid: allowed 'fields' or 'index'")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is invalid: allowed {self.metadata['render_modes']} or None")
+        self._check_arguments(config, model, observation, render_mode)
         self.model = model if model is not None else TeamModel(config)
         m = self.model
         self.task = m.task

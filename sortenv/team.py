@@ -40,7 +40,8 @@ from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, HOLD, INTERACTION_KINDS, RETRACTED, Task, TaskConfig
 
 __all__ = ["TeamModel", "NONE", "MINOR", "MAJOR", "OUTCOMES", "SEVERITY", "context_pairs", "interaction_kinds",
-           "interaction_model", "robot_step_matrix", "worse"]
+           "interaction_model", "robot_step_matrix",
+           "gather_per_robot", "solo_states", "worse"]
 
 NONE, MINOR, MAJOR = 0, 1, 2
 OUTCOMES = ("none", "minor", "major")
@@ -90,6 +91,24 @@ def interaction_kinds(solo: SoloModel, local: np.ndarray, arm: np.ndarray, free:
         k = np.where((k < 0) & (arm == EXTENDED)[:, None], HOLD, k)
     k[~free] = -1
     return k.astype(np.int8)
+
+
+def solo_states(solo: SoloModel, loc, arm, held, left: np.ndarray, transit) -> np.ndarray:
+    """The solo state index of one robot's local view of each joint state: its own location, arm, held
+    and transit, and the shared table's balls left (``left[:, c]`` per color)."""
+    fields = {"location": loc, "arm": arm, "held": held, "transit": transit}
+    fields.update({f"left_{c}": left[:, i] for i, c in enumerate(solo.task.colors)})
+    return solo.codec.encode_fields(fields)
+
+
+def gather_per_robot(local: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``[table[local[0]], table[local[1]], ...]``: a solo table read at each robot's local states, gathered
+    straight into the result (stacking gathered copies doubled the peak: the features alone are 0.6 GB at
+    18 balls of three colors with two robots)."""
+    out = np.empty((len(local), local.shape[1], *table.shape[1:]), dtype=table.dtype)
+    for r in range(len(local)):
+        np.take(table, local[r], axis=0, out=out[r])
+    return out
 
 
 def robot_step_matrix(codec: StateCodec, solo: SoloModel, local: np.ndarray, stay: np.ndarray, suffix: str, *,
@@ -168,7 +187,7 @@ class TeamModel:
         self._state_sets(f)
         self._special_successors(f)
         #: step_seconds[r, s, a]: seconds of robot r's step with intended action a (a joint step lasts the longer)
-        self.step_seconds = self._per_robot(solo.step_seconds)
+        self.step_seconds = gather_per_robot(self.local, solo.step_seconds)
         self.E_step = self._step_matrix(0)
         self.L_step = self._step_matrix(1)
         self._interaction_model()
@@ -176,8 +195,8 @@ class TeamModel:
         #: field order of the learner's view (own fields first): ``fields[:, swap_roles]``; its own inverse
         self.swap_roles = self.task.team_view(1)
         #: true team reward pieces: R_local[r, s, a] under the configured weights
-        self.R_local = self._per_robot(solo.reward())
-        self.phi_local = self._per_robot(solo.phi)
+        self.R_local = gather_per_robot(self.local, solo.reward())
+        self.phi_local = gather_per_robot(self.local, solo.phi)
 
     # ------------------------------------------------------------------ construction
     def _valid(self, location_E, arm_E, held_E, location_L, arm_L, held_L, lock, transit_E, transit_L, **left):
@@ -200,7 +219,7 @@ class TeamModel:
         self.lock = f["lock"]
         self.transit = np.stack([f["transit_E"], f["transit_L"]])
         #: solo state index of each robot's local view of the joint state
-        self.local = np.stack([self._solo_index(f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.left,
+        self.local = np.stack([solo_states(self.solo, f[f"location_{r}"], f[f"arm_{r}"], f[f"held_{r}"], self.left,
                                                 self.transit[k]) for k, r in enumerate(("E", "L"))])
         #: interaction states S_I: both robots at the table (locked states included)
         self.interaction = (f["location_E"] == t.TABLE) & (f["location_L"] == t.TABLE) & (self.transit == 0).all(axis=0)
@@ -245,20 +264,6 @@ class TeamModel:
         self.action_masks = masks
 
     # ------------------------------------------------------------------ helpers
-    def _solo_index(self, loc, arm, held, left, transit):
-        fields = {"location": loc, "arm": arm, "held": held, "transit": transit}
-        fields.update({f"left_{c}": left[:, i] for i, c in enumerate(self.task.colors)})
-        return self.solo.codec.encode_fields(fields)
-
-    def _per_robot(self, table: np.ndarray) -> np.ndarray:
-        """``[table[local[0]], table[local[1]]]``: a solo table read at each robot's local states, gathered
-        straight into the result (stacking two gathered copies doubled the peak: the features alone are
-        0.6 GB at 18 balls of three colors)."""
-        out = np.empty((2, self.n_states, *table.shape[1:]), dtype=table.dtype)
-        for r in range(2):
-            np.take(table, self.local[r], axis=0, out=out[r])
-        return out
-
     def _step_matrix(self, r: int) -> sp.csr_matrix:
         """Joint transition of robot ``r`` alone acting by its individual dynamics (other fixed;
         locked states stay): :func:`robot_step_matrix`."""
