@@ -47,7 +47,7 @@ from sortenv.tabular import SoloModel
 from sortenv.task import EXTENDED, RETRACTED, Task, TaskConfig
 from sortenv.team import gather_per_robot, interaction_kinds, interaction_model, robot_step_matrix, solo_states
 
-__all__ = ["CrowdModel", "robot_names"]
+__all__ = ["CrowdModel", "CrowdViews", "robot_names", "robot_suffix"]
 
 
 def robot_names(n_robots: int) -> tuple[str, ...]:
@@ -57,6 +57,50 @@ def robot_names(n_robots: int) -> tuple[str, ...]:
     if n < 2:
         raise ValueError(f"n_robots={n_robots!r}: a team has at least two robots")
     return ("expert", "learner") if n == 2 else tuple(f"expert_{i}" for i in range(n - 1)) + ("learner",)
+
+
+def robot_suffix(name: str, n_robots: int) -> tuple[str, int | None]:
+    """``("location", 2)`` for the joint field ``"location_2"``; ``(name, None)`` for a field of no robot."""
+    base, _, tail = name.rpartition("_")
+    if base and tail.isdigit() and int(tail) < n_robots:
+        return base, int(tail)
+    return name, None
+
+
+class CrowdViews:
+    """Each robot's observation of a crowd's joint state (:meth:`sortenv.task.Task.crowd_fields`), in both
+    worlds: the joint fields with the robots renumbered from its view, itself first, then the others in
+    robot order.  Its own fields are named without a suffix, the ``k``-th other robot's ``other_<k>_<field>``,
+    and the ``locked`` bit set has its bits renumbered the same way (bit 0: its own arm); every robot's view
+    has the joint state's radices."""
+
+    def __init__(self, fields, n_robots: int):
+        self.n = n = int(n_robots)
+        self.names = tuple(self._name(f) for f in fields.names)
+        self.radices = np.asarray(fields.radices, dtype=np.int64)
+        self._gather, self._order = [], []
+        for k in range(n):
+            order = [k] + [j for j in range(n) if j != k]  # view index v -> robot order[v]
+            g = []
+            for name in fields.names:
+                base, v = robot_suffix(name, n)
+                g.append(fields[f"{base}_{order[v]}"] if v is not None else fields[name])
+            self._gather.append(np.array(g, dtype=np.int64))
+            self._order.append(order)
+        self._locked = fields["locked"]
+
+    def _name(self, field: str) -> str:
+        base, v = robot_suffix(field, self.n)
+        if v is None:
+            return field
+        return base if v == 0 else f"other_{v - 1}_{base}"
+
+    def view(self, joint: np.ndarray, k: int) -> np.ndarray:
+        """Robot ``k``'s view (:attr:`names`) of the joint state ``joint``."""
+        v = np.asarray(joint, dtype=np.int64)[self._gather[k]]
+        m = int(joint[self._locked])  # bit ``order[b]`` of the joint mask is bit ``b`` of the view's
+        v[self._locked] = sum(((m >> r) & 1) << b for b, r in enumerate(self._order[k]))
+        return v
 
 
 class CrowdModel:

@@ -8,9 +8,10 @@ pair of robots at the table draws its outcome from the hidden interaction model 
 costs the team the step, a major one locks the pair's arms for ``lock_steps`` steps and drops what
 they held), otherwise the robots' individual dynamics compose in robot order.
 
-Per-agent observation (``observation="fields"``): ``MultiDiscrete`` ``[own location, own arm, own
-held, then each other robot's location, arm, held in robot order, left_<color>..., lock, own arm
-locked, each other's arm locked, own transit, each other's transit]``; ``observation="index"``: the
+Per-agent observation (``observation="fields"``): ``MultiDiscrete``, the joint state seen from the
+agent (:class:`sortenv.crowd.CrowdViews`, the MuJoCo crowd env's ``task`` too): ``[own location, own arm,
+own held, then each other robot's in robot order, left_<color>..., lock, locked (bit 0 its own arm, then
+the others'), own transit, each other's transit]`` (``env.views.names``); ``observation="index"``: the
 joint state index.  ``state()`` is the joint state's fields in the model's order.  Every agent
 receives the team reward (the flat penalty for the robots at an interaction's table, every other
 robot's own reward: :attr:`sortenv.crowd.CrowdModel.own_reward`).  ``info[agent]`` has what the
@@ -31,7 +32,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from sortenv.crowd import CrowdModel, robot_names
+from sortenv.crowd import CrowdModel, CrowdViews, robot_names
 from sortenv.discrete_solo import LazyRows, SamplingTable, start_state
 from sortenv.discrete_team_v0 import Tally, checked_actions
 from sortenv.render import draw_scene, text_scene
@@ -61,11 +62,10 @@ class CrowdEnv(ParallelEnv, Tally):
         self.render_mode, self.observation_mode = render_mode, observation
         S, A = m.n_states, m.n_actions
         self._S, self._A, self._N = S, A, N
-        #: a view's fields before the locked bits: every robot's location, arm, held, the balls left, lock
-        self._n_lead = 3 * N + self.task.n_colors + 1
-        self._views = [self._view(r) for r in range(N)]
+        #: each robot's view of the joint state, the MuJoCo crowd env's ``task`` observation too
+        self.views = CrowdViews(m.fields_layout, N)
         if observation == "fields":
-            self.observation_spaces = {a: spaces.MultiDiscrete(self._view_radices(r)) for r, a in enumerate(names)}
+            self.observation_spaces = {a: spaces.MultiDiscrete(self.views.radices) for a in names}
         else:
             self.observation_spaces = {a: spaces.Discrete(S) for a in names}
         self.action_spaces = {a: spaces.Discrete(A) for a in names}
@@ -91,26 +91,6 @@ class CrowdEnv(ParallelEnv, Tally):
         self._s = m.start
         self._was_reset = False
         self._reset_counters()
-
-    # ------------------------------------------------------------------ observation layout
-    def _view(self, r: int) -> tuple[np.ndarray, list[int]]:
-        """Robot ``r``'s observation: the codec columns in its order, and the robots in its order."""
-        F, order = self.model.fields_layout, [r] + [q for q in range(self._N) if q != r]
-        cols = [F[f"{f}_{q}"] for q in order for f in ("location", "arm", "held")]
-        cols += list(range(len(F))[F.span("left_")]) + [F["lock"]]
-        return np.array(cols + [F[f"transit_{q}"] for q in order]), order
-
-    def _view_radices(self, r: int) -> list[int]:
-        cols, _ = self._views[r]
-        rad, n_lead = self.model.codec.radices, self._n_lead
-        return [int(x) for x in rad[cols[:n_lead]]] + [2] * self._N + [int(x) for x in rad[cols[n_lead:]]]
-
-    def _observe_one(self, r: int, s: int) -> np.ndarray:
-        cols, order = self._views[r]
-        row, n_lead = self.model.fields[s], self._n_lead
-        mask = int(row[self.model.fields_layout["locked"]])
-        bits = [(mask >> q) & 1 for q in order]
-        return np.array(list(row[cols[:n_lead]]) + bits + list(row[cols[n_lead:]]), dtype=np.int64)
 
     # ------------------------------------------------------------------ PettingZoo API
     def observation_space(self, agent: str):
@@ -226,7 +206,8 @@ class CrowdEnv(ParallelEnv, Tally):
     def _observe(self, s: int):
         if self.observation_mode == "index":
             return {a: np.int64(s) for a in self.names}
-        return {a: self._observe_one(r, s) for r, a in enumerate(self.names)}
+        row = self.model.fields[s]
+        return {a: self.views.view(row, r) for r, a in enumerate(self.names)}
 
     def _infos(self, s: int, outcome: str) -> dict[str, dict[str, Any]]:
         if outcome not in OUTCOMES:  # pragma: no cover - set above

@@ -100,6 +100,14 @@ def test_three_robot_env_passes_pettingzoo_tests(three):
     o, _ = env.reset(seed=0)
     assert all(env.observation_space(a).contains(o[a]) for a in env.agents)
     assert o["learner"].tolist()[:3] == [0, 0, 0] and len(o["learner"]) == len(env.observation_space("learner").nvec)
+    s = int(np.flatnonzero(m.locked & (m.is_locked[0] != m.is_locked[2]))[0])  # robots 0 or 2 locked, not both
+    env.reset(options={"state": s})
+    views = {a: env._observe(s)[a] for a in env.possible_agents}
+    locked = env.views.names.index("locked")
+    for k, a in enumerate(env.possible_agents):  # its own arm is bit 0, the others' follow in robot order
+        order = [k] + [j for j in range(3) if j != k]
+        assert views[a][locked] == sum(int(m.is_locked[r, s]) << b for b, r in enumerate(order))
+        assert views[a][env.views.names.index("location")] == m.location[k, s]
 
 
 def test_the_best_responses_value_is_what_the_env_returns(three):

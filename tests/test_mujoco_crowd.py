@@ -267,8 +267,16 @@ def test_every_joint_state_read_along_a_scripted_sort_is_a_state_of_the_crowd_mo
     env = mujoco_team_v0.parallel_env(config=cfg)
     assert tuple(codec.names) == env.sim.obs.crowd.joint_fields.names
 
+    from sortenv.crowd_env import CrowdEnv
+
+    discrete = CrowdEnv(cfg)  # the same agents act in both worlds: each robot's task vector is the discrete view
+    assert env.sim.task_fields == discrete.views.names
+
     def valid(env, obs, infos):
-        codec.encode(*env.state().tolist())
+        s = env.state()
+        codec.encode(*s.tolist())
+        for k, a in enumerate(env.possible_agents):
+            assert obs[a]["task"].tolist() == discrete.views.view(s, k).tolist(), a
 
     _sort(env, 0, 200, valid)
     assert not env.agents

@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from sortenv.crowd import CrowdViews, robot_suffix
 from sortenv.mujoco.observer import Observer, SensorNoise
 from sortenv.mujoco.physics import Physics
 from sortenv.mujoco.world import ARM_JOINTS, FINGER_JOINTS
@@ -165,13 +166,11 @@ class CrowdView:
         local = {f: k for k, f in enumerate(observer.fields)}
         self._plan = []  # per joint field: (what, robot, local index)
         for name in F.names:
-            base, robot = _robot_suffix(name, self.n)
+            base, robot = robot_suffix(name, self.n)
             if robot is not None and base in local:
                 self._plan.append(("local", robot, local[base]))
             elif robot is None and name in local:
                 self._plan.append(("left", -1, local[name]))
-            elif robot is not None and base == "lock":
-                self._plan.append(("lock_i", robot, -1))
             elif name == "lock":
                 self._plan.append(("lock", -1, -1))
             elif name == "locked":
@@ -180,20 +179,11 @@ class CrowdView:
                 raise ValueError(f"the crowd model's field {name!r} has no reading in the MuJoCo observer "
                                  f"(fields: {list(F.names)})")
         self._lock_top = config.lock_steps
-        #: a robot's task vector: the joint fields renamed from its view (same names and radices for every robot)
-        self.fields = tuple(_view_name(n, self.n) for n in F.names)
-        self.radices = self.joint_radices.copy()
+        #: a robot's task vector: the joint fields renamed from its view (:class:`sortenv.crowd.CrowdViews`, the
+        #: discrete crowd env's observation too; same names and radices for every robot)
+        self._views = CrowdViews(F, self.n)
+        self.fields, self.radices = self._views.names, self._views.radices
         self._top = self.radices - 1
-        self._gather, self._bits = [], []
-        for k in range(self.n):
-            order = [k] + [j for j in range(self.n) if j != k]  # view index v -> robot order[v]
-            g = []
-            for name in F.names:
-                base, v = _robot_suffix(name, self.n)
-                g.append(F[f"{base}_{order[v]}"] if v is not None else F[name])
-            self._gather.append(np.array(g, dtype=np.int64))
-            self._bits.append(order)
-        self._locked_at = [i for i, n in enumerate(F.names) if n == "locked"]
         self._noisy = np.array([i for i, f in enumerate(self.fields) if f.startswith("other_")
                                 and f.split("_", 2)[2] in ("location", "arm", "held")], dtype=np.int64)
 
@@ -207,8 +197,6 @@ class CrowdView:
                 out[i] = states[r][j]
             elif what == "left":
                 out[i] = states[0][j]
-            elif what == "lock_i":
-                out[i] = min(self._lock_top, 1 if r in locked else 0)
             elif what == "lock":
                 out[i] = lock
             else:
@@ -217,26 +205,7 @@ class CrowdView:
 
     def view(self, joint: np.ndarray, k: int, rng: np.random.Generator | None = None) -> np.ndarray:
         """Robot ``k``'s task vector (:attr:`fields`) from the joint state; with noise and ``rng``, misread."""
-        v = np.asarray(joint, dtype=np.int64)[self._gather[k]]
-        for i in self._locked_at:  # bit ``order[v]`` of the joint mask is bit ``v`` of the view's
-            m = int(joint[i])
-            v[i] = sum(((m >> r) & 1) << b for b, r in enumerate(self._bits[k]))
+        v = self._views.view(joint, k)
         if self.noise is not None and rng is not None and len(self._noisy):
             v[self._noisy] = self.observer.misread_state(v[self._noisy], self.radices[self._noisy], self.noise, rng)
         return np.minimum(v, self._top).astype(np.int64)
-
-
-def _robot_suffix(name: str, n: int) -> tuple[str, int | None]:
-    """``("location", 2)`` for ``"location_2"``; ``(name, None)`` for a field of no robot."""
-    base, _, tail = name.rpartition("_")
-    if base and tail.isdigit() and int(tail) < n:
-        return base, int(tail)
-    return name, None
-
-
-def _view_name(name: str, n: int) -> str:
-    """A joint field's name in a robot's view: its own fields unsuffixed, the ``k``-th other's ``other_<k>_``."""
-    base, v = _robot_suffix(name, n)
-    if v is None:
-        return name
-    return base if v == 0 else f"other_{v - 1}_{base}"
