@@ -249,6 +249,13 @@ class TaskConfig:
     spread_levels: int = 5
     """Long table: contexts for 0, 1, ..., ``spread_levels - 2`` balls left and one for more (its
     collision probability is that of its fewest balls, the most crowded of the pooled layouts)."""
+    level_collision: tuple[tuple[tuple[float, ...], ...], ...] | None = None
+    """Long table: each interaction context's collision probability at each spread level,
+    ``level_collision[level][e][l]`` (``spread_levels`` tables over ``INTERACTION_KINDS``, expert x
+    learner), in place of ``collision_prob[e][l] * near(level)``.  Physics measures it
+    (:func:`sortenv.mujoco.calibration.calibrate_long_table`): there the rate fades with the distance
+    between the two balls instead of stopping at the clearance, and mid-sort the balls left lie in
+    the table's middle, so it does not follow ``near(n)``.  ``None``: ``near(n)``."""
 
     def __post_init__(self) -> None:
         colors = tuple(self.colors) if isinstance(self.colors, Sequence) and not isinstance(self.colors, str) else None
@@ -317,6 +324,18 @@ class TaskConfig:
         if not _is_int(self.spread_levels) or not 2 <= self.spread_levels <= 1001:
             raise _fail("spread_levels", self.spread_levels, "an integer from 2 to 1001")
         object.__setattr__(self, "spread_levels", int(self.spread_levels))
+        lc = self.level_collision
+        if lc is not None:
+            n = len(INTERACTION_KINDS)
+            try:
+                a = np.asarray(lc, dtype=float)
+            except (TypeError, ValueError):
+                a = None
+            if not self.long_table or a is None or a.shape != (self.spread_levels, n, n) or not np.all((a >= 0) & (a <= 1)):
+                raise _fail("level_collision", lc, f"None, or with long_table=True {self.spread_levels} (spread_levels) "
+                                                   f"{n}x{n} tables of probabilities in [0, 1] over {INTERACTION_KINDS} "
+                                                   "(expert x learner), one per spread level")
+            object.__setattr__(self, "level_collision", tuple(tuple(tuple(float(x) for x in r) for r in t) for t in a))
 
     def success_of(self, kind: str) -> float:
         """Success probability of action kind ``kind`` (noop: 1, it never slips)."""
@@ -365,6 +384,10 @@ class TaskConfig:
             d["success_prob"] = dict(self.success_prob)
         if self.n_robots == 2:  # the two-robot default's dict (and the keys made from it) as before robots were counted
             d.pop("n_robots")
+        if self.level_collision is None:  # likewise: the dicts (and keys) of before physics measured the long table
+            d.pop("level_collision")
+        else:
+            d["level_collision"] = [[list(r) for r in t] for t in self.level_collision]
         return d
 
     @classmethod
@@ -388,6 +411,8 @@ class TaskConfig:
                 kw[k] = tuple(kw[k])
         if "collision_prob" in kw and isinstance(kw["collision_prob"], list):
             kw["collision_prob"] = tuple(tuple(r) for r in kw["collision_prob"])
+        if isinstance(kw.get("level_collision"), list):
+            kw["level_collision"] = tuple(tuple(tuple(r) for r in t) for t in kw["level_collision"])
         return cls(**kw)
 
 
@@ -561,6 +586,14 @@ class Task:
         with np.errstate(divide="ignore", invalid="ignore"):
             p = n * c ** (n - 1) - (n - 1) * c ** n
         return np.where(n <= 0, 0.0, np.clip(p, 0.0, 1.0))
+
+    def level_collision(self) -> np.ndarray:
+        """``(n_spread_levels, K, K)``: each pair of interaction kinds' collision probability at each
+        spread level, ``[level, e, l]``: :attr:`TaskConfig.level_collision` where given (physics measured
+        it), else ``collision_prob[e, l] * near(level)``."""
+        if self.config.level_collision is not None:
+            return np.asarray(self.config.level_collision, dtype=float)
+        return self.near(np.arange(self.n_spread_levels))[:, None, None] * self.collision_prob[None]
 
     def _fields(self) -> None:
         """The named fields of one robot's state and of the joint state."""

@@ -73,8 +73,8 @@ def interaction_model(task: Task, left_total: np.ndarray):
     for i, (e, l) in enumerate(pairs):
         ctx_of_kinds[e, l] = i
     ctx_offset = (task.spread_level(left_total) * n_pairs).astype(np.int64)
-    pair_p = np.array([task.collision_prob[e, l] for e, l in pairs])
-    cp = (task.near(np.arange(n_levels))[:, None] * pair_p[None, :]).ravel()
+    by_level = task.level_collision()
+    cp = np.stack([by_level[:, e, l] for e, l in pairs], axis=1).ravel()
     m = task.config.major_fraction
     outcome_prob = np.stack([1.0 - cp, cp * (1.0 - m), cp * m], axis=1)
     return pairs, n_pairs * n_levels, ctx_of_kinds, ctx_offset, outcome_prob

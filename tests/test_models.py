@@ -371,3 +371,26 @@ def test_the_linf_curve_leaves_out_contexts_no_episode_can_try():
     out = bdm.learn_interactions(site, bdm.InteractionCounts.empty(team.n_contexts), episodes=300,
                                  rng=np.random.default_rng(0), strategy="active", true_prob=team.outcome_prob)
     assert out["linf"][-1] < 0.5  # the unreachable contexts' prior error (2/3) is not counted
+
+
+def test_a_measured_collision_table_by_level_replaces_near_and_round_trips():
+    import json
+
+    from sortenv.task import INTERACTION_KINDS, Task, long_table_task
+
+    base = long_table_task(n_balls=4, spread_levels=3)
+    K = len(INTERACTION_KINDS)
+    table = np.linspace(0.0, 1.0, 3 * K * K).reshape(3, K, K)
+    cfg = base.replace(level_collision=table.tolist())
+    team, m = TeamModel(cfg), cfg.major_fraction
+    for ctx, (lv, (e, l)) in enumerate((lv, p) for lv in range(3) for p in team.context_pairs):
+        assert np.allclose(team.outcome_prob[ctx], [1 - table[lv, e, l], table[lv, e, l] * (1 - m), table[lv, e, l] * m])
+    assert TaskConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    assert "level_collision" not in base.to_dict()  # the default's dict (and keys made from it) as before
+    same = base.replace(level_collision=Task(base).level_collision().tolist())  # near(n) written out is near(n)
+    assert np.array_equal(TeamModel(same).outcome_prob, TeamModel(base).outcome_prob)
+    for bad in (table[:2].tolist(), (table * 2).tolist(), "high"):
+        with pytest.raises(ValueError, match="level_collision"):
+            base.replace(level_collision=bad)
+    with pytest.raises(ValueError, match="long_table=True"):
+        TaskConfig(level_collision=table.tolist(), spread_levels=3)  # the compact table has one level
