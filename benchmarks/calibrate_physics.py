@@ -5,7 +5,12 @@ Writes the calibration to ``<out>/physics_calibration.json`` by default (``--ins
 package, ``sortenv/data/physics_calibration.json``, which the MuJoCo main job reads by default) and
 a report, ``<out>/report.md``.
 
-``--long-table`` measures the long table instead (:class:`LongTableSettings`,
+``--table long`` calibrates the long table (:func:`sortenv.task.long_table_task`) into its own
+contexts: the interaction trials by balls left, each on the balls a sort leaves, give
+``TaskConfig.level_collision``; ``--install`` writes ``sortenv/data/physics_calibration_long_table.json``,
+which the MuJoCo long table plans over by default.
+
+``--long-table`` measures the long table's geometry instead (:class:`LongTableSettings`,
 :func:`sortenv.mujoco.calibration.measure_long_table` and :func:`~sortenv.mujoco.calibration.long_table_near`):
 two robots reaching at once, by how far apart along the table the balls they go for lie, against the
 discrete model's assumption (a reaching pair collides with its ``collision_prob`` within the reach
@@ -14,6 +19,7 @@ clearance, never beyond it; ``near(n)`` the chance of that with ``n`` balls left
 
     python -m benchmarks.calibrate_physics                 # about a minute
     python -m benchmarks.calibrate_physics --quick         # a few seconds
+    python -m benchmarks.calibrate_physics --table long    # about 5 minutes at load average 5
     python -m benchmarks.calibrate_physics --long-table    # about a minute (2.5 at load average 7)
 """
 

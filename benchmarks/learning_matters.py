@@ -18,6 +18,11 @@ reach at most), and the oracle (both robots central, true model).  Goals (issue 
 improves by at least 10 % from 0 to 1,000 episodes, is within 3 % of the oracle by 1,000 episodes,
 with 0 major collisions in 100 runs.
 
+In physics (``--sim mujoco``) the same on the MuJoCo long table: the demonstration, the learning
+episodes at the table and every run in physics, planned over the long table's calibration into its
+contexts (``ballsort calibrate --table long``: the collision rate of each context by balls left,
+measured on the balls a sort leaves).
+
 Run: ``python -m benchmarks.learning_matters`` (``--quick``, ``--help``).  Each finished point is
 appended to ``points.jsonl`` in ``--out`` (an interrupted run resumes; ``--fresh`` starts over);
 ``results.json``, ``summary.md`` and ``learning_matters.png`` are written at the end.
@@ -64,12 +69,20 @@ class Settings:
     """Dirichlet pseudo-counts per outcome before learning, one curve each (1: the paper's uniform counts)."""
     seed: int = 0
     """Master seed (the same demonstration, learning streams and trial seeds at every point)."""
-    out: str = "results/learning_matters"
-    """Output folder."""
+    out: str = ""
+    """Output folder (default results/learning_matters, results/learning_matters_mujoco with --sim mujoco)."""
     fresh: bool = False
     """Discard finished points in --out and start over."""
     quick: bool = False
     """Tiny settings for a smoke run (4 balls, 10 trials, 0 and 100 episodes)."""
+    sim: str = "discrete"
+    """World: 'discrete' (the tabular envs) or 'mujoco' (physics: the long table lengthened in the scene,
+    planned over its calibration into the contexts, sortenv/data/physics_calibration_long_table.json, whose
+    clearance and levels replace --reach-clearance and --spread-levels; learning and runs in physics)."""
+    calibration: str = ""
+    """MuJoCo: the long table's physics calibration JSON (default: the package's)."""
+    workers: int = 0
+    """MuJoCo: worker processes for the learning episodes and the runs (0: os.cpu_count())."""
 
     def __post_init__(self):
         if self.trials < 1 or any(e < 0 for e in self.episodes) or not self.episodes:
@@ -78,6 +91,11 @@ class Settings:
             raise ValueError(f"--priors={list(self.priors)} is invalid: one or more positive pseudo-counts")
         if self.exploration not in ("random", "active"):
             raise ValueError(f"--exploration={self.exploration!r} is invalid: allowed 'random' or 'active'")
+        if self.sim not in ("discrete", "mujoco"):
+            raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if self.sim == "mujoco" and self.exploration != "random":
+            raise ValueError("--exploration active needs a world that can be put in a chosen state: the MuJoCo "
+                             "world learns by random play only (use --exploration random with --sim mujoco)")
 
     def task_config(self):
         from sortenv.task import long_table_task
@@ -87,7 +105,18 @@ class Settings:
 
 
 def _key(cfg: Settings) -> str:
-    return settings_key(cfg, ignore=("episodes", "priors", "out", "fresh", "quick"))
+    # the discrete world's keys are those of before the MuJoCo world existed
+    physics = ("sim", "calibration", "workers") if cfg.sim == "discrete" else ("workers",)
+    return settings_key(cfg, ignore=("episodes", "priors", "out", "fresh", "quick") + physics)
+
+
+def make_world(cfg: Settings):
+    """The discrete world of the settings' long table, or the MuJoCo one (``--sim mujoco``)."""
+    from solvers.worlds import DiscreteWorld, MujocoWorld
+
+    if cfg.sim == "discrete":
+        return DiscreteWorld(cfg.task_config())
+    return MujocoWorld(cfg.task_config(), calibration=cfg.calibration or None, workers=cfg.workers)
 
 
 def summarise_runs(runs: list[dict], n_balls: int) -> dict:
@@ -135,14 +164,12 @@ def references(cfg: Settings, world, log=print) -> dict:
     return out
 
 
-def run(cfg: Settings, out: Path, log=print) -> dict:
-    from solvers.worlds import DiscreteWorld
-
+def run(cfg: Settings, out: Path, log=print, world=None) -> dict:
     key, path = _key(cfg), out / "points.jsonl"
     done = {rec["name"]: rec["value"] for rec in resume_records(path, key, fresh=cfg.fresh)}
     if done:
         log(f"resuming: {len(done)} finished parts read back from {path}")
-    world = DiscreteWorld(cfg.task_config())
+    world = make_world(cfg) if world is None else world
 
     def keep(name, value):
         append_record(path, {"key": key, "name": name, "value": value})
@@ -183,8 +210,10 @@ def markdown(cfg: Settings, res: dict, summ: dict) -> str:
     names = {"solo": "expert alone", "team_true_model": "best response, true interaction model", "oracle": "oracle"}
     rrows = [[names[k], f"{v['time_mean']:.1f} +- {v['time_std']:.1f}", f"{v['all_correct']}/{v['n']}", v["minor"],
               v["major"]] for k, v in ref.items()]
+    where = (f"in physics (MuJoCo; the calibration's clearance and levels)" if cfg.sim == "mujoco"
+             else f"clearance {cfg.reach_clearance}")
     return (f"# Learning matters: team time against learning episodes on the long table ({cfg.n_balls} balls, "
-            f"clearance {cfg.reach_clearance}, {cfg.trials} runs per point, exploration {cfg.exploration})\n\n"
+            f"{where}, {cfg.trials} runs per point, exploration {cfg.exploration})\n\n"
             + table(rows, ["prior", "learning episodes", "team time (s)", "/ oracle", "all sorted", "minor", "major",
                            "L-inf"])
             + "\n\n" + table(rrows, ["reference", "time (s)", "all sorted", "minor", "major"]) + "\n\n"
@@ -223,13 +252,16 @@ def main(argv=None) -> dict:
     cfg = parse_settings(Settings, argv, description=__doc__.split("\n\n")[0])
     if cfg.quick:
         cfg = dataclasses.replace(cfg, n_balls=4, trials=10, episodes=(0, 100))
-    out = Path(cfg.out)
     t0 = time.perf_counter()
-    res = run(cfg, out)
+    if not cfg.out:
+        cfg = dataclasses.replace(cfg, out="results/learning_matters" + ("_mujoco" if cfg.sim == "mujoco" else ""))
+    out = Path(cfg.out)
+    world = make_world(cfg)
+    res = run(cfg, out, world=world)
     summ = summarise(cfg, res)
     text = markdown(cfg, res, summ)
     print(text)
-    result = {"settings": dataclasses.asdict(cfg), "versions": versions(), "config": cfg.task_config().to_dict(),
+    result = {"settings": dataclasses.asdict(cfg), "versions": versions("mujoco"), "config": world.task_config().to_dict(),
               **res, "summary": summ, "wall_seconds": time.perf_counter() - t0}
     write_json_atomic(out / "results.json", result)
     atomic_write(out / "summary.md", lambda fh: fh.write(text))

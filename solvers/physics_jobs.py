@@ -58,10 +58,22 @@ class CalibrateSettings:
     """Folder of the report (report.md, calibration_report.json) and, by default, the calibration."""
     quick: bool = False
     """Tiny settings (4 balls, 2 episodes, 4 trials per context); never installs."""
+    table: str = "compact"
+    """'compact' (the paper's table) or 'long' (sortenv.task.long_table_task: the interaction trials by balls
+    left, on the balls a sort leaves, into TaskConfig.level_collision; --install writes
+    sortenv/data/physics_calibration_long_table.json, what the MuJoCo long table reads by default)."""
 
     def __post_init__(self):
         if self.install and self.path:
             raise ValueError("--install writes the package's calibration: give it or --path, not both")
+        if self.table not in ("compact", "long"):
+            raise ValueError(f"--table={self.table!r} is invalid: allowed 'compact' or 'long'")
+
+    def base_config(self):
+        """The task calibrated: the compact table's default or the long table's, with ``n_balls``."""
+        from sortenv.task import TaskConfig, long_table_task
+
+        return long_table_task(n_balls=self.n_balls) if self.table == "long" else TaskConfig(n_balls=self.n_balls)
 
 
 def calibration_report(rec: dict, command: str = "ballsort calibrate") -> str:
@@ -117,14 +129,14 @@ def calibrate(s: CalibrateSettings, *, command: str = "ballsort calibrate", log=
     """Run the calibration with ``s``, write it and its report; returns the record."""
     from solvers.agents import ExpertAgent
     from sortenv.mujoco import calibration as cal
-    from sortenv.task import TaskConfig
 
     if s.quick:
         s = dataclasses.replace(s, n_balls=4, episodes=2, trials_per_context=4, discrete_episodes=50, install=False)
     out = Path(s.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = cal.CALIBRATION_PATH if s.install else Path(s.path) if s.path else out / "physics_calibration.json"
-    rec = cal.calibrate(TaskConfig(n_balls=s.n_balls), expert=ExpertAgent, episodes=s.episodes, epsilon=s.epsilon,
+    base = s.base_config()
+    path = cal.calibration_path(base) if s.install else Path(s.path) if s.path else out / cal.calibration_path(base).name
+    rec = cal.calibrate(base, expert=ExpertAgent, episodes=s.episodes, epsilon=s.epsilon,
                         trials_per_context=s.trials_per_context, discrete_episodes=s.discrete_episodes, seed=s.seed,
                         log=log)
     rec["settings"] = dataclasses.asdict(s)

@@ -282,11 +282,11 @@ class PhysicsSite:
         pass
 
     def start(self, rng, target=None) -> None:
-        from sortenv.mujoco.abstraction import blink, drive_to_table, joint_step
+        from sortenv.mujoco.abstraction import blink, joint_step
 
         env = self.env = self.tables.env(rng)
         self.rng = rng
-        obs, infos, _, _ = drive_to_table(env, int(rng.integers(2**31)))
+        obs, infos, _, _ = self.tables.drive_in(env, int(rng.integers(2**31)))
         for role, other in (("expert", "learner"), ("learner", "expert")):
             for _ in range(int(rng.integers(self.max_preroll + 1))):
                 if not env.agents:
@@ -377,7 +377,7 @@ class MujocoWorld(_Trials):
         if self._tc is None:
             from sortenv.mujoco import calibration as cal
 
-            path = Path(self.calibration_path) if self.calibration_path else cal.CALIBRATION_PATH
+            path = Path(self.calibration_path) if self.calibration_path else cal.calibration_path(self.base)
             if not path.is_file() and self.calibrate_into is not None:
                 path = Path(self.calibrate_into)
                 if not path.is_file():
@@ -388,6 +388,11 @@ class MujocoWorld(_Trials):
                                         discrete_episodes=50 if q else 200, seed=self.seed, log=self.log)
                     cal.save_calibration(rec, path)
             tc, rec = cal.load_calibration(path, n_balls=self.base.n_balls)
+            if tc.long_table != self.base.long_table:
+                table = {True: "the long table", False: "the compact table"}
+                raise ValueError(f"{path} calibrates {table[tc.long_table]}, this world is {table[self.base.long_table]}: "
+                                 f"pass a calibration of {table[self.base.long_table]} (`ballsort calibrate --table "
+                                 f"{'long' if self.base.long_table else 'compact'}`)")
             # the base config's weights are the expert's preferences (a teammate's, solvers.teammates):
             # physics measures how the robots move, not what the expert wants
             self._tc = tc.replace(interaction_penalty=self.interaction_penalty, weights=self.base.weights)

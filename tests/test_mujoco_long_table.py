@@ -266,3 +266,79 @@ def test_the_long_table_calibration_command_writes_its_figures(tmp_path):
                           "--trials", "5", "--out", str(tmp_path)], cwd=root, env=dict(os.environ, PYTHONPATH=str(root)),
                          capture_output=True, text=True, timeout=600)
     assert bad.returncode != 0 and "one number of trials per ball count" in bad.stderr
+
+
+def test_a_table_cleared_from_both_ends_leaves_the_middle_of_a_full_layout():
+    from sortenv.mujoco.world import make_layout
+
+    full_cfg = long_table_task(n_balls=12)
+    for k in (1, 3, 6):
+        lay = make_layout(full_cfg.replace(n_balls=k))
+        xy = lay.cleared_from_ends(np.random.default_rng(k), 12)
+        full = lay.draw_balls(np.random.default_rng(k), 12)  # the same draw: the layout it was cleared from
+        ys = np.sort(full[:, 1])
+        assert xy.shape == (k, 2) and {tuple(p) for p in xy} <= {tuple(p) for p in full}
+        taken = 12 - k  # alternately from the two ends: the k left are a run in the middle
+        lo = np.searchsorted(ys, xy[:, 1].min())
+        assert lo in (taken // 2, taken - taken // 2) and np.allclose(np.sort(xy[:, 1]), ys[lo:lo + k])
+    with pytest.raises(ValueError, match="n_full"):
+        make_layout(full_cfg.replace(n_balls=4)).cleared_from_ends(np.random.default_rng(0), 3)
+    with pytest.raises(ValueError, match="long table"):
+        make_layout(TaskConfig(n_balls=4)).cleared_from_ends(np.random.default_rng(0), 12)
+
+
+def test_the_team_env_places_the_balls_where_reset_says_and_names_a_bad_placement():
+    env = mujoco_team_v0.parallel_env(config=long_table_task(n_balls=3))
+    xy = np.array([[0.0, -0.2], [0.05, 0.0], [-0.05, 0.25]])
+    env.reset(seed=0, options={"ball_xy": xy})
+    assert np.allclose(env.sim.phys.ball_pos()[:, :2], xy, atol=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(2, 2\): expected \(3, 2\)"):
+        env.reset(seed=0, options={"ball_xy": xy[:2]})
+    with pytest.raises(ValueError, match=r"balls \[1\] off the table"):
+        env.reset(seed=0, options={"ball_xy": xy + [[0, 0], [0, 5.0], [0, 0]]})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(seed=0, options={"layout": "mine"})
+    env.close()
+
+
+def test_the_long_table_calibration_is_the_package_s_and_carries_collisions_by_balls_left():
+    from sortenv.mujoco import calibration as cal
+    from sortenv.team import TeamModel
+
+    assert cal.calibration_path(long_table_task()) == cal.LONG_TABLE_CALIBRATION_PATH
+    assert cal.calibration_path(TaskConfig()) == cal.CALIBRATION_PATH
+    cfg, rec = cal.load_calibration(cal.LONG_TABLE_CALIBRATION_PATH)
+    assert cfg.long_table and cfg.hold_interactions and cfg.level_collision is not None
+    team = TeamModel(cfg)
+    freq = np.asarray(rec["interactions"]["freq"], dtype=float)
+    assert freq.shape == (team.n_contexts, 3) and np.isnan(freq[:15]).all()  # no ball left: nothing to measure
+    n = np.asarray(rec["interactions"]["counts"]).sum(axis=1)
+    measured = n > 0
+    # the model's collision odds are the trials' rates wherever there were trials
+    assert np.allclose((1 - team.outcome_prob[:, 0])[measured], (1 - freq[:, 0])[measured], atol=1e-4)
+    lc = np.asarray(cfg.level_collision)
+    ee = [lc[lv, 0, 0] for lv in range(1, cfg.spread_levels)]
+    assert ee[0] > 0.5 > ee[-1]  # extend/extend: the last ball nearly always collides, a full table rarely
+
+
+def test_a_world_refuses_a_calibration_of_the_other_table():
+    from solvers.worlds import MujocoWorld
+    from sortenv.mujoco import calibration as cal
+
+    w = MujocoWorld(long_table_task(n_balls=4))
+    assert w.task_config().long_table and w.calibration["path"] == str(cal.LONG_TABLE_CALIBRATION_PATH)
+    with pytest.raises(ValueError, match="calibrates the compact table, this world is the long table"):
+        MujocoWorld(long_table_task(n_balls=4), calibration=cal.CALIBRATION_PATH).task_config()
+
+
+def test_learning_matters_runs_in_physics(tmp_path):
+    from benchmarks import learning_matters
+
+    res = learning_matters.main(["--sim", "mujoco", "--n-balls", "4", "--trials", "3", "--episodes", "0,20",
+                                 "--priors", "0.1", "--workers", "1", "--out", str(tmp_path / "lm")])
+    assert res["config"]["long_table"] and res["config"]["level_collision"]
+    assert [p["episodes"] for p in res["points"]] == [0, 20] and res["points"][1]["interacting"] > 0
+    for k in ("solo", "oracle", "team_true_model"):
+        assert res["references"][k]["n"] == 3
+    assert res["references"]["solo"]["all_correct"] == 3
+    assert (tmp_path / "lm" / "learning_matters.png").is_file()

@@ -84,11 +84,11 @@ def test_calibrated_success_prob_within_physics_intervals():
 
 
 def test_the_package_holds_one_calibration_whose_durations_are_the_measured_ones():
-    """One data file: the measured durations are the calibration's (noop: its chosen 0.5 s wait)."""
+    """One data file per table: the measured durations are the calibration's (noop: its chosen 0.5 s wait)."""
     from sortenv.mujoco import calibration as cal
 
     data = sorted(p.name for p in cal.CALIBRATION_PATH.parent.iterdir() if p.suffix == ".json")
-    assert data == ["physics_calibration.json"]
+    assert {"physics_calibration.json", "physics_calibration_long_table.json"} <= set(data)
     cfg, _ = cal.load_calibration()
     d = cal.load_measured_durations()
     assert d == cfg.durations and d.noop == 0.5 and cfg.drive_steps == 5

@@ -184,23 +184,35 @@ class TableEnvs:
     """Skills-mode team envs by ball count: an episode at the table starts with ``k`` balls, ``k``
     uniform in ``1..n_balls``, so the interaction states met in a sort (many balls left, down to the
     last one, which both robots reach for) are all sampled; the joint state is encoded in the full
-    config's codec (fewer balls of each color fit its radices)."""
+    config's codec (fewer balls of each color fit its radices).  On the long table the ``k`` balls
+    are those a sort leaves (:meth:`drive_in`)."""
 
     def __init__(self, config: TaskConfig, noise=None):
         self.config, self.noise = config, noise
         self.envs: dict = {}
 
-    def env(self, rng: np.random.Generator):
+    def env(self, rng: np.random.Generator, k: int | None = None):
+        """The env of ``k`` balls (default: drawn from ``rng``)."""
         from sortenv.mujoco_team_v0 import parallel_env
 
-        k = int(rng.integers(1, self.config.n_balls + 1))
+        k = int(rng.integers(1, self.config.n_balls + 1)) if k is None else int(k)
         if k not in self.envs:
             self.envs[k] = parallel_env(config=self.config.replace(n_balls=k), noise=self.noise)
         return self.envs[k]
 
+    def drive_in(self, env, seed: int):
+        """:func:`drive_to_table` for an env of :meth:`env`.  On the long table its balls are those left
+        mid-sort (:meth:`sortenv.mujoco.world.Layout.cleared_from_ends` of a full table of ``n_balls``,
+        drawn from ``seed``): the layouts the interactions of a sort meet, not fresh ones of as few balls."""
+        xy = None
+        if self.config.long_table:
+            xy = env.sim.layout.cleared_from_ends(np.random.default_rng([seed, 1]), self.config.n_balls)
+        return drive_to_table(env, seed, ball_xy=xy)
 
-def drive_to_table(env, seed: int):
-    """Reset ``env`` with ``seed`` and drive both robots to the table (one :func:`joint_step`)."""
+
+def drive_to_table(env, seed: int, ball_xy=None):
+    """Reset ``env`` with ``seed`` (the balls at ``ball_xy`` if given) and drive both robots to the
+    table (one :func:`joint_step`)."""
     t = env.task
-    obs, infos = env.reset(seed=seed)
+    obs, infos = env.reset(seed=seed, options=None if ball_xy is None else {"ball_xy": ball_xy})
     return joint_step(env, obs, infos, {"expert": t.GOTO_TABLE, "learner": t.GOTO_TABLE})

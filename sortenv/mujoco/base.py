@@ -189,11 +189,14 @@ class BallSortSim:
         return self.events.contact
 
     # --- episode --------------------------------------------------------------------------
-    def reset(self, rng: np.random.Generator) -> None:
+    def reset(self, rng: np.random.Generator, ball_xy: np.ndarray | None = None) -> None:
+        """A new episode: the robots home, the balls at ``ball_xy`` (``(n_balls, 2)`` centres on the
+        table's top, checked by :meth:`check_ball_xy`) or, by default, drawn from ``rng``."""
         p = self.phys
         p.reset_home()
         n = p.n_balls
-        xy = self.layout.draw_balls(rng)  # the compact table's slots shuffled, or the long table's random places
+        # the compact table's slots shuffled, or the long table's random places
+        xy = self.layout.draw_balls(rng) if ball_xy is None else self.check_ball_xy(ball_xy)
         for i in range(n):
             p.place_ball(i, (xy[i, 0], xy[i, 1], self.layout.table_top + self.layout.ball_radius))
         mujoco.mj_forward(self.model, self.data)
@@ -223,6 +226,22 @@ class BallSortSim:
                 self.watch = CameraObserver(self, watcher=self.roles[1])
             self._seen, self._watch_key = self.watch.reset(), (self.steps, self.time)
         self.ready = True
+
+    def check_ball_xy(self, ball_xy) -> np.ndarray:
+        """``ball_xy`` as ``(n_balls, 2)`` floats if every centre lies on the table's top, at least a
+        ball's radius in from its edges; a ``ValueError`` naming what is wrong otherwise."""
+        try:
+            xy = np.asarray(ball_xy, dtype=float)
+        except (TypeError, ValueError):
+            xy = np.empty(0)
+        n, half = self.phys.n_balls, np.asarray(self.layout.table_half) - self.layout.ball_radius
+        if xy.shape != (n, 2) or not np.all(np.isfinite(xy)):
+            raise ValueError(f"ball_xy has shape {xy.shape}: expected ({n}, 2), the finite (x, y) centre of each ball")
+        off = np.any(np.abs(xy) > half, axis=1)
+        if off.any():
+            raise ValueError(f"ball_xy puts balls {np.flatnonzero(off).tolist()} off the table: each |x| <= {half[0]:.3f} "
+                             f"and |y| <= {half[1]:.3f} m (the top's half extents less a ball's radius)")
+        return xy
 
     # --- physics and events ---------------------------------------------------------------
     def _advance(self, phi: np.ndarray) -> str:

@@ -60,9 +60,11 @@ __all__ = [
     "DURATIONS_PATH",
     "FORMAT",
     "HINT",
+    "LONG_TABLE_CALIBRATION_PATH",
     "VERSION",
     "calibrate",
     "calibrated_config",
+    "calibration_path",
     "compare_discrete",
     "load_calibration",
     "load_measured_durations",
@@ -82,6 +84,8 @@ __all__ = [
 FORMAT = "ballsort.physics_calibration"
 VERSION = 1
 CALIBRATION_PATH = Path(__file__).resolve().parents[1] / "data" / "physics_calibration.json"
+#: the package's calibration of the long table (``TaskConfig.long_table``, :func:`sortenv.task.long_table_task`)
+LONG_TABLE_CALIBRATION_PATH = CALIBRATION_PATH.with_name("physics_calibration_long_table.json")
 #: where :func:`write_measured_durations` writes by default: a result, not package data
 DURATIONS_PATH = Path("results") / "physics_throughput" / "skill_durations.json"
 DURATIONS_FORMAT = "ballsort.skill_durations"
@@ -331,40 +335,60 @@ def _setup(env, obs, infos, role: str, kind: str):
     return obs, infos, worst
 
 
+def _trial_levels(config: TaskConfig) -> list[tuple[int, tuple[int, int]]]:
+    """``(level, (fewest, most) balls on the table)`` of each spread level the interaction trials measure:
+    the compact table one level of 1..n_balls balls; the long table each level of 1 ..
+    ``spread_levels - 2`` balls, and the pooled top level from ``spread_levels - 1`` balls up (level 0,
+    no ball left, has no reach to measure)."""
+    t = Task(config)
+    if not config.long_table:
+        return [(0, (1, config.n_balls))]
+    top = t.n_spread_levels - 1
+    return [(lv, (lv, lv if lv < top else config.n_balls)) for lv in range(1, min(top, config.n_balls) + 1)]
+
+
 def measure_interactions(config: TaskConfig, *, trials_per_context: int = 20, seed: int = 0) -> dict:
     """Outcome frequencies of each interaction context at the table, from targeted physics trials.
 
     Returns ``{"counts": [[none, minor, major] per context], "freq": ..., "contexts": [...],
     "discarded": trials whose set-up already collided, "wall_seconds"}``; context ``e * 4 + l``
     for the expert doing ``INTERACTION_KINDS[e]`` against the learner's ``INTERACTION_KINDS[l]``
-    (a hold is a ``noop`` with the arm out), every pair but hold/hold."""
+    (a hold is a ``noop`` with the arm out), every pair but hold/hold.  On the long table the contexts
+    carry the balls left as the team model's do (``level * 15 + pair``, :func:`_trial_levels`), each
+    level's trials on the balls a sort leaves (:meth:`TableEnvs.drive_in`); a level without trials
+    (no ball left) has NaN frequencies."""
     tables = TableEnvs(config)
     t = Task(config)
     rng = np.random.default_rng(seed)
-    counts = np.zeros((len(_PAIRS), len(OUTCOMES)))
+    n_levels = t.n_spread_levels
+    counts = np.zeros((n_levels * len(_PAIRS), len(OUTCOMES)))
     discarded = 0
     t0 = time.perf_counter()
     act = {k: (t.NOOP if k == "hold" else t.actions.index(k)) for k in INTERACTION_KINDS}
-    for ctx, (e, l) in enumerate(_PAIRS):
-        kE, kL = INTERACTION_KINDS[e], INTERACTION_KINDS[l]
-        done = tries = 0
-        while done < trials_per_context and tries < 3 * trials_per_context:
-            tries += 1
-            env = tables.env(rng)
-            obs, infos, lab, _ = drive_to_table(env, int(rng.integers(2**31)))
-            obs, infos, l1 = _setup(env, obs, infos, "expert", kE)
-            obs, infos, l2 = _setup(env, obs, infos, "learner", kL)
-            if not (env.agents and lab == l1 == l2 == "none" and obs["expert"]["action_mask"][act[kE]]
-                    and obs["learner"]["action_mask"][act[kL]]):
-                discarded += 1
-                continue
-            _, _, worst, _ = joint_step(env, obs, infos, {"expert": act[kE], "learner": act[kL]})
-            counts[ctx, OUTCOMES.index(worst)] += 1
-            done += 1
+    for level, (lo, hi) in _trial_levels(config):
+        for pair, (e, l) in enumerate(_PAIRS):
+            kE, kL = INTERACTION_KINDS[e], INTERACTION_KINDS[l]
+            done = tries = 0
+            while done < trials_per_context and tries < 3 * trials_per_context:
+                tries += 1
+                env = tables.env(rng) if not config.long_table else tables.env(rng, int(rng.integers(lo, hi + 1)))
+                obs, infos, lab, _ = tables.drive_in(env, int(rng.integers(2**31)))
+                obs, infos, l1 = _setup(env, obs, infos, "expert", kE)
+                obs, infos, l2 = _setup(env, obs, infos, "learner", kL)
+                if not (env.agents and lab == l1 == l2 == "none" and obs["expert"]["action_mask"][act[kE]]
+                        and obs["learner"]["action_mask"][act[kL]]):
+                    discarded += 1
+                    continue
+                _, _, worst, _ = joint_step(env, obs, infos, {"expert": act[kE], "learner": act[kL]})
+                counts[level * len(_PAIRS) + pair, OUTCOMES.index(worst)] += 1
+                done += 1
     n = counts.sum(axis=1, keepdims=True)
     freq = np.divide(counts, n, out=np.full_like(counts, np.nan), where=n > 0)
-    return {"counts": counts.tolist(), "freq": freq.tolist(),
-            "contexts": [f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}" for e, l in _PAIRS],
+    names = [f"{INTERACTION_KINDS[e]}/{INTERACTION_KINDS[l]}" for e, l in _PAIRS]
+    if config.long_table:
+        top = n_levels - 1
+        names = [f"{c} @ {lv}{'+' if lv == top else ''} left" for lv in range(n_levels) for c in names]
+    return {"counts": counts.tolist(), "freq": freq.tolist(), "contexts": names,
             "discarded": discarded, "trials_per_context": trials_per_context, "wall_seconds": time.perf_counter() - t0}
 
 
@@ -446,16 +470,40 @@ def calibrated_config(base: TaskConfig, skills: dict, interactions: dict | None,
         changes["team_durations"] = ActionDurations(**(_measured_durations(base, team) | {"noop": d["noop"]}))
     if interactions is not None:
         c = np.asarray(interactions["counts"], dtype=float)
+        if base.long_table:  # pooled over the levels here; by level in level_collision
+            c = c.reshape(-1, len(_PAIRS), len(OUTCOMES)).sum(axis=0)
         n = c.sum(axis=1)
         coll = c[:, 1] + c[:, 2]
         cp = np.array(base.collision_prob, dtype=float)  # hold/hold (never interacting) keeps the base value
         for (e, l), ni, ci in zip(_PAIRS, n, coll):
             if ni > 0:
                 cp[e, l] = round(float(ci / ni), 4)
+        if base.long_table:
+            changes["level_collision"] = _level_collision(base, interactions["counts"], cp)
         changes["collision_prob"] = tuple(tuple(float(x) for x in row) for row in cp)
         changes["hold_interactions"] = True  # physics measures a held arm as an obstacle
         changes["major_fraction"] = float(round(c[:, 2].sum() / coll.sum(), 4)) if coll.sum() > 0 else 0.0
     return base.replace(**changes)
+
+
+def _level_collision(base: TaskConfig, counts: np.ndarray, pooled: np.ndarray) -> tuple:
+    """The long table's :attr:`TaskConfig.level_collision` from the trials' counts by level and pair
+    (:func:`measure_interactions`): each context's collision rate, rounded as ``collision_prob``; a
+    context without trials (no ball left, or a set-up the balls left cannot give) takes its pair's rate
+    pooled over the levels (``pooled``), hold/hold never interacts."""
+    per = np.asarray(counts, dtype=float).reshape(-1, len(_PAIRS), len(OUTCOMES))
+    out = np.repeat(np.asarray(pooled, dtype=float)[None], Task(base).n_spread_levels, axis=0)
+    for lv in range(per.shape[0]):
+        for (e, l), row in zip(_PAIRS, per[lv]):
+            if row.sum() > 0:
+                out[lv, e, l] = round(float((row[1] + row[2]) / row.sum()), 4)
+    return tuple(tuple(tuple(float(x) for x in r) for r in t) for t in out)
+
+
+def calibration_path(config: TaskConfig) -> Path:
+    """The package's calibration for ``config``'s table: :data:`LONG_TABLE_CALIBRATION_PATH` for the long
+    table, else :data:`CALIBRATION_PATH`."""
+    return LONG_TABLE_CALIBRATION_PATH if config.long_table else CALIBRATION_PATH
 
 
 def calibrate(base: TaskConfig | None = None, *, expert: Callable[[TaskConfig], Any], episodes: int = 8,
@@ -513,9 +561,10 @@ def load_calibration(path: str | os.PathLike = CALIBRATION_PATH, n_balls: int | 
         f = np.asarray(freq, dtype=float)
     except (TypeError, ValueError):
         f = np.empty(0)
-    if f.shape != (len(_PAIRS), len(OUTCOMES)):
+    n_ctx = len(_PAIRS) * Task(cfg).n_spread_levels  # the long table's contexts carry the balls left
+    if f.shape != (n_ctx, len(OUTCOMES)):
         raise ArtifactError(f"{os.fspath(path)}: field 'interactions.freq' has shape {f.shape}, expected "
-                            f"({len(_PAIRS)}, {len(OUTCOMES)}): one row of {OUTCOMES} frequencies per context")
+                            f"({n_ctx}, {len(OUTCOMES)}): one row of {OUTCOMES} frequencies per context")
     if n_balls is not None and n_balls != cfg.n_balls:
         cfg = cfg.replace(n_balls=n_balls)
     return cfg, rec

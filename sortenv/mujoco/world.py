@@ -169,14 +169,14 @@ class Layout:
         """Long table: the position along the table, as a share of :attr:`length` (0 the -y end, 1 the +y end)."""
         return (np.asarray(y, dtype=float) + self.ball_region[1]) / self.length
 
-    def draw_balls(self, rng: np.random.Generator) -> np.ndarray:
-        """Ball centres ``(n_balls, 2)`` (x, y) for one episode, drawn from ``rng``.
+    def draw_balls(self, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
+        """Ball centres ``(n, 2)`` (x, y; default ``n_balls``) for one episode, drawn from ``rng``.
 
         Compact table: the :attr:`slots` in a random order, each jittered by up to 1 cm.  Long table:
         each ball in turn at a uniform share of the length and a uniform place across the ball region,
         no closer than :data:`MIN_BALL_GAP` to a ball already placed (another place across first, then
         a new share along); a layout that jams is drawn again."""
-        n = self.n_balls
+        n = self.n_balls if n is None else int(n)
         if not self.long_table:
             slots = np.asarray(self.slots, dtype=float)
             order = rng.permutation(n)
@@ -197,6 +197,25 @@ class Layout:
             if k == n:
                 return xy
         raise RuntimeError(f"no layout of {n} balls at least {MIN_BALL_GAP} m apart found on the long table")  # pragma: no cover
+
+    def cleared_from_ends(self, rng: np.random.Generator, n_full: int) -> np.ndarray:
+        """Long table: the centres ``(n_balls, 2)`` of the balls left mid-sort, when two robots working
+        from the table's two ends have cleared a fresh layout of ``n_full`` balls down to ``n_balls``:
+        a layout of ``n_full`` drawn as :meth:`draw_balls` does, then the ball nearest one end taken,
+        then the one nearest the other, and so on (the first end drawn at random), the balls left in a
+        random order.  What is left lies in the table's middle, closer together than a fresh layout of
+        as many balls (the interaction trials and the learning episodes at the table start from it)."""
+        if not self.long_table:
+            raise ValueError("cleared_from_ends is a layout of the long table (TaskConfig.long_table=True)")
+        if not self.n_balls <= n_full <= LONG_TABLE_MAX_BALLS:
+            raise ValueError(f"n_full={n_full} is invalid: from n_balls={self.n_balls} to {LONG_TABLE_MAX_BALLS}")
+        xy = self.draw_balls(rng, n_full)
+        order = list(np.argsort(xy[:, 1], kind="stable"))  # along the table, the -y end first
+        end = int(rng.integers(2))
+        while len(order) > self.n_balls:
+            order.pop(-1 if end else 0)
+            end = 1 - end
+        return xy[rng.permutation(order)]
 
 
 def _slots(n: int) -> list[tuple[float, float]]:
