@@ -1,7 +1,7 @@
 """``ballsort``: the installed command line of the suite.
 
     ballsort solo-vs-team [--sim mujoco] [--learner module:factory] ...   # the main job
-    ballsort calibrate [--install] ...                                   # calibrate the abstraction from physics
+    ballsort calibrate [--install] [--table long] ...                    # calibrate the abstraction from physics
     ballsort demo-video ...                                              # GIFs of the MuJoCo world
     ballsort ad-hoc [--teammates paper,red_only] ...                     # the learner with a population of teammates
     ballsort crowd [--sim mujoco] ...                                    # three robots: joining two experts, or two learners
