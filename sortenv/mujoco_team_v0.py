@@ -136,11 +136,8 @@ class MujocoTeamEnv(ParallelEnv):
             self.np_random, s = seeding.np_random(seed)
             self._noise_rng = np.random.default_rng(self.np_random.integers(2**63))
             self._seeded = True
-        opts = dict(options or {})
-        ball_xy = opts.pop("ball_xy", None)
-        if opts:
-            raise ValueError(f"unknown reset options {sorted(opts)}; allowed: ['ball_xy'] (the (n_balls, 2) ball centres)")
-        self.sim.reset(self.np_random, ball_xy=ball_xy)
+        # options: "ball_xy", the (n_balls, 2) ball centres (checked); other keys are ignored, as Gymnasium's envs do
+        self.sim.reset(self.np_random, ball_xy=(options or {}).get("ball_xy"))
         self.agents = list(self.possible_agents)
         zero = np.zeros((len(self.possible_agents), self.task.n_features))
         obs = {a: self.sim.observation(a, self._noise_rng) for a in self.agents}

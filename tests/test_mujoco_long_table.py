@@ -296,8 +296,8 @@ def test_the_team_env_places_the_balls_where_reset_says_and_names_a_bad_placemen
         env.reset(seed=0, options={"ball_xy": xy[:2]})
     with pytest.raises(ValueError, match=r"balls \[1\] off the table"):
         env.reset(seed=0, options={"ball_xy": xy + [[0, 0], [0, 5.0], [0, 0]]})
-    with pytest.raises(ValueError, match="unknown reset options"):
-        env.reset(seed=0, options={"layout": "mine"})
+    env.reset(seed=0, options={"layout": "mine"})  # another option is ignored: the balls are drawn
+    assert not np.allclose(env.sim.phys.ball_pos()[:, :2], xy, atol=1e-3)
     env.close()
 
 
