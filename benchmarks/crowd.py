@@ -11,6 +11,7 @@ settings; ``--fresh`` starts over).
 
     python -m benchmarks.crowd                 # 3 robots, 12 balls, 100 runs per team
     python -m benchmarks.crowd --quick         # a smoke run
+    python -m benchmarks.crowd --attribution   # also the learner's plan with the true interactions, the true reward
 """
 
 from __future__ import annotations

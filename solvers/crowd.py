@@ -36,8 +36,8 @@ from solvers.factored import BlockBackups, row_view
 from solvers.factored import solve as solve_factored
 from sortenv.crowd import CrowdModel
 
-__all__ = ["CrowdResponse", "FactoredCrowd", "crowd_best_response", "crowd_policy", "respond_in_crowd", "run_crowd",
-           "run_physics_crowd", "summarise"]
+__all__ = ["CrowdResponse", "FactoredCrowd", "crowd_best_response", "crowd_policy", "forecast", "respond_in_crowd",
+           "run_crowd", "run_physics_crowd", "summarise"]
 
 
 def crowd_policy(model: CrowdModel, robot: int, solo_policy) -> np.ndarray:
@@ -243,6 +243,55 @@ def respond_in_crowd(plan, n_robots: int, *, learners: int = 1, model: CrowdMode
     sol = crowd_best_response(model, plan.weights, list(experts), counts.mean(), collision_cost=cc)
     pols = (sol.policy,) if learners == 1 else tuple(np.divmod(sol.policy, model.n_actions))
     return CrowdResponse(model=model, first=k, policies=pols, experts_learned=experts, solution=sol)
+
+
+def forecast(model: CrowdModel, policies, outcome_prob=None, *, horizon: int | None = None) -> dict[str, Any]:
+    """Exact expectations of one episode of the crowd env from its start, robot ``r`` acting
+    ``policies[r][s]`` (``(S,)`` arrays over joint states, robot order, as :func:`run_crowd`), under the
+    interaction model ``outcome_prob`` (default the hidden truth: what :func:`run_crowd`'s records estimate;
+    a planner's own model, e.g. the posterior mean of its counts, gives what that planner predicts).
+
+    The policy's chain (:meth:`FactoredCrowd.policy_mdp`) is propagated forward for ``horizon`` steps
+    (default ``config.max_steps``, where the env truncates).  Returns ``time`` (s, a joint step lasting its
+    slowest robot's step), ``steps``, ``unfinished`` (the probability that the task is not done by then) and
+    ``by_pair``: each pair's (:attr:`CrowdModel.pairs`) expected ``minor`` and ``major`` draws, ``steps``
+    (interacting steps) and ``major_by_context`` (expected majors per interaction context, a list over
+    ``range(model.n_contexts)``), keyed as :func:`run_crowd`'s ``by_pair`` with the robots' indices
+    (``"0/1"``)."""
+    N, S = model.n_robots, model.n_states
+    pols = [np.asarray(a, dtype=np.int64) for a in policies]
+    if len(pols) != N:
+        raise ValueError(f"{len(pols)} policies for {N} robots")
+    p = model.outcome_prob if outcome_prob is None else np.asarray(outcome_prob, dtype=float)
+    H = int(model.config.max_steps if horizon is None else horizon)
+    if H < 0:
+        raise ValueError(f"horizon={horizon!r} is invalid: >= 0 steps")
+    fc = FactoredCrowd(model, model.task.weights, p, pols[:-1], collision_cost=0.0, normalise=False)
+    P, _ = fc.policy_mdp(pols[-1])
+    PT = P.T.tocsr()
+    ar = np.arange(S)
+    seconds = np.max([model.step_seconds[r, ar, pols[r]] for r in range(N)], axis=0)
+    seconds[model.terminal] = 0.0
+    x, occupancy, live = np.zeros(S), np.zeros(S), ~model.terminal
+    x[model.start] = 1.0
+    for _ in range(H):
+        occupancy += x
+        x = PT @ x
+        if x[live].sum() < 1e-15:  # done in every run but a negligible share: the rest adds nothing
+            break
+    occupancy[model.terminal] = 0.0  # the env stops there
+    I = fc.I
+    ctx = model.pair_contexts(I, [a[I] for a in pols])
+    d = occupancy[I]
+    by_pair = {}
+    for k, (i, j) in enumerate(model.pairs):
+        hit = ctx[k] >= 0
+        c = ctx[k][hit]
+        w = d[hit]
+        by_pair[f"{i}/{j}"] = {"minor": float(w @ p[c, 1]), "major": float(w @ p[c, 2]), "steps": float(w.sum()),
+                               "major_by_context": np.bincount(c, w * p[c, 2], minlength=model.n_contexts).tolist()}
+    return {"time": float(occupancy @ seconds), "steps": float(occupancy.sum()),
+            "unfinished": float(x[live].sum()), "by_pair": by_pair}
 
 
 def run_crowd(env, policies, *, seed: int) -> dict[str, Any]:

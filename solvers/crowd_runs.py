@@ -16,7 +16,14 @@ discrete env of its team (:mod:`sortenv.crowd_env`, ``TaskConfig.n_robots`` robo
 * ``experts+informed``: the true experts and the best response to their *true* policies under the
   true interaction model, the best a learner of this kind can do;
 * ``expert+learners``: the true experts but one, and two learners planned together (with 3 robots:
-  one expert and two learners).
+  one expert and two learners);
+* with ``--attribution`` (discrete): ``experts+learner/true interactions`` and ``experts+learner/true reward``,
+  the learner's best response with one of its learned ingredients (the interaction counts, the reward
+  weights) replaced by the truth.
+
+In the discrete world the summary adds each crowd team's exact expectations in the true crowd model
+(:func:`solvers.crowd.forecast`: time, the experts' majors with each other and with a learner), and what
+each planner forecast in its own model, beside the runs' means.
 
 Goal (issue 15): with 3 robots and 12 balls of 2 colors the learner's team saves at least 25 % of the
 time of the two experts alone.
@@ -36,7 +43,7 @@ import numpy as np
 from scipy import stats
 
 from solvers.agents import ExpertAgent
-from solvers.crowd import crowd_best_response, crowd_policy, respond_in_crowd, run_crowd, summarise
+from solvers.crowd import crowd_best_response, crowd_policy, forecast, respond_in_crowd, run_crowd, summarise
 from solvers.method import Plan, plan
 from solvers.settings import table, versions
 from solvers.worlds import DiscreteWorld, trial_seeds
@@ -50,6 +57,8 @@ __all__ = ["CROWD_TEAMS", "Settings", "run"]
 
 #: the crowd's teams, in the table's order (module docstring)
 CROWD_TEAMS = ("experts", "experts+learner", "experts+naive", "experts+informed", "expert+learners")
+#: with ``--attribution``: the learner's plan with one of its two learned ingredients replaced by the truth
+ATTRIBUTION_TEAMS = ("experts+learner/true interactions", "experts+learner/true reward")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +92,10 @@ class Settings:
     drive_steps: int = 1
     """MuJoCo: steps a drive takes in the planning model (1 or 2; the calibration's 5 would give three robots
     4 billion field tuples to enumerate, 2 gives 1.3 M joint states at 12 balls)."""
+    attribution: bool = False
+    """Discrete: also run the learner's best response with one learned ingredient replaced by the truth, to tell
+    which one costs it time against the informed best response: 'true interactions' (the learned reward and
+    experts' policies, the true interaction model) and 'true reward' (the true weights, the learned counts)."""
 
     def __post_init__(self):
         if not 3 <= self.n_robots <= MAX_ROBOTS:
@@ -94,6 +107,8 @@ class Settings:
                              f"--learning-episodes={self.learning_episodes} >= 0")
         if self.sim not in ("discrete", "mujoco"):
             raise ValueError(f"--sim={self.sim!r} is invalid: allowed 'discrete' or 'mujoco'")
+        if self.attribution and self.sim != "discrete":
+            raise ValueError("--attribution is for the discrete world (its truth is the crowd model's)")
         if self.drive_steps not in (1, 2) or (self.drive_steps != 1 and self.sim != "mujoco"):
             raise ValueError(f"--drive-steps={self.drive_steps} is invalid: 1 or 2, with --sim mujoco (the discrete task "
                              "has drives of one step)")
@@ -119,7 +134,8 @@ def _key(cfg: Settings) -> str:
     keep = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "fresh", "quick", "workers")}
     if cfg.sim == "discrete":  # the discrete keys are those of before physics
         keep.pop("sim")
-    for name, default in (("prior", 1.0), ("drive_steps", 1)):  # the default's keys are those of before these settings
+    # the default's keys are those of before these settings
+    for name, default in (("prior", 1.0), ("drive_steps", 1), ("attribution", False)):
         if keep[name] == default:
             keep.pop(name)
     return hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
@@ -169,12 +185,31 @@ def _teams(cfg: Settings, p: Plan, log) -> tuple[dict, dict]:
     informed = crowd_best_response(crowd, p.config.weights, true[:N - 1], crowd.outcome_prob,
                                    collision_cost=p.collision_cost)
     log(f"informed (true policies, true interactions): {informed.summary()}")
+    believed = p.interaction_counts().mean()
+    swapped = {}  # --attribution: (the plan's own model, its best response)
+    if cfg.attribution:
+        experts = list(one.experts_learned)
+        for name, weights, prob in (("experts+learner/true interactions", p.weights, crowd.outcome_prob),
+                                    ("experts+learner/true reward", p.config.weights, believed)):
+            swapped[name] = (prob, crowd_best_response(crowd, weights, experts, prob, collision_cost=p.collision_cost))
+            log(f"{name}: {swapped[name][1].summary()}")
     idle = np.full(crowd.n_states, crowd.task.NOOP, dtype=np.int64)  # the learner parked at home
     teams = {"experts": (crowd, true[:N - 1] + [idle]),
              "experts+learner": (crowd, true[:N - 1] + [one.policies[0]]),
              "experts+naive": (crowd, true[:N - 1] + [crowd_policy(crowd, N - 1, naive.policy)]),
              "experts+informed": (crowd, true[:N - 1] + [informed.policy]),
              "expert+learners": (crowd, true[:N - 2] + list(two.policies))}
+    teams |= {name: (crowd, true[:N - 1] + [sol.policy]) for name, (_, sol) in swapped.items()}
+    if cfg.sim == "discrete":  # the exact expectations (the true model is the env's), and what each planner forecast
+        t1 = time.perf_counter()
+        exact = {name: forecast(m, pols) for name, (m, pols) in teams.items()}
+        exact["experts+learner"]["forecast"] = forecast(crowd, list(one.experts_learned) + [one.policies[0]], believed)
+        exact["expert+learners"]["forecast"] = forecast(crowd, list(two.experts_learned) + list(two.policies), believed)
+        exact["experts+informed"]["forecast"] = exact["experts+informed"] | {}  # it plans in the true model
+        for name, (prob, sol) in swapped.items():
+            exact[name]["forecast"] = forecast(crowd, list(one.experts_learned) + [sol.policy], prob)
+        log(f"exact expectations of every crowd team in {time.perf_counter() - t1:.0f} s")
+        teams["exact"] = exact
     figures = {"joint_states": crowd.n_states, "non_zeros": int(sum(P.nnz for P in crowd.steps)),
                "model_seconds": build, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                **{name: {"seconds": s.build_seconds + s.solve_seconds, "backups": s.iterations, "non_zeros": s.nonzeros}
@@ -206,16 +241,17 @@ def run(cfg: Settings, *, command: str = "ballsort crowd", log=print) -> dict:
 
     world.run_trials(p, cfg.trials, seed=cfg.seed, agents=("solo", "team"), done=mine, on_done=on_done)
     teams, figures = _teams(cfg, p, log)
+    exact = teams.pop("exact", None)
     seeds = trial_seeds(cfg.seed, cfg.trials)
-    for name in CROWD_TEAMS:
+    for name in _crowd_teams(cfg):
         run_one = _runner(cfg, name, *teams[name])
         for i in range(cfg.trials):
             if (name, i) not in done:
                 rec = run_one(int(seeds[i])) | {"team": name, "trial": i, "key": key}
                 append_record(path, rec)
                 done[(name, i)] = rec
-    runs = {name: [done[(name, i)] for i in range(cfg.trials)] for name in ("expert", "pair") + CROWD_TEAMS}
-    summ = summarise_runs(cfg, runs, p) | {"model": figures}
+    runs = {name: [done[(name, i)] for i in range(cfg.trials)] for name in ("expert", "pair") + _crowd_teams(cfg)}
+    summ = summarise_runs(cfg, runs, p, exact) | {"model": figures}
     text = markdown(cfg, summ, command)
     log(text)
     write_json_atomic(out / "results.json", {"settings": dataclasses.asdict(cfg), "versions": versions(),
@@ -225,6 +261,10 @@ def run(cfg: Settings, *, command: str = "ballsort crowd", log=print) -> dict:
     plot(out, summ)
     log(f"wrote {out / 'results.json'}, {out / 'summary.md'}, {out / 'crowd.png'}")
     return summ
+
+
+def _crowd_teams(cfg: Settings) -> tuple[str, ...]:
+    return CROWD_TEAMS + (ATTRIBUTION_TEAMS if cfg.attribution else ())
 
 
 def _runner(cfg: Settings, name: str, model: CrowdModel, pols):
@@ -254,8 +294,19 @@ def _stats(rs: list[dict], n_balls: int) -> dict:
                 "learner_major": int(learner_major)}
 
 
-def summarise_runs(cfg: Settings, runs: dict, p: Plan) -> dict:
-    """Each team's statistics, the savings against the experts alone and the pair, the goal."""
+def _exact_stats(f: dict, first_learner: int) -> dict:
+    """A :func:`solvers.crowd.forecast`'s time and majors: the experts' own pairs, the pairs with a learner."""
+    def majors(with_learner: bool) -> float:
+        return float(sum(v["major"] for k, v in f["by_pair"].items()
+                         if (int(k.split("/")[1]) >= first_learner) == with_learner))
+    return {"time": f["time"], "steps": f["steps"], "unfinished": f["unfinished"], "experts_major": majors(False),
+            "learner_major": majors(True), "by_pair": f["by_pair"]}
+
+
+def summarise_runs(cfg: Settings, runs: dict, p: Plan, exact: dict | None = None) -> dict:
+    """Each team's statistics, the savings against the experts alone and the pair, the goal; with ``exact``
+    (the discrete world's :func:`solvers.crowd.forecast` of each crowd team, and of each planned team what its
+    planner forecast in its own model) the exact expectations and the savings they give."""
     per = {name: _stats(rs, p.config.n_balls) for name, rs in runs.items()}
     t = {name: np.array([r["time"] for r in rs]) for name, rs in runs.items()}
 
@@ -273,19 +324,34 @@ def summarise_runs(cfg: Settings, runs: dict, p: Plan) -> dict:
                "experts+learner vs expert": saving("experts+learner", "expert"),
                "expert+learners vs pair": saving("expert+learners", "pair"),
                "pair vs expert": saving("pair", "expert")}
+    # after the default ones: their bootstrap draws are the same with and without --attribution
+    savings |= {f"{name} vs experts": saving(name, "experts") for name in ATTRIBUTION_TEAMS if name in t}
     goal = savings["experts+learner vs experts"]["saving"]
-    return {"teams": per, "savings": savings, "divergence": p.info["divergence"],
-            "goals": {"learner_saves_25_percent": {"value": goal, "target": 0.25, "met": bool(goal >= 0.25)}}}
+    out = {"teams": per, "savings": savings, "divergence": p.info["divergence"],
+           "goals": {"learner_saves_25_percent": {"value": goal, "target": 0.25, "met": bool(goal >= 0.25)}}}
+    if exact:
+        N = cfg.n_robots
+        first = {name: N - 2 if name == "expert+learners" else N - 1 for name in exact}
+        ex = {name: _exact_stats(f, first[name]) | (
+            {"forecast": _exact_stats(f["forecast"], first[name])} if "forecast" in f else {})
+              for name, f in exact.items()}
+        base = ex["experts"]["time"]
+        out["exact"] = {"teams": ex, "savings": {f"{name} vs experts": 1.0 - ex[name]["time"] / base for name in ex
+                                                 if name not in ("experts", "expert+learners")}}
+    return out
 
 
 _LABELS = {"expert": "the expert alone", "pair": "expert + learner (two robots)",
            "experts": "the experts alone", "experts+learner": "experts + the learner's best response",
            "experts+naive": "experts + the naive teammate", "experts+informed": "experts + the informed best response",
-           "expert+learners": "one expert + two learners planned together"}
+           "expert+learners": "one expert + two learners planned together",
+           "experts+learner/true interactions": "experts + the learner's plan with the true interactions",
+           "experts+learner/true reward": "experts + the learner's plan with the true reward"}
 
 
 _COLORS = {"expert": "#999999", "pair": "#777777", "experts": "#555555", "experts+learner": "#e78000",
-           "experts+naive": "#c0392b", "experts+informed": "#4a6fc1", "expert+learners": "#2a9d8f"}
+           "experts+naive": "#c0392b", "experts+informed": "#4a6fc1", "expert+learners": "#2a9d8f",
+           "experts+learner/true interactions": "#f2b066", "experts+learner/true reward": "#8fa8dc"}
 
 
 def markdown(cfg: Settings, summ: dict, command: str = "ballsort crowd") -> str:
@@ -311,6 +377,21 @@ def markdown(cfg: Settings, summ: dict, command: str = "ballsort crowd") -> str:
              f"informed {m['informed']['seconds']:.1f} s; peak resident memory {m['peak_rss_mb']:.0f} MB.", "",
              f"[{'MET' if g['met'] else 'MISSED'}] the learner's team saves {100 * g['value']:.1f} % of the experts' "
              f"time alone (goal >= 25 %)"]
+    if "exact" in summ:
+        ex = summ["exact"]
+        erows = []
+        for n, e in ex["teams"].items():
+            fc = e.get("forecast")
+            erows.append([_LABELS[n], f"{e['time']:.1f}", "-" if fc is None else f"{fc['time']:.1f}",
+                          f"{e['experts_major']:.2f}", "-" if n == "experts" else f"{e['learner_major']:.2f}",
+                          "-" if fc is None else f"{fc['experts_major']:.2f} / {fc['learner_major']:.2f}"])
+        lines += ["", "Exact expectations in the true crowd model (`solvers.crowd.forecast`: the policies' chain propagated "
+                  f"over {cfg.n_robots} robots' joint states, what the runs above estimate), and what each planner forecast "
+                  "in its own model (the experts' learned policies, the posterior mean of its counts):", "",
+                  table(erows, ["team", "expected time (s)", "planner's forecast (s)", "majors between experts",
+                                "majors with a learner", "forecast majors (experts / with a learner)"]), "",
+                  "Exact savings against the experts alone: " + ", ".join(
+                      f"{k.split(' vs ')[0]} {100 * v:.1f} %" for k, v in ex["savings"].items()) + "."]
     return "\n".join(lines) + "\n"
 
 

@@ -11,7 +11,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from solvers import ba_dec_mdp as bdm
 from solvers.agents import ExpertAgent
-from solvers.crowd import FactoredCrowd, crowd_best_response, crowd_policy, run_crowd
+from solvers.crowd import FactoredCrowd, crowd_best_response, crowd_policy, forecast, run_crowd
 from sortenv import discrete_team_v0
 from sortenv.crowd import CrowdModel
 from sortenv.crowd_env import CrowdEnv
@@ -139,6 +139,29 @@ def test_the_best_responses_value_is_what_the_env_returns(three):
     assert abs(np.mean(returns) - V[m.start]) < 4 * se + 1e-6, (np.mean(returns), V[m.start], se)
 
 
+def test_the_forecast_is_what_the_env_runs(three):
+    """The exact expectations of a crowd team (time, each pair's minor and major collisions) are the means of
+    env runs, and a planner's own model forecasts what it believes (the prior believes in more collisions)."""
+    cfg, m = three
+    expert = ExpertAgent(cfg)
+    experts = [crowd_policy(m, r, expert.policy) for r in range(2)]
+    prior = bdm.InteractionCounts.empty(m.n_contexts).mean()
+    pols = experts + [crowd_best_response(m, cfg.weights, experts, m.outcome_prob).policy]
+    f = forecast(m, pols)
+    env = CrowdEnv(cfg, model=m, observation="index")
+    runs = [run_crowd(env, pols, seed=s) for s in range(1000)]
+    for key, got, want in [("time", [r["time"] for r in runs], f["time"]), ("steps", [r["steps"] for r in runs], f["steps"])] + [
+            (f"{p} {o}", [r["by_pair"][f"expert_{p[0]}/{'learner' if p[2] == '2' else 'expert_1'}"][o] for r in runs],
+             f["by_pair"][p][o]) for p in ("0/1", "0/2", "1/2") for o in ("minor", "major")]:
+        se = np.std(got) / np.sqrt(len(got))
+        assert abs(np.mean(got) - want) < 4 * se + 1e-9, (key, np.mean(got), want, se)
+    assert f["unfinished"] < 1e-9 and f["by_pair"]["0/1"]["major"] > 0
+    assert np.isclose(sum(f["by_pair"]["0/1"]["major_by_context"]), f["by_pair"]["0/1"]["major"])
+    believed = forecast(m, pols, prior)
+    assert believed["by_pair"]["0/1"]["major"] > f["by_pair"]["0/1"]["major"] and believed["time"] > f["time"]
+    assert forecast(m, pols, horizon=0)["time"] == 0.0
+
+
 def test_the_learner_beside_two_experts_is_faster_than_they_are(three):
     cfg, m = three
     expert = ExpertAgent(cfg)
@@ -189,6 +212,23 @@ def test_crowd_benchmark_runs_and_resumes(tmp_path):
     assert rows == [ln for ln in again.stdout.splitlines() if ln.startswith("| ")]
     bad = subprocess.run(args[:3] + ["--n-robots", "2"], capture_output=True, text=True)
     assert bad.returncode != 0 and "from 3 to" in bad.stderr
+
+
+def test_crowd_attribution_is_an_option_that_keeps_the_default_runs():
+    import dataclasses
+    import hashlib
+
+    from solvers.crowd_runs import ATTRIBUTION_TEAMS, CROWD_TEAMS, Settings, _crowd_teams, _key
+
+    with pytest.raises(ValueError, match="--attribution is for the discrete world"):
+        Settings(attribution=True, sim="mujoco")
+    drop = ("out", "fresh", "quick", "workers", "sim", "prior", "drive_steps", "attribution")
+    keep = {k: v for k, v in dataclasses.asdict(Settings()).items() if k not in drop}
+    # the default's key is the one of before the option: its finished runs resume
+    assert _key(Settings()) == hashlib.sha256(json.dumps(keep, sort_keys=True).encode()).hexdigest()[:16]
+    assert _key(Settings(attribution=True)) != _key(Settings())
+    assert _crowd_teams(Settings()) == CROWD_TEAMS
+    assert _crowd_teams(Settings(attribution=True)) == CROWD_TEAMS + ATTRIBUTION_TEAMS
 
 
 def test_a_physics_reading_is_projected_on_the_nearest_crowd_state():
