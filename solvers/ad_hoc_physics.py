@@ -4,8 +4,9 @@
 so that the discrete benchmark stays as it was.  Per teammate:
 
 * the world is :class:`~solvers.worlds.MujocoWorld` over the teammate's config: the learner plans over
-  the physics calibration (durations, skill success rates, the interaction frequencies measured at the
-  table, ``hold_interactions`` on: a held arm is in the other's way) with the teammate's weights; the
+  the physics calibration of the teammate's table (the long table's for ``one_end``; durations, skill
+  success rates, the interaction frequencies measured at the table, ``hold_interactions`` on: a held arm
+  is in the other's way) with the teammate's weights; the
   teammate's demonstration is physics, read by the observer, and the teammate there acts by the optimal
   policy of its own weights (:func:`solvers.method.watch`), as the main job's expert does;
 * the interaction learning runs at the physics table as the main job's does (its episodes in
@@ -20,7 +21,9 @@ so that the discrete benchmark stays as it was.  Per teammate:
   frequencies: the abstraction's truth; physics itself has no transition table to plan with).
 
 Teammates the physics world cannot express faithfully (:func:`solvers.teammates.physics_gap`: a discrete
-slip, the long table) are refused by name, never run under another teammate's physics.
+slip, a policy that puts drawn balls back) are refused by name, never run under another teammate's physics.
+``--calibration`` replaces the compact table's calibration; a long-table teammate plans over the package's
+long-table one.
 """
 
 from __future__ import annotations
@@ -49,7 +52,8 @@ def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
     gap = physics_gap(mate)
     if gap is not None:
         raise ValueError(f"--sim mujoco: {gap}")
-    world = MujocoWorld(mate.config(TaskConfig(n_balls=cfg.n_balls)), calibration=cfg.calibration or None,
+    cal_path = None if mate.long_table else cfg.calibration or None  # --calibration is the compact table's
+    world = MujocoWorld(mate.config(TaskConfig(n_balls=cfg.n_balls)), calibration=cal_path,
                         interaction_penalty=cfg.physics_interaction_penalty, seed=cfg.seed,
                         executor=Executor(workers=1), log=log)
     if mate.config().hold_interactions and not world.task_config().hold_interactions:
@@ -59,12 +63,16 @@ def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
 
 
 def calibration_key(cfg) -> str:
-    """A hash of the calibration the plans are made over (its config and measured interaction frequencies):
-    a new calibration makes new plans and runs."""
+    """A hash of the calibrations the plans are made over (each one's config and measured interaction
+    frequencies: ``--calibration``'s or the package's compact table, and the package's long table, which
+    ``one_end`` plans over): a new calibration makes new plans and runs."""
     from sortenv.mujoco import calibration as cal
 
-    tc, rec = cal.load_calibration(cfg.calibration or cal.CALIBRATION_PATH, n_balls=cfg.n_balls)
-    blob = json.dumps([tc.to_dict(), rec["interactions"]["freq"]], sort_keys=True, default=jsonable)
+    parts = []
+    for path in (cfg.calibration or cal.CALIBRATION_PATH, cal.LONG_TABLE_CALIBRATION_PATH):
+        tc, rec = cal.load_calibration(path, n_balls=cfg.n_balls)
+        parts.append([tc.to_dict(), rec["interactions"]["freq"]])
+    blob = json.dumps(parts, sort_keys=True, default=jsonable)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

@@ -154,21 +154,17 @@ def physics_gap(mate: Teammate) -> str | None:
     """Why the MuJoCo world cannot express ``mate`` faithfully (``None``: it can).
 
     ``MujocoWorld`` takes a teammate's weights (its preferences) and plans over the physics calibration,
-    where a held arm is in the other's way (``hold_interactions`` on), and the teammate acts by its own
-    policy there, habit included; every other part of its definition is a discrete-model setting with no
-    physics counterpart, and a policy that puts balls back relies on the discrete model's draw of a color at
-    ``close`` (:func:`puts_balls_back`), which physics does not make: running either anyway would run another
+    where a held arm is in the other's way (``hold_interactions`` on; the long table's calibration for a
+    teammate on the long table), and the teammate acts by its own policy there, habit included; every
+    other part of its definition is a discrete-model setting with no physics counterpart, and a policy
+    that puts balls back relies on the discrete model's draw of a color at ``close``
+    (:func:`puts_balls_back`), which physics does not make: running either anyway would run another
     teammate under its name."""
     if "success_prob" in mate.changes:
         return (f"teammate {mate.name!r} is clumsy by the discrete model's slip (success_prob "
                 f"{mate.changes['success_prob']}: another action is executed instead, uniformly, for both robots); "
                 "physics has no such slip (its skills succeed at their measured rates, the calibration's), so the "
                 "MuJoCo world would run the paper's expert under its name")
-    if mate.long_table:
-        return (f"teammate {mate.name!r} works from one end of the long table; MuJoCo has the long table "
-                "(sortenv.mujoco.calibration.measure_long_table) but no calibration of it into the task's "
-                "interaction contexts and durations (the physics calibration is the short table's), so the MuJoCo "
-                "world would plan over the short table")
     back = puts_balls_back(mate)
     if back:
         return (f"teammate {mate.name!r} puts a ball it drew back on the table ({back} states of its optimal policy "

@@ -16,11 +16,10 @@ pytest.importorskip("mujoco")
 def test_physics_runs_the_teammates_it_expresses_and_refuses_the_others_by_name():
     from solvers.ad_hoc import Settings
 
-    assert physics_teammates() == ("paper", "mis_sorter", "arm_out")
+    assert physics_teammates() == ("paper", "mis_sorter", "arm_out", "one_end")  # one_end: the long table's calibration
     assert Settings(sim="mujoco").resolved().teammates == physics_teammates()
     assert Settings().resolved().teammates == tuple(TEAMMATES)  # the discrete default: the whole population
-    why = {"clumsy": "slip", "one_end": "long table", "red_first": "puts a ball it drew back",
-           "red_only": "puts a ball it drew back"}
+    why = {"clumsy": "slip", "red_first": "puts a ball it drew back", "red_only": "puts a ball it drew back"}
     for name, reason in why.items():
         with pytest.raises(ValueError, match=f"teammate '{name}'.*{reason}"):
             Settings(sim="mujoco", teammates=("paper", name))
