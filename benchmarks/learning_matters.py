@@ -210,7 +210,7 @@ def markdown(cfg: Settings, res: dict, summ: dict) -> str:
     names = {"solo": "expert alone", "team_true_model": "best response, true interaction model", "oracle": "oracle"}
     rrows = [[names[k], f"{v['time_mean']:.1f} +- {v['time_std']:.1f}", f"{v['all_correct']}/{v['n']}", v["minor"],
               v["major"]] for k, v in ref.items()]
-    where = (f"in physics (MuJoCo; the calibration's clearance and levels)" if cfg.sim == "mujoco"
+    where = ("in physics (MuJoCo; the calibration's clearance and levels)" if cfg.sim == "mujoco"
              else f"clearance {cfg.reach_clearance}")
     return (f"# Learning matters: team time against learning episodes on the long table ({cfg.n_balls} balls, "
             f"{where}, {cfg.trials} runs per point, exploration {cfg.exploration})\n\n"
