@@ -110,7 +110,8 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
         br_smdp = ap.build_smdp(m, jm, counts.mean(), expert_policy=p.expert_learned)
         orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
         if m is model:
-            out |= {"team": ap.task_time(m, br_smdp, br.policy), "oracle": ap.task_time(m, orc_smdp, orc.policy)}
+            out |= {"team": ap.task_time(m, br_smdp, br.policy), "oracle": ap.task_time(m, orc_smdp, orc.policy),
+                    "oracle_epochs": {f"{m.tick:g}": ap.epoch_statistics(m, orc_smdp, orc.policy, model.team.outcome_prob)}}
         else:
             out |= {"team_half_tick": ap.task_time(m, br_smdp, ap.refine_policy(model, m, br.policy)),
                     "oracle_half_tick": ap.task_time(m, orc_smdp, ap.refine_policy(model, m, orc.policy, joint_actions=True)),
@@ -118,6 +119,8 @@ def _predictions(cfg: Settings, tc, p, model, jm, br, orc) -> dict:
                         m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)}
         del br_smdp, orc_smdp
     out["replanned"] = _replanned(cfg, model, jm, orc_jm, p, half=(fine, out["team_replanned_half_tick"]))
+    for tick, r in out["replanned"].items():  # what each grid's oracle meets in a task (expected)
+        out["oracle_epochs"][tick] = r.pop("oracle_epochs")
     ex = ExpertAgent(tc)
     return out | {"solo_grid": ap.solo_task_time(ex.model, ex.policy, ap.solo_seconds(model)),
                   "solo_exact": ap.solo_task_time(ex.model, ex.policy, model.task.durations_from)}
@@ -148,9 +151,11 @@ def _replanned(cfg: Settings, model, jm, orc_jm, p, half) -> dict[str, dict]:
             team = ap.task_time(m, br_smdp, ap.async_best_response(m, jm, p.expert_learned, counts).policy)
             del br_smdp
         orc_smdp = ap.build_smdp(m, orc_jm, model.team.outcome_prob)
-        oracle = ap.task_time(m, orc_smdp, ap.async_oracle(m, collision_cost=p.collision_cost).policy)
-        del orc_smdp, m
-        out[f"{tick:g}"] = {"team": team, "oracle": oracle}
+        orc_policy = ap.async_oracle(m, collision_cost=p.collision_cost).policy
+        oracle = ap.task_time(m, orc_smdp, orc_policy)
+        stats = ap.epoch_statistics(m, orc_smdp, orc_policy, model.team.outcome_prob)
+        del orc_smdp, m, orc_policy
+        out[f"{tick:g}"] = {"team": team, "oracle": oracle, "oracle_epochs": stats}
     return out
 
 
@@ -357,6 +362,11 @@ def main(argv=None) -> dict:
           f"{pr['oracle_half_tick']:.2f} s); expert alone {pr['solo_grid']:.2f} s on the grid, {pr['solo_exact']:.2f} s exact")
     for tick, r in pr["replanned"].items():
         print(f"re-planned on a {tick} s grid: team {r['team']:.2f} s, oracle {r['oracle']:.2f} s")
+    for tick, e in pr["oracle_epochs"].items():
+        print(f"the oracle planned on a {tick} s grid, per task (expected): {e['epochs']:.1f} decision epochs, "
+              f"{e['in_interaction_states']:.1f} of them in interaction states (each pays the flat penalty), "
+              f"{e['interacting']:.2f} interacting (each draws an outcome), {e['collisions']:.3f} collisions "
+              f"({e['major']:.3f} major)")
     print(f"saving: team {100 * sv['team']:.1f} % (predicted {100 * sv['team_predicted']:.1f} %), oracle "
           f"{100 * sv['oracle']:.1f} % (predicted {100 * sv['oracle_predicted']:.1f} %)")
     print(table([[c["n_balls"], f"{c['sync_states']:,}", f"{c['async_states']:,}", f"{c['states']:,}",

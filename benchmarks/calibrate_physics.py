@@ -10,6 +10,10 @@ contexts: the interaction trials by balls left, each on the balls a sort leaves,
 ``TaskConfig.level_collision``; ``--install`` writes ``sortenv/data/physics_calibration_long_table.json``,
 which the MuJoCo long table plans over by default.
 
+``--overlap`` measures the interaction outcomes of skills overlapping at random phases in the team's
+geometry (:func:`sortenv.mujoco.overlap_calibration.measure_overlapping_interactions`), the
+asynchronous model's truth in physics; ``--install`` writes ``sortenv/data/physics_overlap_interactions.json``.
+
 ``--long-table`` measures the long table's geometry instead (:class:`LongTableSettings`,
 :func:`sortenv.mujoco.calibration.measure_long_table` and :func:`~sortenv.mujoco.calibration.long_table_near`):
 two robots reaching at once, by how far apart along the table the balls they go for lie, against the
@@ -20,6 +24,7 @@ clearance, never beyond it; ``near(n)`` the chance of that with ``n`` balls left
     python -m benchmarks.calibrate_physics                 # about a minute
     python -m benchmarks.calibrate_physics --quick         # a few seconds
     python -m benchmarks.calibrate_physics --table long    # about 5 minutes at load average 5
+    python -m benchmarks.calibrate_physics --overlap --trials-per-context 100   # 20 minutes at load average 5-8
     python -m benchmarks.calibrate_physics --long-table    # about a minute (2.5 at load average 7)
 """
 
@@ -69,6 +74,55 @@ class LongTableSettings:
                              f"--trials {self.trials}: each >= 1")
         if not all(len(p.split("/")) == 2 and set(p.split("/")) <= {"extend", "close"} for p in self.pairs):
             raise ValueError(f"--pairs {self.pairs}: expert/learner pairs of extend and close, e.g. extend/extend")
+
+
+@dataclasses.dataclass(frozen=True)
+class OverlapSettings:
+    """Interaction outcomes of skills overlapping at random phases in the team's geometry (``--overlap``)."""
+
+    overlap: bool = True
+    """Measure the overlapping skills (this job)."""
+    calibration: str = ""
+    """The physics calibration measured on (default: the package's, sortenv/data/physics_calibration.json)."""
+    trials_per_context: int = 200
+    """Kept trials per interaction context (at most three times as many tried)."""
+    seed: int = 0
+    """Master seed (each context its own stream: the counts do not depend on --workers)."""
+    workers: int = 0
+    """Worker processes (0: os.cpu_count())."""
+    path: str = ""
+    """Where to write (default results/overlap_calibration/physics_overlap_interactions.json)."""
+    install: bool = False
+    """Write into the package instead (sortenv/data/physics_overlap_interactions.json, what the async oracle
+    plans with in physics)."""
+
+    def __post_init__(self):
+        if self.install and self.path:
+            raise ValueError("--install writes the package's overlap calibration: give it or --path, not both")
+        if self.trials_per_context < 1 or self.workers < 0:
+            raise ValueError(f"--trials-per-context={self.trials_per_context} must be >= 1 and --workers={self.workers} "
+                             ">= 0")
+
+
+def overlap(s: OverlapSettings, *, command: str = COMMAND, log=print) -> dict:
+    """Run the overlap measurement with ``s`` and write its record; returns the record."""
+    import os
+
+    from solvers.settings import versions
+    from sortenv.mujoco import overlap_calibration as oc
+    from sortenv.mujoco.calibration import CALIBRATION_PATH, load_calibration
+
+    src = s.calibration or str(CALIBRATION_PATH)
+    cfg, _ = load_calibration(src)
+    rec = oc.measure_overlapping_interactions(cfg, trials_per_context=s.trials_per_context, seed=s.seed,
+                                              workers=s.workers or max(1, os.cpu_count() or 1), log=log)
+    rec |= {"command": f"{command} {' '.join(sys.argv[1:])}".rstrip(), "settings_cli": dataclasses.asdict(s),
+            "calibration_path": os.path.relpath(src) if s.calibration else "sortenv/data/physics_calibration.json",
+            "versions": versions("mujoco")}
+    path = oc.OVERLAP_PATH if s.install else Path(s.path or "results/overlap_calibration/physics_overlap_interactions.json")
+    oc.save_overlap_interactions(rec, path)
+    log(f"wrote {path} ({rec['wall_seconds']:.0f} s)")
+    return rec
 
 
 def long_table(s: LongTableSettings, *, command: str = COMMAND + " --long-table", log=print) -> dict:
@@ -167,6 +221,8 @@ def long_table_report(rec: dict, command: str = COMMAND + " --long-table") -> st
 
 def main(argv=None) -> dict:
     args = sys.argv[1:] if argv is None else list(argv)
+    if "--overlap" in args:
+        return overlap(parse_settings(OverlapSettings, args, prog=COMMAND + " --overlap"))
     if "--long-table" in args:
         return long_table(parse_settings(LongTableSettings, args, prog=COMMAND + " --long-table"))
     return calibrate(parse_settings(CalibrateSettings, argv, prog=COMMAND), command=COMMAND)

@@ -33,10 +33,11 @@ import scipy.sparse as sp
 from solvers import mdp
 from solvers.ba_dec_mdp import BestResponse, InteractionCounts, JointModel
 from sortenv.async_team import AsyncTeamModel, TimeGrid
-from sortenv.team import NONE
+from sortenv.team import MAJOR, NONE
 
 __all__ = ["DURATION_MODELS", "AsyncAgent", "AsyncPlan", "SemiMarkov", "WhenFree", "async_agents", "async_best_response",
-           "async_oracle", "build_smdp", "plan_async", "refine_policy", "solo_seconds", "solo_task_time", "task_time"]
+           "async_oracle", "build_smdp", "epoch_statistics", "oracle_truth", "plan_async", "refine_policy",
+           "solo_seconds", "solo_task_time", "task_time"]
 
 _CHUNK = 400_000  # (state, choice) pairs built at a time
 
@@ -183,16 +184,64 @@ def async_best_response(model: AsyncTeamModel, jm: JointModel, expert_policy: np
 
 
 def async_oracle(model: AsyncTeamModel, *, epsilon: float = 1e-4, collision_cost: float | None = None,
-                 time_unit: float | None = None) -> BestResponse:
+                 time_unit: float | None = None, outcome_prob: np.ndarray | None = None) -> BestResponse:
     """Both robots' centrally optimal policy on the async model under the true interaction model and
-    weights (evaluation only): ``policy[x]`` is the joint action ``aE * A + aL``."""
-    return _planned(model, _true_model(model, collision_cost), model.team.outcome_prob, None, epsilon=epsilon,
-                    time_unit=time_unit)[0]
+    weights (evaluation only): ``policy[x]`` is the joint action ``aE * A + aL``.  ``outcome_prob``: the
+    truth ``(contexts, outcomes)`` to plan with (default the model's own, ``model.team.outcome_prob``; in
+    physics :func:`oracle_truth` gives the overlap calibration's)."""
+    truth = model.team.outcome_prob if outcome_prob is None else outcome_prob
+    return _planned(model, _true_model(model, collision_cost), truth, None, epsilon=epsilon, time_unit=time_unit)[0]
 
 
 def _true_model(model: AsyncTeamModel, collision_cost: float | None) -> JointModel:
     """The oracle's rewards: the true weights."""
     return JointModel(model.team, model.task.weights, collision_cost=collision_cost)
+
+
+#: what :func:`oracle_truth` accepts as ``truth``
+TRUTHS = ("auto", "model", "overlap")
+
+
+def oracle_truth(plan, team, truth="auto") -> tuple[np.ndarray, dict]:
+    """The interaction truth the async oracle plans with and is predicted under, and a JSON-ready note of
+    where it came from: ``(outcome_prob (n_contexts, 3), {"source", ...})``.
+
+    ``truth``: ``"model"`` -- the team model's own (``team.outcome_prob``: in the discrete world the
+    world's truth; in physics the calibration's frequencies from simultaneous starts); ``"overlap"`` --
+    the package's overlap calibration (:mod:`sortenv.mujoco.overlap_calibration`: skills overlapping at
+    random phases in the team's geometry, checked to be of the plan's calibration); a path -- such a file;
+    ``"auto"`` (default) -- ``"overlap"`` for a plan made in physics (``plan.world == "mujoco"``), else
+    ``"model"``; or an array of the team's outcome probabilities itself."""
+    path = None
+    if isinstance(truth, str) and truth in TRUTHS:
+        name = truth
+        if name == "auto":
+            name = "overlap" if getattr(plan, "world", None) == "mujoco" else "model"
+        if name == "model":
+            return np.asarray(team.outcome_prob, dtype=float), {"source": "model"}
+        path = "overlap"
+    elif isinstance(truth, str) or hasattr(truth, "__fspath__"):
+        if isinstance(truth, str) and not truth.endswith(".json"):
+            raise ValueError(f"truth={truth!r} is invalid: allowed {TRUTHS}, the path of an overlap calibration "
+                             "(.json), or an array of outcome probabilities per context")
+        path = truth
+    if path is not None:
+        from sortenv.mujoco import overlap_calibration as oc
+
+        path = oc.OVERLAP_PATH if path == "overlap" else path
+        p = oc.overlap_outcome_prob(team, path)
+        rec = oc.load_overlap_interactions(path)
+        return p, {"source": "overlap calibration", "path": str(path), "created": rec.get("created"),
+                   "trials_per_context": rec.get("settings", {}).get("trials_per_context")}
+    if truth is None:
+        raise ValueError(f"truth=None is invalid: allowed {TRUTHS}, the path of an overlap calibration (.json), or an "
+                         "array of outcome probabilities per context")
+    p = np.asarray(truth, dtype=float)
+    if p.shape != team.outcome_prob.shape or not np.isfinite(p).all() or (p < 0).any() or \
+            not np.allclose(p.sum(axis=1), 1.0):
+        raise ValueError(f"truth of shape {p.shape} is invalid: expected {team.outcome_prob.shape} outcome probabilities "
+                         "(each row non-negative, summing to 1)")
+    return p, {"source": "given"}
 
 
 def _planned(model: AsyncTeamModel, jm: JointModel, outcome_prob, expert_policy, *, epsilon: float = 1e-4,
@@ -205,10 +254,8 @@ def _planned(model: AsyncTeamModel, jm: JointModel, outcome_prob, expert_policy,
     return _solve(model, smdp, time.perf_counter() - t0, epsilon, idle), smdp
 
 
-def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, tol: float = 1e-9,
-              max_iter: int = 200_000) -> float:
-    """Expected task time in seconds from the start under ``policy`` (a choice per async state, as
-    the planners return it, for the problem ``smdp`` was built for); ``inf`` if it does not finish."""
+def _policy_rows(smdp: SemiMarkov, policy: np.ndarray) -> np.ndarray:
+    """The (state, choice) pair of ``smdp`` that ``policy`` chooses in each of its states."""
     pol = np.asarray(policy, dtype=np.int64)[smdp.states]
     n, width = smdp.states.size, int(smdp.choice.max()) + 1
     key = smdp.state[:-1] * width + smdp.choice[:-1]
@@ -216,9 +263,49 @@ def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, to
     k = np.minimum(np.searchsorted(key, want), key.size - 1)
     if np.any(key[k] != want):
         raise ValueError("policy chooses a choice the semi-Markov problem does not have in some state")
+    return k
+
+
+def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, tol: float = 1e-9,
+              max_iter: int = 200_000) -> float:
+    """Expected task time in seconds from the start under ``policy`` (a choice per async state, as
+    the planners return it, for the problem ``smdp`` was built for); ``inf`` if it does not finish."""
+    k = _policy_rows(smdp, policy)
+    return _expected(model, smdp, k, np.where(model.terminal[smdp.states], 0.0, smdp.dt[k] * model.tick),
+                     tol=tol, max_iter=max_iter)
+
+
+def epoch_statistics(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, outcome_prob: np.ndarray, *,
+                     expert_policy: np.ndarray | None = None) -> dict[str, float]:
+    """What ``policy`` meets in one task, in expectation from the start: ``epochs`` (decision epochs),
+    ``in_interaction_states`` (epochs both robots begin at the table: each pays the flat interaction
+    penalty), ``interacting`` (epochs whose two actions form an interaction context: each draws an
+    outcome), ``collisions`` and ``major`` (under ``outcome_prob``, the truth ``smdp`` was built with).
+    ``expert_policy``: the expert's joint policy ``(S_base,)`` when ``policy`` is the learner's (a best
+    response); ``None``: ``policy`` gives joint actions ``aE * A + aL`` (the oracle's)."""
+    k = _policy_rows(smdp, policy)
+    x, choice = smdp.states, smdp.choice[k]
+    A = model.n_actions
+    if expert_policy is None:
+        aE, aL = choice // A, choice % A
+    else:
+        aE, aL = np.asarray(expert_policy, dtype=np.int64)[model.base[x]], choice
+    ctx = np.concatenate([model.epochs(x[lo:lo + _CHUNK], aE[lo:lo + _CHUNK], aL[lo:lo + _CHUNK], outcome_prob).ctx
+                          for lo in range(0, x.size, _CHUNK)])
+    live = ~model.terminal[x]
+    hit = ctx >= 0
+    p = outcome_prob[np.maximum(ctx, 0)]
+    costs = {"epochs": live * 1.0, "in_interaction_states": live * model.team.interaction[model.base[x]],
+             "interacting": live * hit, "collisions": np.where(hit, 1.0 - p[:, NONE], 0.0),
+             "major": np.where(hit, p[:, MAJOR], 0.0)}
+    return {name: _expected(model, smdp, k, c.astype(float)) for name, c in costs.items()}
+
+
+def _expected(model: AsyncTeamModel, smdp: SemiMarkov, k: np.ndarray, c: np.ndarray, *, tol: float = 1e-9,
+              max_iter: int = 200_000) -> float:
+    """Expected sum from the start of ``c`` (one value per state of ``smdp``) along the pairs ``k``."""
     P = smdp.T[k]
-    c = np.where(model.terminal[smdp.states], 0.0, smdp.dt[k] * model.tick)
-    seen = np.zeros(n, dtype=bool)  # only the states this policy reaches
+    seen = np.zeros(smdp.states.size, dtype=bool)  # only the states this policy reaches
     start = int(np.searchsorted(smdp.states, model.start))
     frontier = np.array([start])
     seen[frontier] = True
@@ -231,7 +318,7 @@ def task_time(model: AsyncTeamModel, smdp: SemiMarkov, policy: np.ndarray, *, to
     T = c.copy()
     for _ in range(max_iter):
         T2 = c + P @ T
-        if np.max(np.abs(T2 - T)) < tol * max(1.0, float(T2.max())):
+        if np.max(np.abs(T2 - T)) < tol * max(1.0, float(np.abs(T2).max())):
             return float(T2[np.searchsorted(on, start)])
         T = T2
     return float("inf")
@@ -369,14 +456,18 @@ DURATION_MODELS = {
 }
 
 
-def _predict(plan, model: AsyncTeamModel, jm: JointModel):
-    """``(best response, oracle, predicted times and savings)`` on ``model``."""
+def _predict(plan, model: AsyncTeamModel, jm: JointModel, truth: np.ndarray):
+    """``(best response, oracle, predicted times and savings)`` on ``model``: the team's under its learned
+    counts (what it plans with), the oracle's under ``truth`` (what it plans with); ``team_on_truth`` the
+    team's policy under ``truth``."""
     from solvers.agents import ExpertAgent
 
     pred = {}
     br, smdp = _planned(model, jm, plan.interaction_counts().mean(), plan.expert_learned)
     pred["team"] = task_time(model, smdp, br.policy)
-    orc, smdp = _planned(model, _true_model(model, plan.collision_cost), model.team.outcome_prob, None)
+    smdp = build_smdp(model, jm, truth, expert_policy=plan.expert_learned)
+    pred["team_on_truth"] = task_time(model, smdp, br.policy)
+    orc, smdp = _planned(model, _true_model(model, plan.collision_cost), truth, None)
     pred["oracle"] = task_time(model, smdp, orc.policy)
     del smdp
     ex = ExpertAgent(model.config)
@@ -385,14 +476,18 @@ def _predict(plan, model: AsyncTeamModel, jm: JointModel):
     return br, orc, pred
 
 
-def plan_async(plan, *, tick: float | None = None, team=None, ablate_durations: bool = False, log=print) -> AsyncPlan:
+def plan_async(plan, *, tick: float | None = None, team=None, ablate_durations: bool = False, truth="auto",
+               log=print) -> AsyncPlan:
     """The best response to the plan's learned expert (its weights, collision cost and learned
     counts) and the oracle (true weights and interaction model), both on the async model of the
     plan's configuration (``drive_steps`` must be 1), with their predicted task times
     (:func:`task_time`) and the expert alone's (:func:`solo_task_time`, the true expert's policy).
 
     ``ablate_durations``: also plan and predict with the simpler duration models of
-    :data:`DURATION_MODELS` (``info["predicted_by_durations"]``; the plan made is the configuration's)."""
+    :data:`DURATION_MODELS` (``info["predicted_by_durations"]``; the plan made is the configuration's).
+    ``truth``: the oracle's interaction truth (:func:`oracle_truth`; by default, for a plan made in physics,
+    the overlap calibration of skills overlapping at random phases in the team's geometry, read only here:
+    the synchronous pipeline keeps the calibration's ``interactions``); ``info["truth"]`` says which."""
     from sortenv.async_team import DEFAULT_TICK
     from sortenv.team import TeamModel
 
@@ -401,12 +496,14 @@ def plan_async(plan, *, tick: float | None = None, team=None, ablate_durations: 
     team = team if team is not None else TeamModel(plan.config)
     model = AsyncTeamModel(tick=tick, team=team)
     jm = JointModel(team, plan.weights, collision_cost=plan.collision_cost)
-    br, orc, pred = _predict(plan, model, jm)
+    p_true, truth_note = oracle_truth(plan, team, truth)
+    br, orc, pred = _predict(plan, model, jm, p_true)
     info = {"tick": model.tick, "async_states": model.n_states, "best_response": br.summary(), "oracle": orc.summary(),
-            "seconds": time.perf_counter() - t0, "predicted": pred}
+            "seconds": time.perf_counter() - t0, "predicted": pred, "truth": truth_note}
     log(f"async plan (tick {model.tick:g} s, {model.n_states:,} async states): predicted expert alone {pred['solo']:.1f} s, "
         f"team {pred['team']:.1f} s ({100 * pred['team_saving']:.1f} % less), oracle {pred['oracle']:.1f} s "
-        f"({100 * pred['oracle_saving']:.1f} % less), in {info['seconds']:.1f} s")
+        f"({100 * pred['oracle_saving']:.1f} % less; its interaction truth: {truth_note['source']}), in "
+        f"{info['seconds']:.1f} s")
     if ablate_durations:
         c = plan.config
         alone = dataclasses.replace(c.durations, by_origin=())
@@ -414,7 +511,7 @@ def plan_async(plan, *, tick: float | None = None, team=None, ablate_durations: 
         for name, cfg in (("one per action", c.replace(durations=alone, team_durations=None)),
                           ("by origin", c.replace(team_durations=None))):
             m = AsyncTeamModel(tick=tick, team=TeamModel(cfg))
-            by[name] = _predict(plan, m, JointModel(m.team, plan.weights, collision_cost=plan.collision_cost))[2]
+            by[name] = _predict(plan, m, JointModel(m.team, plan.weights, collision_cost=plan.collision_cost), p_true)[2]
             log(f"  durations {name}: predicted expert alone {by[name]['solo']:.1f} s, team {by[name]['team']:.1f} s, "
                 f"oracle {by[name]['oracle']:.1f} s")
             del m

@@ -21,6 +21,12 @@ def test_async_timing_smoke(tmp_path):
     # both plans made again on the finer grid (the default --replan-ticks 0.125), their change reported
     assert set(res["predicted"]["replanned"]) == {"0.125"} and set(res["rounding"]["replanned"]) == {"0.5->0.125"}
     assert all(v > 0 for v in res["predicted"]["replanned"]["0.125"].values())
+    # what each grid's oracle meets per task: epochs, those in interaction states, interacting ones, collisions
+    ep = res["predicted"]["oracle_epochs"]
+    assert set(ep) == {"0.5", "0.125"}
+    for e in ep.values():
+        assert e["epochs"] >= e["in_interaction_states"] >= e["interacting"] >= 0
+        assert e["collisions"] >= e["major"] - 1e-12 and e["major"] >= 0
     lines = (out / "runs.jsonl").read_text().splitlines()
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)  # resumes: no run is repeated
     assert again.returncode == 0, again.stderr[-3000:]

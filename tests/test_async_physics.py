@@ -143,6 +143,9 @@ def test_main_job_with_async_timing_in_physics(tmp_path):
     assert res["task_config"]["drive_steps"] == 1
     pred = pj["async"]["predicted"]
     assert 0 < pred["team"] < pred["solo"] and 0 < pred["oracle"] < pred["solo"]
+    # the oracle in physics plans with the overlap calibration (skills overlapping at random phases)
+    assert pj["async"]["truth"]["source"] == "overlap calibration"
+    assert pj["async"]["truth"]["path"].endswith("physics_overlap_interactions.json")
     assert set(summ["predicted_saving"]) == {"team", "oracle"}
     by = pj["async"]["predicted_by_durations"]  # the simpler duration models, planned and predicted beside
     assert list(by) == ["one per action", "by origin", "by origin, in a team"] and by["by origin, in a team"] == pred
@@ -161,6 +164,7 @@ def test_main_job_with_async_timing_in_the_discrete_world(tmp_path):
                                                timing="async", beside="off", progress=False, out=str(tmp_path)),
                           log=lambda *a: None)
     pred, per = res["plan"]["async"]["predicted"], res["summary"]["agents"]
+    assert res["plan"]["async"]["truth"] == {"source": "model"}  # the discrete world is its model
     assert TaskConfig.from_dict(res["task_config"]).drive_steps == 1
     assert per["team"]["all_sorted_correctly"] == 3 and per["team"]["time_mean"] < per["solo"]["time_mean"]
     # the model's expected time of the expert alone is what its runs take on average (4 balls, 3 runs: loose)
