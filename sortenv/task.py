@@ -253,7 +253,8 @@ class TaskConfig:
     """Long table: each interaction context's collision probability at each spread level,
     ``level_collision[level][e][l]`` (``spread_levels`` tables over ``INTERACTION_KINDS``, expert x
     learner), in place of ``collision_prob[e][l] * near(level)``.  Physics measures it
-    (:func:`sortenv.mujoco.calibration.calibrate_long_table`): there the rate fades with the distance
+    (:func:`sortenv.mujoco.calibration.calibrate` of a long-table config, ``ballsort calibrate --table
+    long``): there the rate fades with the distance
     between the two balls instead of stopping at the clearance, and mid-sort the balls left lie in
     the table's middle, so it does not follow ``near(n)``.  ``None``: ``near(n)``."""
 
