@@ -24,8 +24,8 @@ table of ``summary.md`` and an ``rl`` entry of ``results.json``.
 
 With ``--sim mujoco`` (:mod:`solvers.ad_hoc_physics`) each teammate's demonstration, the interaction
 learning and every run are MuJoCo's, planned over the physics calibration; output in
-``results/ad_hoc_mujoco``.  A teammate physics cannot express (a discrete slip, the long table, a policy
-that puts balls back on the table) is refused with the reason (:func:`solvers.teammates.physics_gap`).
+``results/ad_hoc_mujoco``.  A teammate physics cannot express (a discrete slip) is refused with the
+reason (:func:`solvers.teammates.physics_gap`).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ so that the discrete benchmark stays as it was.  Per teammate:
   frequencies: the abstraction's truth; physics itself has no transition table to plan with).
 
 Teammates the physics world cannot express faithfully (:func:`solvers.teammates.physics_gap`: a discrete
-slip, a policy that puts drawn balls back) are refused by name, never run under another teammate's physics.
+slip) are refused by name, never run under another teammate's physics.
 ``--calibration`` replaces the compact table's calibration; a long-table teammate plans over the package's
 long-table one.
 """

@@ -18,8 +18,7 @@ Ad hoc teamwork means teaming up with a robot you did not design.  Each :class:`
 ``Teammate.config(base)`` is the task the teammate works in (``base`` with its changes), so the
 same definition drives :class:`solvers.worlds.DiscreteWorld` (the expert of every run is
 :class:`solvers.agents.ExpertAgent` of that config) and, for the weights, ``MujocoWorld``; what
-physics cannot express (a slip, the long table, a policy that puts balls back) :func:`physics_gap`
-says, and :func:`physics_teammates` are the others.
+physics cannot express (a slip) :func:`physics_gap` says, and :func:`physics_teammates` are the others.
 ``split`` is ``"train"`` or ``"held_out"``: the method's defaults (penalties, collision cost,
 learning episodes) were chosen on the paper's expert, and no reference agent is tuned on a
 held-out teammate.
@@ -156,22 +155,16 @@ def physics_gap(mate: Teammate) -> str | None:
     ``MujocoWorld`` takes a teammate's weights (its preferences) and plans over the physics calibration,
     where a held arm is in the other's way (``hold_interactions`` on; the long table's calibration for a
     teammate on the long table), and the teammate acts by its own policy there, habit included; every
-    other part of its definition is a discrete-model setting with no physics counterpart, and a policy
-    that puts balls back relies on the discrete model's draw of a color at ``close``
-    (:func:`puts_balls_back`), which physics does not make: running either anyway would run another
-    teammate under its name."""
+    other part of its definition is a discrete-model setting with no physics counterpart: running it
+    anyway would run another teammate under its name.  A policy that puts balls back
+    (:func:`puts_balls_back`) is expressed: physics' ``close`` takes the nearest free ball, passing over
+    the balls the robot has put back since it last dropped one elsewhere (:mod:`sortenv.mujoco.skills`),
+    where the discrete model draws the next color afresh."""
     if "success_prob" in mate.changes:
         return (f"teammate {mate.name!r} is clumsy by the discrete model's slip (success_prob "
                 f"{mate.changes['success_prob']}: another action is executed instead, uniformly, for both robots); "
                 "physics has no such slip (its skills succeed at their measured rates, the calibration's), so the "
                 "MuJoCo world would run the paper's expert under its name")
-    back = puts_balls_back(mate)
-    if back:
-        return (f"teammate {mate.name!r} puts a ball it drew back on the table ({back} states of its optimal policy "
-                "drop at the table): the discrete model's close then draws a color again, in proportion to the balls "
-                "left, but physics' close takes the nearest free ball, the one just put back, so in MuJoCo it takes "
-                "the same ball over and over (measured: alone at 12 balls, 5 of 5 physics runs loop until the "
-                "500-step limit)")
     other = sorted(set(mate.changes) - {"weights", "hold_interactions"})
     if other:
         return (f"teammate {mate.name!r} changes TaskConfig fields {other}, which the MuJoCo world takes from the "
@@ -181,8 +174,7 @@ def physics_gap(mate: Teammate) -> str | None:
 
 @functools.cache
 def physics_teammates() -> tuple[str, ...]:
-    """The teammates the MuJoCo world expresses faithfully (:func:`physics_gap`), the ``--sim mujoco`` default
-    (computed on first use: :func:`puts_balls_back` solves each teammate's task, which an import should not)."""
+    """The teammates the MuJoCo world expresses faithfully (:func:`physics_gap`), the ``--sim mujoco`` default."""
     return tuple(n for n, t in TEAMMATES.items() if physics_gap(t) is None)
 
 

@@ -16,20 +16,52 @@ pytest.importorskip("mujoco")
 def test_physics_runs_the_teammates_it_expresses_and_refuses_the_others_by_name():
     from solvers.ad_hoc import Settings
 
-    assert physics_teammates() == ("paper", "mis_sorter", "arm_out", "one_end")  # one_end: the long table's calibration
+    # one_end: the long table's calibration; red_first and red_only put drawn balls back, and physics takes another
+    assert physics_teammates() == ("paper", "mis_sorter", "red_first", "red_only", "arm_out", "one_end")
     assert Settings(sim="mujoco").resolved().teammates == physics_teammates()
     assert Settings().resolved().teammates == tuple(TEAMMATES)  # the discrete default: the whole population
-    why = {"clumsy": "slip", "red_first": "puts a ball it drew back", "red_only": "puts a ball it drew back"}
-    for name, reason in why.items():
-        with pytest.raises(ValueError, match=f"teammate '{name}'.*{reason}"):
-            Settings(sim="mujoco", teammates=("paper", name))
-        Settings(teammates=(name,))  # the discrete world runs it
+    with pytest.raises(ValueError, match="teammate 'clumsy'.*slip"):
+        Settings(sim="mujoco", teammates=("paper", "clumsy"))
+    Settings(teammates=("clumsy",))  # the discrete world runs it
     assert puts_balls_back(TEAMMATES["red_only"]) > 0 and puts_balls_back(TEAMMATES["paper"]) == 0
     assert all(physics_gap(TEAMMATES[n]) is None for n in physics_teammates())
     with pytest.raises(ValueError, match="no such protocol"):
         Settings(sim="mujoco", read_habits=True)
     with pytest.raises(ValueError, match="--sim='gazebo' is invalid"):
         Settings(sim="gazebo")
+
+
+@pytest.mark.parametrize("name", ["red_first", "red_only"])
+def test_a_teammate_that_puts_balls_back_sorts_as_it_wants_in_physics(name):
+    """A policy that drops a drawn ball back on the table: physics' next close takes another ball (the one put
+    back is passed over until the robot drops a ball elsewhere), so the teammate alone reaches its goal, every
+    ball it wants sorted in the bin it wants, where before the same ball was taken over and over to the step limit."""
+    from solvers.agents import ExpertAgent
+    from solvers.evaluate import run_physics_solo
+    from solvers.teammates import wanted_bins
+    from solvers.worlds import MujocoWorld
+    from sortenv.mujoco_solo import BallSortMujocoEnv
+    from sortenv.tabular import SoloModel
+    from sortenv.task import TaskConfig
+
+    tc = MujocoWorld(TEAMMATES[name].config(TaskConfig(n_balls=6)), log=lambda *a: None).task_config()
+    solo = SoloModel(tc)
+    env, expert, want = BallSortMujocoEnv(tc), ExpertAgent(solo), wanted_bins(solo.task)
+    drop, put_back = solo.task.actions.index("drop"), 0
+    act = expert.act
+
+    def counting(obs):
+        nonlocal put_back
+        a = act(obs)
+        put_back += a == drop and obs[0] == solo.task.TABLE and obs[2] != solo.task.NOTHING
+        return a
+
+    expert.act = counting
+    rec = run_physics_solo(env, expert, seed=0, until=lambda: env.sim.done(np.flatnonzero(want >= 0)))
+    assert put_back > 0 and rec["steps"] < 150
+    colors, in_bin = env.sim.phys.ball_color, env.sim.events.in_bin
+    for c, b in enumerate(want):
+        assert (in_bin[colors == c] == b).all() if b >= 0 else (in_bin[colors == c] < 0).all()
 
 
 def test_a_physics_run_stops_at_a_goal_of_some_colors():

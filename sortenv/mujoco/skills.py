@@ -11,7 +11,8 @@ current physics state and yields; the skill ends when the generator returns.  Th
 * ``extend``: Cartesian move of the fingertips (analytic inverse kinematics, hand pointing
   down) to just above the nearest free ball on the table (on the long table: the free ball
   nearest the robot's own end of it; either way preferring one the other robot has not
-  claimed), or over the bin / in front of the robot elsewhere;
+  claimed, then one this robot has not put back since it last dropped a ball elsewhere), or over
+  the bin / in front of the robot elsewhere;
 * ``close``: descend around the ball under the hand, close the fingers until they stall on it;
 * ``pickup``: lift straight up, then back to the retracted carrying pose;
 * ``drop``: with the arm retracted at a bin (or the table), swing out over it, open, come back;
@@ -125,6 +126,12 @@ class SkillRunner:
         self.ticked = False
         self._holding = False
         self.finished_action: int | None = None
+        #: the ball this robot last closed on, and the balls it has put back on the table since it last
+        #: dropped a ball elsewhere: an ``extend`` passes over them while another ball is free, so a robot
+        #: that puts back a ball it did not want takes another (the discrete model draws the next color afresh)
+        self.grasped = -1
+        self.put_back: set[int] = set()
+        self._put_down = False  # its last action put a ball back: the hand is down at the table
         self.arm_target = self.arm_home.copy()
         self.grip = self._open
 
@@ -159,6 +166,7 @@ class SkillRunner:
         self.finished_action = None
         if valid and action not in (self.task.CLOSE, self.task.PICKUP):
             self.claims.pop(self.role, None)
+        put_down, self._put_down = self._put_down, False
         if not valid:
             gen = self._wait(self.dt)
         elif action == t.GOTO_TABLE:
@@ -168,7 +176,7 @@ class SkillRunner:
         elif action == t.EXTEND:
             gen = self._extend(location)
         elif action == t.CLOSE:
-            gen = self._close()
+            gen = self._close(lift=put_down)
         elif action == t.PICKUP:
             gen = self._pickup()
         elif action == t.DROP:
@@ -339,7 +347,8 @@ class SkillRunner:
             sh = to_world(pose, (SHOULDER[0], 0.0, 0.0))
             d = np.hypot(p[:, 0] - sh[0], p[:, 1] - sh[1])
         claimed = np.array([i in {v for r, v in self.claims.items() if r != self.role} for i in free])
-        d = d + 10.0 * claimed
+        back = np.array([i in self.put_back for i in free])
+        d = d + 10.0 * claimed + 5.0 * back
         return int(free[np.argmin(d)])
 
     def _over_pose(self, r: float, z: float) -> np.ndarray:
@@ -363,18 +372,21 @@ class SkillRunner:
             target = self._over_pose(*REACH_AWAY)
         yield from self._move([target])
 
-    def _close(self):
+    def _close(self, lift: bool = False):
         phys = self.phys
         i = self.claims.get(self.role, -1)
         places = self.places()
         if i < 0 or places[i] != TABLE:
             i = self._free_ball()
+        self.grasped = i
         if i >= 0:
             self.claims[self.role] = i
             p = phys.ball_pos()[i].copy()
             above = p + (0.0, 0.0, PRE_GRASP)
             g = phys.grasp_pos(self.role)
             path = [above] if np.hypot(*(g[:2] - p[:2])) > 0.01 else []
+            if path and lift:  # the hand is down among the balls, where it put one back: up first, not through them
+                path.insert(0, g + (0.0, 0.0, max(0.0, above[2] - g[2])))
             yield from self._move(path + [p + (0.0, 0.0, 0.002)], speed=0.25, tol=0.01, extra=0.5)
         yield from self._grip_to(self._closed, min_time=0.3, max_time=1.0)
 
@@ -389,6 +401,15 @@ class SkillRunner:
         self.claims.pop(self.role, None)
 
     def _drop(self, location: int, arm_extended: bool):
+        yield from self._let_go(location, arm_extended)
+        i, self.grasped = self.grasped, -1
+        if location != self.task.TABLE:
+            self.put_back.clear()
+        elif i >= 0 and self.places()[i] == TABLE:
+            self.put_back.add(i)
+            self._put_down = True
+
+    def _let_go(self, location: int, arm_extended: bool):
         t = self.task
         if arm_extended:
             yield from self._grip_to(self._open, min_time=0.4, max_time=0.8)
