@@ -312,13 +312,23 @@ def _successive_changes(tick: float, pred: dict) -> dict[str, dict]:
             for (a, pa), (b, pb) in zip(grids, grids[1:])}
 
 
+def _against_finest(tick: float, pred: dict) -> dict[str, dict]:
+    """Relative difference of each grid's re-planned predicted times from the finest grid's, the nearest
+    to the limit of no rounding (``{"0.25": {"team": x, "oracle": y}, ...}``, the finest grid left out):
+    what rounding to that grid changes, where :func:`_successive_changes` are how the grids approach the limit."""
+    grids = [(f"{tick:g}", {"team": pred["team"], "oracle": pred["oracle"]}), *pred["replanned"].items()]
+    finest = grids[-1][1]
+    return {a: {w: abs(pa[w] - finest[w]) / finest[w] for w in ("team", "oracle")} for a, pa in grids[:-1]}
+
+
 def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) -> dict:
     team_t, orc_t, solo_t = (summary[a]["time_mean"] for a in ("team", "oracle", "solo"))
     rounding = {"team": abs(pred["team"] - pred["team_half_tick"]) / pred["team_half_tick"],
                 "oracle": abs(pred["oracle"] - pred["oracle_half_tick"]) / pred["oracle_half_tick"],
                 "team_replanned": abs(pred["team"] - pred["team_replanned_half_tick"]) / pred["team_replanned_half_tick"],
                 "solo": abs(pred["solo_grid"] - pred["solo_exact"]) / pred["solo_exact"],
-                "replanned": _successive_changes(cfg.tick, pred)}
+                "replanned": _successive_changes(cfg.tick, pred), "against_finest": _against_finest(cfg.tick, pred)}
+    finest = min(replan_ticks(cfg), default=None)
     c12 = next((c for c in costs if c["n_balls"] == 12), None)
     goals = [goal("team over the async oracle's task time - 1", team_t / orc_t - 1, 0.03, higher_is_better=False),
              goal("major collisions (team)", summary["team"]["major"], 0, higher_is_better=False),
@@ -332,6 +342,9 @@ def _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds) 
              *[goal(f"grid rounding of the {who}'s predicted time, re-planned on each finer grid (largest change "
                     "between successive grids)", max(c[who] for c in rounding["replanned"].values()), 0.01,
                     higher_is_better=False) for who in ("team", "oracle") if rounding["replanned"]],
+             *[goal(f"grid rounding of the {who}'s predicted time on the model's {cfg.tick:g} s grid, against its plan "
+                    f"re-planned on the finest grid ({finest:g} s)", rounding["against_finest"][f"{cfg.tick:g}"][who],
+                    0.01, higher_is_better=False) for who in ("team", "oracle") if finest is not None],
              goal(f"async env steps per s over {speed['reference']}'s", speed["ratio"], 10.0, higher_is_better=True)]
     if c12 is not None:
         goals += [goal("12-ball best response: model, build and solve seconds", c12["total_seconds"], 10.0,
@@ -362,6 +375,8 @@ def main(argv=None) -> dict:
           f"{pr['oracle_half_tick']:.2f} s); expert alone {pr['solo_grid']:.2f} s on the grid, {pr['solo_exact']:.2f} s exact")
     for tick, r in pr["replanned"].items():
         print(f"re-planned on a {tick} s grid: team {r['team']:.2f} s, oracle {r['oracle']:.2f} s")
+    for tick, r in res["rounding"]["against_finest"].items():
+        print(f"the {tick} s grid against the finest: team {100 * r['team']:.2f} %, oracle {100 * r['oracle']:.2f} % apart")
     for tick, e in pr["oracle_epochs"].items():
         print(f"the oracle planned on a {tick} s grid, per task (expected): {e['epochs']:.1f} decision epochs, "
               f"{e['in_interaction_states']:.1f} of them in interaction states (each pays the flat penalty), "

@@ -21,6 +21,10 @@ def test_async_timing_smoke(tmp_path):
     # both plans made again on the finer grid (the default --replan-ticks 0.125), their change reported
     assert set(res["predicted"]["replanned"]) == {"0.125"} and set(res["rounding"]["replanned"]) == {"0.5->0.125"}
     assert all(v > 0 for v in res["predicted"]["replanned"]["0.125"].values())
+    # the model's grid against the finest: with one finer grid, the same change as the successive one
+    assert set(res["rounding"]["against_finest"]) == {"0.5"}
+    assert res["rounding"]["against_finest"]["0.5"] == pytest.approx(res["rounding"]["replanned"]["0.5->0.125"])
+    assert any("against its plan re-planned on the finest grid" in g["goal"] for g in res["goals"])
     # what each grid's oracle meets per task: epochs, those in interaction states, interacting ones, collisions
     ep = res["predicted"]["oracle_epochs"]
     assert set(ep) == {"0.5", "0.125"}
