@@ -20,8 +20,9 @@ so that the discrete benchmark stays as it was.  Per teammate:
 * ``oracle`` and ``informed`` are planned under the calibrated interaction model (the physics-measured
   frequencies: the abstraction's truth; physics itself has no transition table to plan with).
 
-Teammates the physics world cannot express faithfully (:func:`solvers.teammates.physics_gap`: a discrete
-slip) are refused by name, never run under another teammate's physics.
+A clumsy teammate's slip is acted out on top of physics' own skill rates (:func:`solvers.teammates.physics_config`:
+``TaskConfig.extra_slip``).  Teammates the physics world cannot express faithfully
+(:func:`solvers.teammates.physics_gap`) are refused by name, never run under another teammate's physics.
 ``--calibration`` replaces the compact table's calibration; a long-table teammate plans over the package's
 long-table one.
 """
@@ -37,7 +38,7 @@ import numpy as np
 from solvers.agents import ExpertAgent
 from solvers.evaluate import run_physics_solo, run_physics_team
 from solvers.parallel import Executor
-from solvers.teammates import Teammate, physics_gap, teammate, wanted_bins
+from solvers.teammates import Teammate, physics_config, physics_gap, teammate, wanted_bins
 from solvers.worlds import MujocoWorld, trial_seeds
 from sortenv._io import jsonable
 from sortenv.tabular import SoloModel
@@ -53,7 +54,7 @@ def physics_world(mate: Teammate, cfg, log=print) -> MujocoWorld:
     if gap is not None:
         raise ValueError(f"--sim mujoco: {gap}")
     cal_path = None if mate.long_table else cfg.calibration or None  # --calibration is the compact table's
-    world = MujocoWorld(mate.config(TaskConfig(n_balls=cfg.n_balls)), calibration=cal_path,
+    world = MujocoWorld(physics_config(mate, TaskConfig(n_balls=cfg.n_balls)), calibration=cal_path,
                         interaction_penalty=cfg.physics_interaction_penalty, seed=cfg.seed,
                         executor=Executor(workers=1), log=log)
     if mate.config().hold_interactions and not world.task_config().hold_interactions:

@@ -7,7 +7,8 @@ Ad hoc teamwork means teaming up with a robot you did not design.  Each :class:`
   the learner must recover them from one demonstration by IRL, as for the paper's expert;
 * its **competence** is a property of the task (``TaskConfig.success_prob``: how often an action
   slips).  The discrete model has one slip model for both robots, so a clumsier teammate works
-  at a clumsier table: the learner slips as often (said in the README);
+  at a clumsier table: the learner slips as often (said in the README); in physics the same slip is
+  acted out on top of the skills' measured rates (``TaskConfig.extra_slip``, :func:`physics_config`);
 * its **habits** are what it does beyond its preferences: ``"one_end"`` works from one end of a
   long table (:func:`sortenv.task.long_table_task`: each robot reaches for the ball nearest its end),
   ``"arm_out"`` leaves its arm out over the table while it waits for the other robot (a policy
@@ -18,7 +19,8 @@ Ad hoc teamwork means teaming up with a robot you did not design.  Each :class:`
 ``Teammate.config(base)`` is the task the teammate works in (``base`` with its changes), so the
 same definition drives :class:`solvers.worlds.DiscreteWorld` (the expert of every run is
 :class:`solvers.agents.ExpertAgent` of that config) and, for the weights, ``MujocoWorld``; what
-physics cannot express (a slip) :func:`physics_gap` says, and :func:`physics_teammates` are the others.
+physics expresses it as :func:`physics_config` says (a clumsy table's slip acted out on top of physics' own
+rates); what it cannot express :func:`physics_gap` says, and :func:`physics_teammates` are the others.
 ``split`` is ``"train"`` or ``"held_out"``: the method's defaults (penalties, collision cost,
 learning episodes) were chosen on the paper's expert, and no reference agent is tuned on a
 held-out teammate.
@@ -39,7 +41,7 @@ import numpy as np
 
 from sortenv.task import EXTENDED, Task, TaskConfig, feature_names, long_table_task
 
-__all__ = ["SPLITS", "TEAMMATES", "Teammate", "goal_states", "habit_policy", "physics_gap", "physics_teammates",
+__all__ = ["SPLITS", "TEAMMATES", "Teammate", "goal_states", "habit_policy", "physics_config", "physics_gap", "physics_teammates",
            "puts_balls_back", "sort_weights", "teammate", "teammates", "wanted_bins"]
 
 SPLITS = ("train", "held_out")
@@ -149,23 +151,38 @@ def puts_balls_back(mate: Teammate, base: TaskConfig | None = None) -> int:
     return int(((solo.loc == t.TABLE) & (solo.held != t.NOTHING) & (ExpertAgent(solo).policy == drop)).sum())
 
 
+def physics_config(mate: Teammate, base: TaskConfig | None = None) -> TaskConfig:
+    """The task ``mate`` works in as the MuJoCo world expresses it: :meth:`Teammate.config`, with
+
+    * a clumsy table's ``success_prob`` acted out as :attr:`sortenv.task.TaskConfig.extra_slip` ``= 1 -
+      success_prob`` (in physics ``success_prob`` is the calibration's measured skill rates, near 1, and the env
+      replaces that share of the actions by others, as the discrete slip does), both robots, as in the
+      discrete world;
+    * for a teammate whose policy puts drawn balls back (:func:`puts_balls_back`), the skills that put a ball
+      back on a free slot and draw another (``TaskConfig.put_back="free_slot"``: physics' ``close`` takes the
+      nearest free ball, where the discrete model draws a color afresh)."""
+    cfg = mate.config(base)
+    if "success_prob" in mate.changes:
+        p = float(mate.changes["success_prob"])
+        base_p = (base if base is not None else TaskConfig()).success_prob
+        cfg = cfg.replace(success_prob=base_p, extra_slip=1.0 - p)
+    if puts_balls_back(mate, base):
+        cfg = cfg.replace(put_back="free_slot")
+    return cfg
+
+
 def physics_gap(mate: Teammate) -> str | None:
     """Why the MuJoCo world cannot express ``mate`` faithfully (``None``: it can).
 
     ``MujocoWorld`` takes a teammate's weights (its preferences) and plans over the physics calibration,
     where a held arm is in the other's way (``hold_interactions`` on; the long table's calibration for a
-    teammate on the long table), and the teammate acts by its own policy there, habit included; every
-    other part of its definition is a discrete-model setting with no physics counterpart: running it
-    anyway would run another teammate under its name.  A policy that puts balls back
-    (:func:`puts_balls_back`) is expressed: physics' ``close`` takes the nearest free ball, passing over
-    the balls the robot has put back since it last dropped one elsewhere (:mod:`sortenv.mujoco.skills`),
-    where the discrete model draws the next color afresh."""
-    if "success_prob" in mate.changes:
-        return (f"teammate {mate.name!r} is clumsy by the discrete model's slip (success_prob "
-                f"{mate.changes['success_prob']}: another action is executed instead, uniformly, for both robots); "
-                "physics has no such slip (its skills succeed at their measured rates, the calibration's), so the "
-                "MuJoCo world would run the paper's expert under its name")
-    other = sorted(set(mate.changes) - {"weights", "hold_interactions"})
+    teammate on the long table), and the teammate acts by its own policy there, habit included; a clumsy
+    table's slip is acted out on top of physics' own rates (:func:`physics_config`); every other
+    ``TaskConfig`` change is a discrete-model setting with no physics counterpart: running it anyway would
+    run another teammate under its name.  A policy that puts balls back (:func:`puts_balls_back`) is
+    expressed by the skills that set a ball down on a free slot and pass over it at the next reach
+    (:func:`physics_config`)."""
+    other = sorted(set(mate.changes) - {"weights", "hold_interactions", "success_prob"})
     if other:
         return (f"teammate {mate.name!r} changes TaskConfig fields {other}, which the MuJoCo world takes from the "
                 "physics calibration, not from the teammate")

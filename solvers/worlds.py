@@ -395,7 +395,10 @@ class MujocoWorld(_Trials):
                                  f"{'long' if self.base.long_table else 'compact'}`)")
             # the base config's weights are the expert's preferences (a teammate's, solvers.teammates):
             # physics measures how the robots move, not what the expert wants
-            self._tc = tc.replace(interaction_penalty=self.interaction_penalty, weights=self.base.weights)
+            # and its extra_slip a clumsiness acted out on top of the rates physics measures, its put_back how
+            # the skills put a ball back (solvers.teammates.physics_config)
+            self._tc = tc.replace(interaction_penalty=self.interaction_penalty, weights=self.base.weights,
+                                  extra_slip=self.base.extra_slip, put_back=self.base.put_back)
             if self.drive_steps is not None:  # e.g. 1 for asynchronous timing: a drive is one action
                 self._tc = self._tc.replace(drive_steps=self.drive_steps)
             self.calibration = rec | {"path": str(path)}

@@ -161,6 +161,8 @@ def _default_collision_prob() -> tuple[tuple[float, ...], ...]:
 
 #: The most robots a team configuration may have (:attr:`TaskConfig.n_robots`).
 MAX_ROBOTS = 6
+#: how the MuJoCo skills put a held ball back on the table (:attr:`TaskConfig.put_back`), the default first
+PUT_BACK = ("in_place", "free_slot")
 
 #: The arm actions that can collide when both robots perform them at the table at once.
 REACH_KINDS: tuple[str, ...] = ("extend", "close", "pickup")
@@ -194,6 +196,23 @@ class TaskConfig:
     or a mapping from each action kind but noop (``goto_table``, ``goto_bin``, ``extend``,
     ``close``, ``pickup``, ``drop``) to its own (kept as a tuple of ``(kind, probability)``
     pairs; :meth:`success_of` reads either form)."""
+    extra_slip: float = 0.0
+    """Probability that an action other than noop is replaced, before it is executed, by another
+    drawn as the slip draws (uniformly among the other actions); the replacement is then executed
+    with its own ``success_prob``.  It is a clumsiness on top of the table's own rates: in the MuJoCo
+    world ``success_prob`` is what physics measures (the calibration's), and the env acts this
+    slip out (``solvers.teammates``: a clumsy teammate in physics); the models fold it in
+    (:attr:`Task.slip` is the product of the two draws).  0: none, the default."""
+    put_back: str = "in_place"
+    """MuJoCo world: how a robot's skills put a ball it holds back on the table (a ``drop`` at the table).
+    ``"in_place"``: the fingers open where the hand is, and the next reach takes the nearest free ball,
+    the one just put back (the original skills, kept as the default so that the published physics
+    figures stay reproducible: random learning play drops balls at the table too).  ``"free_slot"``: the
+    ball is set down on the nearest free ball slot, the robot's next reaches pass over the balls it has put
+    back since it last dropped one elsewhere (and over those it failed to lift), and its fingers open
+    before a close that follows a failed lift: a policy that draws a ball and puts back one it does not
+    want then draws another, as the discrete model's ``close`` draws afresh (with ``"in_place"`` it takes
+    the same ball to the step limit).  The discrete models have no such choice."""
     weights: tuple[float, ...] | Mapping[str, float] | None = None
     """The expert's true reward weights, one per feature (see :attr:`Task.features`), or a
     mapping from feature name to weight; ``None`` gives +10 for each correct sort, -10 for
@@ -277,6 +296,13 @@ class TaskConfig:
                 raise _fail("mix", self.mix, f"{len(colors)} non-negative shares (one per color) with a positive sum")
             object.__setattr__(self, "mix", mix)
         object.__setattr__(self, "success_prob", _resolve_success(self.success_prob))
+        x = self.extra_slip
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.0 <= x < 1.0:
+            raise _fail("extra_slip", x, "a probability in [0, 1): the share of actions replaced by another before "
+                                         "they are executed")
+        object.__setattr__(self, "extra_slip", float(x))
+        if self.put_back not in PUT_BACK:
+            raise _fail("put_back", self.put_back, f"one of {PUT_BACK}")
         if not isinstance(self.discount, (int, float)) or not 0.0 < self.discount < 1.0:
             raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
         if not _is_int(self.max_steps) or self.max_steps < 1:
@@ -385,6 +411,10 @@ class TaskConfig:
             d["success_prob"] = dict(self.success_prob)
         if self.n_robots == 2:  # the two-robot default's dict (and the keys made from it) as before robots were counted
             d.pop("n_robots")
+        if self.extra_slip == 0.0:  # likewise: the dicts (and keys) of before a clumsy table was acted out in physics
+            d.pop("extra_slip")
+        if self.put_back == PUT_BACK[0]:  # and of before the skills could put a ball back on a free slot
+            d.pop("put_back")
         if self.level_collision is None:  # likewise: the dicts (and keys) of before physics measured the long table
             d.pop("level_collision")
         else:
@@ -555,16 +585,25 @@ class Task:
         for r, k in enumerate(REACH_KINDS):
             self.reach_index[self.actions.index(k)] = r
         self.collision_prob = np.asarray(c.collision_prob, dtype=float)
-        #: intended -> executed action probabilities, ``slip[a, e]``
-        A = self.n_actions
         #: success probability of each action (noop: 1)
         self.success = np.array([c.success_of(k) for k in self.action_kinds])
-        p = self.success[:, None]
-        slip = np.broadcast_to((1.0 - p) / (A - 1), (A, A)).copy()
-        np.fill_diagonal(slip, self.success)
+        #: intended -> replacing action probabilities of :attr:`TaskConfig.extra_slip` (the identity at 0),
+        #: ``extra_slip[a, j]``: what the MuJoCo env draws before it executes a skill
+        self.extra_slip = self._slip_matrix(np.where(np.arange(self.n_actions) == self.NOOP, 1.0, 1.0 - c.extra_slip))
+        #: intended -> executed action probabilities, ``slip[a, e]``: the extra slip's replacement, then its
+        #: own success or slip
+        self.slip = self._slip_matrix(self.success)
+        if c.extra_slip:
+            self.slip = self.extra_slip @ self.slip
+
+    def _slip_matrix(self, success: np.ndarray) -> np.ndarray:
+        """``(A, A)``: action ``a`` as intended with ``success[a]``, otherwise one of the others uniformly; noop never slips."""
+        A = self.n_actions
+        slip = np.broadcast_to((1.0 - success[:, None]) / (A - 1), (A, A)).copy()
+        np.fill_diagonal(slip, success)
         slip[self.NOOP] = 0.0
         slip[self.NOOP, self.NOOP] = 1.0
-        self.slip = slip
+        return slip
 
     def spread_level(self, n_left):
         """Interaction-context level of a table with ``n_left`` balls (array or int): always 0 on

@@ -16,13 +16,15 @@ pytest.importorskip("mujoco")
 def test_physics_runs_the_teammates_it_expresses_and_refuses_the_others_by_name():
     from solvers.ad_hoc import Settings
 
-    # one_end: the long table's calibration; red_first and red_only put drawn balls back, and physics takes another
-    assert physics_teammates() == ("paper", "mis_sorter", "red_first", "red_only", "arm_out", "one_end")
+    # one_end: the long table's calibration; red_first and red_only put drawn balls back, and physics takes
+    # another; clumsy: its slip acted out on top of physics' own rates (TaskConfig.extra_slip)
+    assert physics_teammates() == tuple(TEAMMATES)
     assert Settings(sim="mujoco").resolved().teammates == physics_teammates()
     assert Settings().resolved().teammates == tuple(TEAMMATES)  # the discrete default: the whole population
-    with pytest.raises(ValueError, match="teammate 'clumsy'.*slip"):
-        Settings(sim="mujoco", teammates=("paper", "clumsy"))
-    Settings(teammates=("clumsy",))  # the discrete world runs it
+    from solvers.teammates import Teammate
+
+    locked = Teammate("locked", "held_out", "arms locked longer", changes={"lock_steps": 9})
+    assert "changes TaskConfig fields ['lock_steps']" in physics_gap(locked)  # what physics takes from its calibration
     assert puts_balls_back(TEAMMATES["red_only"]) > 0 and puts_balls_back(TEAMMATES["paper"]) == 0
     assert all(physics_gap(TEAMMATES[n]) is None for n in physics_teammates())
     with pytest.raises(ValueError, match="no such protocol"):
@@ -33,18 +35,21 @@ def test_physics_runs_the_teammates_it_expresses_and_refuses_the_others_by_name(
 
 @pytest.mark.parametrize("name", ["red_first", "red_only"])
 def test_a_teammate_that_puts_balls_back_sorts_as_it_wants_in_physics(name):
-    """A policy that drops a drawn ball back on the table: physics' next close takes another ball (the one put
-    back is passed over until the robot drops a ball elsewhere), so the teammate alone reaches its goal, every
-    ball it wants sorted in the bin it wants, where before the same ball was taken over and over to the step limit."""
+    """A policy that drops a drawn ball back on the table (TaskConfig.put_back="free_slot", which
+    solvers.teammates.physics_config gives it): the ball is set down on a free slot and physics' next close
+    takes another (the one put back is passed over until the robot drops a ball elsewhere), so the teammate
+    alone reaches its goal, every ball it wants sorted in the bin it wants; with the default skills
+    ("in_place") it takes the same ball over and over to the step limit."""
     from solvers.agents import ExpertAgent
     from solvers.evaluate import run_physics_solo
-    from solvers.teammates import wanted_bins
+    from solvers.teammates import physics_config, wanted_bins
     from solvers.worlds import MujocoWorld
     from sortenv.mujoco_solo import BallSortMujocoEnv
     from sortenv.tabular import SoloModel
     from sortenv.task import TaskConfig
 
-    tc = MujocoWorld(TEAMMATES[name].config(TaskConfig(n_balls=6)), log=lambda *a: None).task_config()
+    tc = MujocoWorld(physics_config(TEAMMATES[name], TaskConfig(n_balls=6)), log=lambda *a: None).task_config()
+    assert tc.put_back == "free_slot"
     solo = SoloModel(tc)
     env, expert, want = BallSortMujocoEnv(tc), ExpertAgent(solo), wanted_bins(solo.task)
     drop, put_back = solo.task.actions.index("drop"), 0
@@ -62,6 +67,9 @@ def test_a_teammate_that_puts_balls_back_sorts_as_it_wants_in_physics(name):
     colors, in_bin = env.sim.phys.ball_color, env.sim.events.in_bin
     for c, b in enumerate(want):
         assert (in_bin[colors == c] == b).all() if b >= 0 else (in_bin[colors == c] < 0).all()
+    env = BallSortMujocoEnv(tc.replace(put_back="in_place", max_steps=150))
+    rec = run_physics_solo(env, ExpertAgent(solo), seed=0, until=lambda: env.sim.done(np.flatnonzero(want >= 0)))
+    assert rec["steps"] == 150 and not env.sim.done(np.flatnonzero(want >= 0))
 
 
 def test_a_physics_run_stops_at_a_goal_of_some_colors():

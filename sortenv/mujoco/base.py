@@ -101,6 +101,9 @@ class BallSortSim:
             raise ValueError(f"observer={observer!r} is invalid: one of {OBSERVERS} ('camera' needs two robots: the "
                              "learner watches the expert through its mast cameras)")
         _check_timing(timing, mode, observer, roles, config)
+        if mode != "skills" and config is not None and config.extra_slip:
+            raise ValueError(f"extra_slip={config.extra_slip} replaces a skill by another; mode={mode!r} has no skills "
+                             "(use mode='skills', or extra_slip=0)")
         if noise is not None and not isinstance(noise, SensorNoise):
             raise ValueError(f"noise={noise!r} is invalid: a sortenv.mujoco.observer.SensorNoise or None")
         self.task = Task(config)
@@ -201,6 +204,9 @@ class BallSortSim:
             p.place_ball(i, (xy[i, 0], xy[i, 1], self.layout.table_top + self.layout.ball_radius))
         mujoco.mj_forward(self.model, self.data)
         self.claims.clear()
+        #: draws of TaskConfig.extra_slip (seeded from the episode's rng; none drawn when it is 0, so the
+        #: default episodes take the random streams they always took)
+        self._slip_rng = np.random.default_rng(rng.integers(2 ** 63)) if self.config.extra_slip else None
         for r in self.roles:
             self.runners[r] = sk.SkillRunner(p, r, self.task, self.dt, self.claims, places=self._current_places)
         self.time = 0.0
@@ -422,14 +428,16 @@ class BallSortSim:
             if run.busy:
                 continue
             a = actions[r]
+            if a != t.NOOP:
+                phi[k, t.ACTION_PENALTY] += 1.0
+            started[r] = a
+            if self._slip_rng is not None:  # TaskConfig.extra_slip: another action is executed instead
+                a = int(self._slip_rng.choice(t.n_actions, p=t.extra_slip[a]))
             st = self._states[r]
             ok = bool(t.valid(a, st[i_loc], st[i_arm], st[i_held], self.observer.left_total(st), st[i_tr]))
             run.start(a, ok, int(st[i_loc]), st[i_arm] == EXTENDED)
             self._at_start[r] = st
-            started[r] = a
             self._started[r] = (a, ok, self.time, int(st[i_loc]))
-            if a != t.NOOP:
-                phi[k, t.ACTION_PENALTY] += 1.0
         return started
 
     def _log_finished(self) -> None:

@@ -11,12 +11,13 @@ current physics state and yields; the skill ends when the generator returns.  Th
 * ``extend``: Cartesian move of the fingertips (analytic inverse kinematics, hand pointing
   down) to just above the nearest free ball on the table (on the long table: the free ball
   nearest the robot's own end of it; either way preferring one the other robot has not
-  claimed, then one this robot has not put back since it last dropped a ball elsewhere), or over
-  the bin / in front of the robot elsewhere;
+  claimed, then, with ``TaskConfig.put_back="free_slot"``, one this robot has not put back since it
+  last dropped a ball elsewhere), or over the bin / in front of the robot elsewhere;
 * ``close``: descend around the ball under the hand, close the fingers until they stall on it;
 * ``pickup``: lift straight up, then back to the retracted carrying pose;
 * ``drop``: with the arm retracted at a bin (or the table), swing out over it, open, come back;
-  with the arm extended, open in place;
+  with the arm extended, open in place; with ``TaskConfig.put_back="free_slot"`` a ball held at the
+  table is set down on the nearest free slot instead (:meth:`SkillRunner._put_back`);
 * ``noop``: wait ``durations.noop`` seconds.
 
 After a major collision the env makes both robots release (:meth:`SkillRunner.release`): the
@@ -34,7 +35,8 @@ import math
 
 import numpy as np
 
-from sortenv.mujoco.physics import TABLE, Physics
+from sortenv.mujoco.physics import GRIPPER, TABLE, Physics
+from sortenv.mujoco.world import MIN_BALL_GAP
 from sortenv.task import Task
 
 #: where an ``extend`` (or a drop's swing) away from the table puts the grasp point: metres ahead of the
@@ -126,12 +128,18 @@ class SkillRunner:
         self.ticked = False
         self._holding = False
         self.finished_action: int | None = None
-        #: the ball this robot last closed on, and the balls it has put back on the table since it last
-        #: dropped a ball elsewhere: an ``extend`` passes over them while another ball is free, so a robot
-        #: that puts back a ball it did not want takes another (the discrete model draws the next color afresh)
+        #: the ball this robot last closed on, and (``TaskConfig.put_back="free_slot"``) the balls it has put
+        #: back on the table since it last dropped one elsewhere (and, once it has put one back, those it
+        #: failed to lift): an ``extend`` passes over them while another ball is free, so a robot that puts
+        #: back a ball it did not want takes another (the discrete model draws the next color afresh)
         self.grasped = -1
+        #: TaskConfig.put_back: with "in_place" (the default) none of this is used and the skills are as they were
+        self.free_slot = task.config.put_back == "free_slot"
         self.put_back: set[int] = set()
-        self._put_down = False  # its last action put a ball back: the hand is down at the table
+        #: whether this robot has put a ball back on a free slot in this episode: such a robot grasps many more
+        #: times than one that sorts what it takes, so it also passes over a ball it failed to lift and opens
+        #: its fingers before a close that follows a failed lift
+        self.draws = False
         self.arm_target = self.arm_home.copy()
         self.grip = self._open
 
@@ -166,7 +174,6 @@ class SkillRunner:
         self.finished_action = None
         if valid and action not in (self.task.CLOSE, self.task.PICKUP):
             self.claims.pop(self.role, None)
-        put_down, self._put_down = self._put_down, False
         if not valid:
             gen = self._wait(self.dt)
         elif action == t.GOTO_TABLE:
@@ -176,7 +183,7 @@ class SkillRunner:
         elif action == t.EXTEND:
             gen = self._extend(location)
         elif action == t.CLOSE:
-            gen = self._close(lift=put_down)
+            gen = self._close()
         elif action == t.PICKUP:
             gen = self._pickup()
         elif action == t.DROP:
@@ -372,21 +379,21 @@ class SkillRunner:
             target = self._over_pose(*REACH_AWAY)
         yield from self._move([target])
 
-    def _close(self, lift: bool = False):
+    def _close(self):
         phys = self.phys
         i = self.claims.get(self.role, -1)
         places = self.places()
         if i < 0 or places[i] != TABLE:
             i = self._free_ball()
         self.grasped = i
+        if self.draws and self.grip != self._open:  # after a lift that failed the fingers are still closed:
+            yield from self._grip_to(self._open, min_time=0.2, max_time=0.5)  # open before going down round a ball
         if i >= 0:
             self.claims[self.role] = i
             p = phys.ball_pos()[i].copy()
             above = p + (0.0, 0.0, PRE_GRASP)
             g = phys.grasp_pos(self.role)
             path = [above] if np.hypot(*(g[:2] - p[:2])) > 0.01 else []
-            if path and lift:  # the hand is down among the balls, where it put one back: up first, not through them
-                path.insert(0, g + (0.0, 0.0, max(0.0, above[2] - g[2])))
             yield from self._move(path + [p + (0.0, 0.0, 0.002)], speed=0.25, tol=0.01, extra=0.5)
         yield from self._grip_to(self._closed, min_time=0.3, max_time=1.0)
 
@@ -399,15 +406,51 @@ class SkillRunner:
         yield from self._move([lift, to_world(pose, self.retract_tip)], speed=0.3)
         yield from self._move_joints(self.arm_home, tol=0.02)
         self.claims.pop(self.role, None)
+        i = self.grasped
+        if self.draws and i >= 0 and self.places()[i] == TABLE:  # a robot that draws and puts back: the ball
+            self.put_back.add(i)  # it could not lift is passed over too, so a ball jammed against another is not retried forever
 
     def _drop(self, location: int, arm_extended: bool):
-        yield from self._let_go(location, arm_extended)
         i, self.grasped = self.grasped, -1
+        if not self.free_slot:
+            yield from self._let_go(location, arm_extended)
+            return
+        if location == self.task.TABLE and i >= 0 and self.places()[i] == GRIPPER:
+            yield from self._put_back(i, arm_extended)
+            self.draws = True
+            if self.places()[i] == TABLE:
+                self.put_back.add(i)
+            return
+        yield from self._let_go(location, arm_extended)
         if location != self.task.TABLE:
             self.put_back.clear()
-        elif i >= 0 and self.places()[i] == TABLE:
-            self.put_back.add(i)
-            self._put_down = True
+
+    def _put_back(self, i: int, arm_extended: bool):
+        """Put held ball ``i`` back on the table: set it down on the free slot nearest to it (a slot of
+        :attr:`~sortenv.mujoco.world.Layout.slots` no ball lies within :data:`~sortenv.mujoco.world.MIN_BALL_GAP`
+        of), open, and come up to just above it, arm extended, as after an ``extend`` (with the arm retracted,
+        back to the carrying pose).  Released where it was taken, a ball drifts a little with every grasp, and
+        a ball put back again and again ends up jammed against the others."""
+        phys, lay = self.phys, self.phys.layout
+        p = phys.ball_pos()
+        on = np.flatnonzero(self.places() == TABLE)
+        slots = np.asarray(lay.slots, dtype=float)
+        gap = np.hypot(slots[:, None, 0] - p[on, 0], slots[:, None, 1] - p[on, 1])  # (slots, balls on the table)
+        clear = np.flatnonzero(gap.min(axis=1, initial=np.inf) >= MIN_BALL_GAP)
+        g = phys.grasp_pos(self.role)
+        if not len(clear):
+            yield from self._let_go(self.task.TABLE, arm_extended)
+            return
+        k = clear[np.argmin(np.hypot(slots[clear, 0] - p[i, 0], slots[clear, 1] - p[i, 1]))]
+        down = np.array([slots[k, 0], slots[k, 1], lay.table_top + lay.ball_radius + 0.004])
+        up = down + (0.0, 0.0, PRE_GRASP)
+        yield from self._move([g + (0.0, 0.0, max(0.0, up[2] - g[2])), up, down], speed=0.3, tol=0.01, extra=0.5)
+        yield from self._grip_to(self._open, min_time=0.4, max_time=0.8)
+        if arm_extended:
+            yield from self._move([up], speed=0.3)
+        else:
+            yield from self._move([to_world(self.phys.base_pose(self.role), self.retract_tip)], speed=0.35)
+            yield from self._move_joints(self.arm_home, tol=0.02)
 
     def _let_go(self, location: int, arm_extended: bool):
         t = self.task
