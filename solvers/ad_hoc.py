@@ -65,7 +65,7 @@ from solvers.teammates import (
     wanted_bins,
 )
 from solvers.worlds import DiscreteWorld, deployed_learner, trial_seeds
-from sortenv._io import ArtifactError, append_record, atomic_write, read_records, resume_records, write_json_atomic
+from sortenv._io import ArtifactError, append_record, atomic_write, jsonable, read_records, resume_records, write_json_atomic
 from sortenv.tabular import SoloModel
 from sortenv.task import TaskConfig
 from sortenv.team import TeamModel
@@ -342,10 +342,26 @@ def _key(cfg: Settings) -> str:
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
+def teammate_key(cfg: Settings, mate: Teammate) -> str:
+    """The key of ``mate``'s plan and runs: :func:`_key` of the settings, the teammate's name and a hash of its
+    definition as the world expresses it (its task, :func:`solvers.teammates.physics_config` in MuJoCo, and its
+    habit), so that a teammate defined anew is planned and run anew, never read back from its old definition."""
+    import hashlib
+    import json
+
+    from solvers.teammates import physics_config
+
+    base = TaskConfig(n_balls=cfg.n_balls)
+    task = physics_config(mate, base) if cfg.mujoco else mate.config(base)
+    blob = json.dumps({"task": task.to_dict(), "habit": mate.habit}, sort_keys=True, default=jsonable)
+    return f"{_key(cfg)}-{mate.name}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
+
+
 def _plan_for(mate: Teammate, cfg: Settings, out: Path, log) -> Plan:
     """The learner's plan for ``mate``: read back from ``plans/<name>.npz`` when it was made for these
-    settings, else made now (watch once, IRL, interaction learning, best response, oracle) and saved."""
-    path, key = out / "plans" / f"{mate.name}.npz", f"{_key(cfg)}-{mate.name}"
+    settings and this definition of the teammate (:func:`teammate_key`), else made now (watch once, IRL,
+    interaction learning, best response, oracle) and saved."""
+    path, key = out / "plans" / f"{mate.name}.npz", teammate_key(cfg, mate)
     if path.is_file() and not cfg.fresh:
         try:
             p = Plan.load(path)
@@ -370,21 +386,24 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     table, plot and ``results.json`` under ``cfg.out``."""
     cfg = cfg.resolved()
     out, t0 = Path(cfg.out), time.perf_counter()
-    path, key = out / "trials.jsonl", _key(cfg)
-    done = {(r["teammate"], r["agent"], r["trial"]): r for r in resume_records(path, key, fresh=cfg.fresh)}
-    if done:
-        log(f"resuming: {len(done)} finished runs read back from {path}")
+    path = out / "trials.jsonl"
+    keys = {name: teammate_key(cfg, teammate(name)) for name in cfg.teammates}
+    resume_records(path, "", fresh=cfg.fresh)
+    done = {name: {(r["agent"], r["trial"]): r for r in read_records(path, k) if r["teammate"] == name}
+            for name, k in keys.items()}
+    if any(done.values()):
+        log(f"resuming: {sum(map(len, done.values()))} finished runs read back from {path}")
     runs, plans = {}, {}
     models = _rl_models(cfg, out, log)
     for name in cfg.teammates:
-        mate = teammate(name)
+        mate, key = teammate(name), keys[name]
         tp = time.perf_counter()
         if cfg.mujoco:
             log(f"  {name}: watching, learning and planning in physics (or reading the plan back)")
         p = plans[name] = _plan_for(mate, cfg, out, log)
-        mine = {(a, i): r for (m, a, i), r in done.items() if m == name}
+        mine = done[name]
 
-        def on_done(agent, i, rec, name=name, mine=mine):
+        def on_done(agent, i, rec, name=name, mine=mine, key=key):
             rec = rec | {"teammate": name, "agent": agent, "trial": i, "key": key}
             append_record(path, rec)
             mine[(agent, i)] = rec

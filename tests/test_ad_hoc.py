@@ -69,6 +69,22 @@ def test_habit_reading_is_off_by_default_and_keeps_the_recorded_keys():
         Settings(habit_episodes=-1)
 
 
+def test_a_teammate_defined_anew_is_planned_and_run_anew():
+    """Plans and runs are keyed by the teammate's definition as the world expresses it, not only its name."""
+    from solvers.ad_hoc import Settings, _key, teammate_key
+    from solvers.teammates import TEAMMATES
+
+    cfg = Settings()
+    keys = {n: teammate_key(cfg, m) for n, m in TEAMMATES.items()}
+    assert len(set(keys.values())) == len(keys) and all(k.startswith(f"{_key(cfg)}-{n}-") for n, k in keys.items())
+    clumsy = TEAMMATES["clumsy"]
+    clumsier = dataclasses.replace(clumsy, changes={"success_prob": 0.6})
+    assert teammate_key(cfg, clumsier) != keys["clumsy"]
+    assert teammate_key(cfg, dataclasses.replace(clumsy, doc="reworded")) == keys["clumsy"]  # the words do not matter
+    # in physics the same teammate is another task (its slip acted out on the measured rates): another key
+    assert teammate_key(Settings(sim="mujoco"), clumsy).split("-")[-1] != keys["clumsy"].split("-")[-1]
+
+
 def test_the_teammate_world_shows_the_habit_at_the_table():
     from solvers.ad_hoc import TeammateWorld
     from solvers.ba_dec_mdp import expert_joint_policy

@@ -124,8 +124,8 @@ def test_ad_hoc_benchmark_in_physics_runs_resumes_and_is_the_main_jobs_run(tmp_p
         return {k: v for k, v in a.items() if k != "wall_seconds"} == {k: v for k, v in b.items() if k != "wall_seconds"}
 
     assert all(same(recs[(r["teammate"], r["agent"], r["trial"])], r) for r in map(json.loads, lines))
-    bad = subprocess.run(args()[:5] + ["--teammates", "clumsy"], capture_output=True, text=True)
-    assert bad.returncode != 0 and "teammate 'clumsy'" in bad.stderr and "slip" in bad.stderr
+    bad = subprocess.run(args()[:5] + ["--teammates", "nobody"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "--teammates=['nobody'] is invalid" in bad.stderr and "red_first" in bad.stderr
     _same_as_the_main_job(tmp_path, recs)
 
 
