@@ -296,13 +296,7 @@ class TaskConfig:
                 raise _fail("mix", self.mix, f"{len(colors)} non-negative shares (one per color) with a positive sum")
             object.__setattr__(self, "mix", mix)
         object.__setattr__(self, "success_prob", _resolve_success(self.success_prob))
-        x = self.extra_slip
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.0 <= x < 1.0:
-            raise _fail("extra_slip", x, "a probability in [0, 1): the share of actions replaced by another before "
-                                         "they are executed")
-        object.__setattr__(self, "extra_slip", float(x))
-        if self.put_back not in PUT_BACK:
-            raise _fail("put_back", self.put_back, f"one of {PUT_BACK}")
+        self._check_clumsiness()
         if not isinstance(self.discount, (int, float)) or not 0.0 < self.discount < 1.0:
             raise _fail("discount", self.discount, "a number in the open interval (0, 1)")
         if not _is_int(self.max_steps) or self.max_steps < 1:
@@ -339,6 +333,15 @@ class TaskConfig:
         self._check_table()
         if len(self.counts) != len(colors):  # pragma: no cover - guarded above
             raise AssertionError
+
+    def _check_clumsiness(self) -> None:
+        x = self.extra_slip
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.0 <= x < 1.0:
+            raise _fail("extra_slip", x, "a probability in [0, 1): the share of actions replaced by another before "
+                                         "they are executed")
+        object.__setattr__(self, "extra_slip", float(x))
+        if self.put_back not in PUT_BACK:
+            raise _fail("put_back", self.put_back, f"one of {PUT_BACK}")
 
     def _check_table(self) -> None:
         if not isinstance(self.long_table, (bool, np.bool_)):
