@@ -304,10 +304,15 @@ def run(cfg: Settings) -> dict:
     return _report(cfg, tc, model, br, orc, pred, summary, costs, speed, plan_seconds)
 
 
+def _grids(tick: float, pred: dict) -> list[tuple[str, dict]]:
+    """``[(grid, {"team": s, "oracle": s}), ...]``: the model's grid, then each finer one re-planned, coarse to fine."""
+    return [(f"{tick:g}", {"team": pred["team"], "oracle": pred["oracle"]}), *pred["replanned"].items()]
+
+
 def _successive_changes(tick: float, pred: dict) -> dict[str, dict]:
     """Relative change of the re-planned predicted times from each grid to the next finer one
     (``{"0.25->0.125": {"team": x, "oracle": y}, ...}``)."""
-    grids = [(f"{tick:g}", {"team": pred["team"], "oracle": pred["oracle"]}), *pred["replanned"].items()]
+    grids = _grids(tick, pred)
     return {f"{a}->{b}": {w: abs(pa[w] - pb[w]) / pb[w] for w in ("team", "oracle")}
             for (a, pa), (b, pb) in zip(grids, grids[1:])}
 
@@ -316,7 +321,7 @@ def _against_finest(tick: float, pred: dict) -> dict[str, dict]:
     """Relative difference of each grid's re-planned predicted times from the finest grid's, the nearest
     to the limit of no rounding (``{"0.25": {"team": x, "oracle": y}, ...}``, the finest grid left out):
     what rounding to that grid changes, where :func:`_successive_changes` are how the grids approach the limit."""
-    grids = [(f"{tick:g}", {"team": pred["team"], "oracle": pred["oracle"]}), *pred["replanned"].items()]
+    grids = _grids(tick, pred)
     finest = grids[-1][1]
     return {a: {w: abs(pa[w] - finest[w]) / finest[w] for w in ("team", "oracle")} for a, pa in grids[:-1]}
 

@@ -342,10 +342,11 @@ def _key(cfg: Settings) -> str:
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=list).encode()).hexdigest()[:16]
 
 
-def teammate_key(cfg: Settings, mate: Teammate) -> str:
-    """The key of ``mate``'s plan and runs: :func:`_key` of the settings, the teammate's name and a hash of its
-    definition as the world expresses it (its task, :func:`solvers.teammates.physics_config` in MuJoCo, and its
-    habit), so that a teammate defined anew is planned and run anew, never read back from its old definition."""
+def teammate_key(cfg: Settings, mate: Teammate, settings_key: str | None = None) -> str:
+    """The key of ``mate``'s plan and runs: :func:`_key` of the settings (``settings_key`` when the caller has
+    it: in MuJoCo it reads both calibrations), the teammate's name and a hash of its definition as the world
+    expresses it (its task, :func:`solvers.teammates.physics_config` in MuJoCo, and its habit), so that a
+    teammate defined anew is planned and run anew, never read back from its old definition."""
     import hashlib
     import json
 
@@ -354,14 +355,14 @@ def teammate_key(cfg: Settings, mate: Teammate) -> str:
     base = TaskConfig(n_balls=cfg.n_balls)
     task = physics_config(mate, base) if cfg.mujoco else mate.config(base)
     blob = json.dumps({"task": task.to_dict(), "habit": mate.habit}, sort_keys=True, default=jsonable)
-    return f"{_key(cfg)}-{mate.name}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
+    return f"{settings_key or _key(cfg)}-{mate.name}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
 
 
-def _plan_for(mate: Teammate, cfg: Settings, out: Path, log) -> Plan:
-    """The learner's plan for ``mate``: read back from ``plans/<name>.npz`` when it was made for these
-    settings and this definition of the teammate (:func:`teammate_key`), else made now (watch once, IRL,
+def _plan_for(mate: Teammate, cfg: Settings, out: Path, key: str, log) -> Plan:
+    """The learner's plan for ``mate``: read back from ``plans/<name>.npz`` when it was made with ``key`` (these
+    settings and this definition of the teammate, :func:`teammate_key`), else made now (watch once, IRL,
     interaction learning, best response, oracle) and saved."""
-    path, key = out / "plans" / f"{mate.name}.npz", teammate_key(cfg, mate)
+    path = out / "plans" / f"{mate.name}.npz"
     if path.is_file() and not cfg.fresh:
         try:
             p = Plan.load(path)
@@ -387,10 +388,12 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
     cfg = cfg.resolved()
     out, t0 = Path(cfg.out), time.perf_counter()
     path = out / "trials.jsonl"
-    keys = {name: teammate_key(cfg, teammate(name)) for name in cfg.teammates}
-    resume_records(path, "", fresh=cfg.fresh)
-    done = {name: {(r["agent"], r["trial"]): r for r in read_records(path, k) if r["teammate"] == name}
-            for name, k in keys.items()}
+    settings = _key(cfg)
+    keys = {name: teammate_key(cfg, teammate(name), settings) for name in cfg.teammates}
+    done: dict[str, dict] = {name: {} for name in keys}
+    for r in resume_records(path, keys.values(), fresh=cfg.fresh):
+        if r.get("teammate") in keys and r["key"] == keys[r["teammate"]]:
+            done[r["teammate"]][(r["agent"], r["trial"])] = r
     if any(done.values()):
         log(f"resuming: {sum(map(len, done.values()))} finished runs read back from {path}")
     runs, plans = {}, {}
@@ -400,7 +403,7 @@ def run(cfg: Settings, *, command: str = "ballsort ad-hoc", log=print) -> dict:
         tp = time.perf_counter()
         if cfg.mujoco:
             log(f"  {name}: watching, learning and planning in physics (or reading the plan back)")
-        p = plans[name] = _plan_for(mate, cfg, out, log)
+        p = plans[name] = _plan_for(mate, cfg, out, key, log)
         mine = done[name]
 
         def on_done(agent, i, rec, name=name, mine=mine, key=key):
@@ -450,7 +453,7 @@ def _rl_runs(mate: Teammate, models: dict, cfg: Settings, path: Path, key: str, 
     from solvers.ad_hoc_rl import agent_name, rl_key, rl_trials
 
     keys = {agent_name(a): f"{key}-rl-{rl_key(cfg, a)}" for a in models}
-    mine = {(r["agent"], r["trial"]): r for k in keys.values() for r in read_records(path, k) if r["teammate"] == mate.name}
+    mine = {(r["agent"], r["trial"]): r for r in read_records(path, keys.values()) if r["teammate"] == mate.name}
     if mine:
         log(f"  {mate.name}: {len(mine)} finished RL runs read back")
 

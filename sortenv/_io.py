@@ -17,7 +17,7 @@ import json
 import os
 import tempfile
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
 from typing import Any
 
@@ -180,25 +180,26 @@ def read_npz(path: str | os.PathLike, *, what: str, format: str | None = None,
 
 
 # ----------------------------------------------------------------------------- resumable records
-def read_records(path: str | os.PathLike, key: str) -> list[dict]:
+def read_records(path: str | os.PathLike, key: str | Collection[str]) -> list[dict]:
     """The JSON objects, one per line of ``path``, whose ``"key"`` is ``key`` (the settings they were
-    made with), in file order; a torn last line (an interrupted append) and other settings' lines are
-    skipped.  A missing file has none."""
+    made with; a collection of keys: any of them), in file order; a torn last line (an interrupted append)
+    and other settings' lines are skipped.  A missing file has none."""
     p = Path(path)
     if not p.exists():
         return []
+    keys = {key} if isinstance(key, str) else set(key)
     out = []
     for line in p.read_text(encoding="utf-8").splitlines():
         try:
             rec = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if isinstance(rec, dict) and rec.get("key") == key:
+        if isinstance(rec, dict) and isinstance(rec.get("key"), str) and rec["key"] in keys:
             out.append(rec)
     return out
 
 
-def resume_records(path: str | os.PathLike, key: str, *, fresh: bool = False) -> list[dict]:
+def resume_records(path: str | os.PathLike, key: str | Collection[str], *, fresh: bool = False) -> list[dict]:
     """Where a resumable run starts: ``path``'s folder made, the file removed first when ``fresh``,
     then the finished records of :func:`read_records`."""
     p = Path(path)

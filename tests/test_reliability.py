@@ -143,3 +143,13 @@ def test_a_record_appended_after_a_torn_line_is_kept(tmp_path):
     append_record(path, {"key": "k", "trial": 1})
     append_record(path, {"key": "k", "trial": 2})
     assert [r["trial"] for r in read_records(path, "k")] == [0, 1, 2]
+
+
+def test_records_of_several_keys_are_read_in_one_pass_in_file_order(tmp_path):
+    from sortenv._io import append_record, read_records
+
+    path = tmp_path / "trials.jsonl"
+    for i, k in enumerate(["a", "b", "c", "a", ["a"]]):  # a key that is not a string matches nothing
+        append_record(path, {"key": k, "trial": i})
+    assert [r["trial"] for r in read_records(path, ["a", "b"])] == [0, 1, 3]
+    assert [r["trial"] for r in read_records(path, "a")] == [0, 3] and read_records(path, "ab") == []
